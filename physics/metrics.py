@@ -1,0 +1,185 @@
+"""Batch-wise measures of a capture: the paper's critical variables and a few of our own.
+
+All functions take batch-first arrays and return one value (or row) per simulation.
+
+Envelopment (our definition, the paper gives none): the fraction of ``n_dirs`` directions, evenly
+spread on the sphere around the debris centre of mass, whose ray meets the net within
+``bounding_radius + reach`` of the centre. A direction counts only if the net is close along it,
+so a flat net far below the debris scores 0 even though it fills half the sky, a net draped over one
+face scores about the solid angle of that face, and a net closed around the debris scores near 1.
+The net is tested as the triangles of a coarse sub-grid (every ``stride``-th node, default 2:
+8 x 8 quads for the 16 x 16 net), which costs (B, 128, 64) sign tests instead of (B, 900, 64); a
+coarse triangle lies within a few millimetres of the threads it replaces when the net is wrapped.
+
+Piercing: the debris has pierced the net if one of its vertices lies more than ``depth`` beyond
+the net along the ray from the centre of mass to that vertex, i.e. the net surface (full
+resolution) crosses the segment from the centre to the vertex pulled back by ``depth``. A net that
+only wraps the debris never crosses those segments; a corner sticking through a cell does.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from physics.model import Model
+
+__all__ = [
+    "actuator_min_distance",
+    "envelopment",
+    "fibonacci_directions",
+    "net_triangles",
+    "opening_area",
+    "pierced",
+    "ray_hits",
+    "thread_lengths",
+    "thread_strain",
+]
+
+
+def thread_lengths(model: Model, x: np.ndarray) -> np.ndarray:
+    """Thread lengths [m], shape (B, T), from node positions x [m] (B, N, 3)."""
+    d = x[:, model.edges[:, 1]] - x[:, model.edges[:, 0]]
+    return np.sqrt(np.einsum("bti,bti->bt", d, d))
+
+
+def thread_strain(model: Model, x: np.ndarray) -> np.ndarray:
+    """Thread strain (L - l0) / l0 [-], shape (B, T); negative for slack threads."""
+    return thread_lengths(model, x) / model.rest_length - 1.0
+
+
+def opening_area(model: Model, x: np.ndarray, *, axis: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """Area of the quadrilateral of the four actuators [m^2], 3-D and projected.
+
+    The 3-D area is the magnitude of the quadrilateral's vector area, half the cross product of its
+    diagonals (exact for a planar quadrilateral, the area of its best projection otherwise); the
+    projected area is its component along ``axis`` (z: the approach direction), unsigned.
+
+    Returns:
+        (area_3d, area_projected), shape (B,) each.
+    """
+    p = x[:, model.actuators]
+    d1 = p[:, 2] - p[:, 0]
+    d2 = p[:, 3] - p[:, 1]
+    vec = 0.5 * np.cross(d1, d2)
+    return np.sqrt(np.sum(vec * vec, axis=1)), np.abs(vec[:, axis])
+
+
+def actuator_min_distance(model: Model, x: np.ndarray) -> np.ndarray:
+    """Smallest distance between two actuators [m], shape (B,)."""
+    p = x[:, model.actuators]
+    d = p[:, :, None, :] - p[:, None, :, :]
+    dist = np.sqrt(np.sum(d * d, axis=-1))
+    iu = np.triu_indices(4, 1)
+    return dist[:, iu[0], iu[1]].min(axis=1)
+
+
+def fibonacci_directions(n: int) -> np.ndarray:
+    """n unit vectors spread evenly on the sphere (Fibonacci lattice), shape (n, 3)."""
+    i = np.arange(n) + 0.5
+    z = 1.0 - 2.0 * i / n
+    r = np.sqrt(1.0 - z * z)
+    phi = np.pi * (3.0 - np.sqrt(5.0)) * i
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+
+
+def net_triangles(n: int, stride: int = 1) -> np.ndarray:
+    """Node indices of the triangles of a (sub-)grid of the n x n net, shape (F, 3)."""
+    idx = np.arange(0, n, stride)
+    if idx[-1] != n - 1:
+        idx = np.append(idx, n - 1)
+    g = idx[:, None] * n + idx[None, :]
+    a, b = g[:-1, :-1].ravel(), g[:-1, 1:].ravel()
+    c, d = g[1:, 1:].ravel(), g[1:, :-1].ravel()
+    return np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+
+
+def ray_hits(
+    tri: np.ndarray, origin: np.ndarray, dirs: np.ndarray, max_dist: np.ndarray
+) -> np.ndarray:
+    """Whether rays meet any triangle within a distance.
+
+    Args:
+        tri: triangle vertices [m], shape (B, F, 3, 3).
+        origin: ray origins [m], shape (B, 3).
+        dirs: unit ray directions, shape (D, 3) (shared) or (B, D, 3).
+        max_dist: farthest hit that counts [m], shape (B,) or (B, D).
+
+    Returns:
+        hit, shape (B, D), bool.
+    """
+    a = tri[:, :, 0] - origin[:, None]
+    b = tri[:, :, 1] - origin[:, None]
+    c = tri[:, :, 2] - origin[:, None]
+    # d is inside the cone of (a, b, c) iff its barycentric weights d.(b x c), d.(c x a),
+    # d.(a x b) all share the sign of a.(b x c).
+    bc, ca, ab = np.cross(b, c), np.cross(c, a), np.cross(a, b)
+    det = np.einsum("bfi,bfi->bf", a, bc)
+    sub = "di" if dirs.ndim == 2 else "bdi"
+    wa = np.einsum(f"bfi,{sub}->bfd", bc, dirs) * det[..., None]
+    wb = np.einsum(f"bfi,{sub}->bfd", ca, dirs) * det[..., None]
+    wc = np.einsum(f"bfi,{sub}->bfd", ab, dirs) * det[..., None]
+    inside = (wa >= 0) & (wb >= 0) & (wc >= 0) & (det[..., None] != 0)
+    # Distance along d to the triangle's plane: (a . m) / (d . m), m the plane normal.
+    m = np.cross(b - a, c - a)
+    num = np.einsum("bfi,bfi->bf", a, m)[..., None]
+    den = np.einsum(f"bfi,{sub}->bfd", m, dirs)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = num / den
+    md = max_dist[:, None, None] if max_dist.ndim == 1 else max_dist[:, None, :]
+    return (inside & (s >= 0) & (s <= md)).any(axis=1)
+
+
+_DIRS_CACHE: dict[int, np.ndarray] = {}
+_TRI_CACHE: dict[tuple[int, int], np.ndarray] = {}
+
+
+def envelopment(
+    model: Model,
+    x: np.ndarray,
+    debris_pos: np.ndarray,
+    shape_id: np.ndarray,
+    *,
+    n_dirs: int = 64,
+    stride: int = 2,
+    reach: float = 0.02,
+) -> np.ndarray:
+    """Envelopment in [0, 1], shape (B,) (definition in the module docstring).
+
+    Args:
+        model: static model.
+        x: node positions [m], shape (B, N, 3).
+        debris_pos: debris centre of mass [m], shape (B, 3).
+        shape_id: debris shape per simulation, shape (B,).
+        n_dirs: number of sampled directions.
+        stride: node stride of the coarse sub-grid.
+        reach: how far beyond the debris' bounding radius the net still counts [m].
+    """
+    dirs = _DIRS_CACHE.setdefault(n_dirs, fibonacci_directions(n_dirs))
+    tri_idx = _TRI_CACHE.setdefault((model.n, stride), net_triangles(model.n, stride))
+    tri = x[:, tri_idx]
+    max_dist = model.debris.bounding_radius[shape_id] + reach
+    return ray_hits(tri, debris_pos, dirs, max_dist).mean(axis=1)
+
+
+def pierced(
+    model: Model,
+    x: np.ndarray,
+    debris_pos: np.ndarray,
+    rot: np.ndarray,
+    shape_id: np.ndarray,
+    *,
+    depth: float = 0.01,
+) -> np.ndarray:
+    """Whether a debris vertex sticks through the net by more than ``depth`` [m], shape (B,).
+
+    Args:
+        rot: debris rotation matrices body -> world, shape (B, 3, 3).
+    """
+    lib = model.debris
+    verts = lib.vertices[shape_id]  # (B, V, 3), body frame
+    world = np.einsum("bij,bvj->bvi", rot, verts)
+    dist = np.sqrt(np.sum(world * world, axis=-1))
+    dirs = world / np.maximum(dist, 1e-12)[..., None]
+    tri_idx = _TRI_CACHE.setdefault((model.n, 1), net_triangles(model.n, 1))
+    hits = ray_hits(x[:, tri_idx], debris_pos, dirs, dist - depth)
+    return hits.any(axis=1)

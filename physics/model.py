@@ -1,0 +1,235 @@
+"""Static model of the capture system and its changing state.
+
+The model (topology, rest lengths, stiffness, masses, contact constants, debris shapes) never
+changes during a simulation; the :class:`State` holds everything that does, batch first: B
+independent simulations share one model and are stepped together.
+
+Net layout: an n x n grid of nodes, node ``i = row * n + col`` at
+``(col * l0 - side / 2, row * l0 - side / 2, 0)`` in the net's initial frame. Threads are stored by
+direction: the ``n * (n - 1)`` horizontal threads (row, col)-(row, col + 1) first, then the
+``(n - 1) * n`` vertical threads (row, col)-(row + 1, col), each block row-major. The four
+actuators are the corners, counter-clockwise about +z seen from above:
+``(0, 0), (0, n - 1), (n - 1, n - 1), (n - 1, 0)``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from physics.debris import DebrisLibrary, DebrisShape
+from physics.params import ContactParams, HookParams, NetParams
+
+__all__ = ["Model", "State", "build_model"]
+
+
+@dataclass(frozen=True, eq=False)
+class Model:
+    """Everything that stays fixed while the system moves.
+
+    Build it with :func:`build_model`. Arrays are read-only.
+    """
+
+    net: NetParams
+    contact: ContactParams
+    hooks: HookParams
+    debris: DebrisLibrary
+    n: int
+    """Nodes per side."""
+    mass: np.ndarray
+    """Node masses [kg], shape (N,), N = n * n; the corners hold the actuator mass."""
+    inv_mass: np.ndarray
+    """Inverse node masses [1/kg], shape (N,)."""
+    actuators: np.ndarray
+    """Node indices of the four actuators, shape (4,), counter-clockwise about +z."""
+    edges: np.ndarray
+    """Thread end nodes, shape (T, 2), T = 2 n (n - 1); horizontal block first."""
+    rest_positions: np.ndarray
+    """Flat deployed node positions [m], shape (N, 3), centred on the origin, z = 0."""
+    node_stiffness: np.ndarray
+    """Soft-sphere stiffness K_i of each node (eq. 5) [N/m], shape (N,)."""
+    omega_contact: float
+    """Contact frequency v_max / (0.01 kappa) [rad/s]: K = m omega^2 for any contact point."""
+    zeta_contact: float
+    """Contact damping ratio from the restitution (eq. 6): -ln e / sqrt(pi^2 + ln^2 e)."""
+    sample_t: np.ndarray
+    """Barycentric positions of the contact samples inside a thread, shape (S,), in (0, 1)."""
+    # Grid-shaped inverse masses of each thread's two ends, used by the Gauss-Seidel sweeps:
+    w_h: np.ndarray = field(repr=False)
+    """(w_left + w_right) of horizontal threads [1/kg], shape (n, n - 1)."""
+    w_v: np.ndarray = field(repr=False)
+    """(w_lower + w_upper) of vertical threads [1/kg], shape (n - 1, n)."""
+    w_grid: np.ndarray = field(repr=False)
+    """Inverse node masses as a grid [1/kg], shape (n, n, 1)."""
+
+    @property
+    def num_nodes(self) -> int:
+        return self.n * self.n
+
+    @property
+    def num_threads(self) -> int:
+        return 2 * self.n * (self.n - 1)
+
+    @property
+    def stiffness(self) -> float:
+        """Thread stiffness k [N/m]."""
+        return self.net.stiffness
+
+    @property
+    def damping(self) -> float:
+        """Thread damping c [N s/m]."""
+        return self.net.damping
+
+    @property
+    def rest_length(self) -> float:
+        return self.net.rest_length
+
+    @property
+    def kappa(self) -> float:
+        """Contact radius [m]."""
+        return self.net.contact_radius
+
+    def reference_dt_max(self) -> float:
+        """Largest stable step of the explicit reference integrator [s].
+
+        The stiffest mode is a light node between taut threads: omega^2 = 4 k / m_min plus the
+        contact omega^2 (the threads of each direction act along one axis on an axis-aligned grid).
+        Its damping ratio is zeta = 2 c / (m_min omega). Symplectic Euler on a damped oscillator is
+        stable for h omega < 2 (sqrt(1 + zeta^2) - zeta) (Jury's criterion on its 2 x 2 map).
+        """
+        m_min = float(self.mass.min())
+        omega2 = 4.0 * self.stiffness / m_min + self.omega_contact**2
+        omega = float(np.sqrt(omega2))
+        zeta = 2.0 * self.damping / (m_min * omega)
+        return 2.0 * (np.sqrt(1.0 + zeta * zeta) - zeta) / omega
+
+    def with_debris(self, debris: DebrisLibrary | Sequence[DebrisShape]) -> Model:
+        """The same net with another debris library."""
+        lib = debris if isinstance(debris, DebrisLibrary) else DebrisLibrary(debris)
+        return replace(self, debris=lib)
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
+def build_model(
+    debris: DebrisLibrary | Sequence[DebrisShape] | DebrisShape,
+    *,
+    net: NetParams | None = None,
+    contact: ContactParams | None = None,
+    hooks: HookParams | None = None,
+) -> Model:
+    """Build the static model from parameters and one or more debris shapes."""
+    net = net or NetParams()
+    contact = contact or ContactParams()
+    hooks = hooks or HookParams()
+    if isinstance(debris, DebrisShape):
+        debris = [debris]
+    lib = debris if isinstance(debris, DebrisLibrary) else DebrisLibrary(debris)
+    n = net.nodes_per_side
+    if n < 2:
+        raise ValueError(f"net.side: the net needs at least 2 nodes per side, got {n}")
+    idx = np.arange(n * n).reshape(n, n)
+    h_edges = np.stack([idx[:, :-1].ravel(), idx[:, 1:].ravel()], axis=1)
+    v_edges = np.stack([idx[:-1, :].ravel(), idx[1:, :].ravel()], axis=1)
+    edges = np.concatenate([h_edges, v_edges], axis=0)
+
+    # Lumped masses: each thread gives half of its mass to each end.
+    mass = np.zeros(n * n)
+    np.add.at(mass, edges.ravel(), 0.5 * net.thread_mass)
+    actuators = np.array([idx[0, 0], idx[0, n - 1], idx[n - 1, n - 1], idx[n - 1, 0]])
+    mass[actuators] = net.actuator_mass
+    inv_mass = 1.0 / mass
+
+    l0 = net.rest_length
+    cols, rows = np.meshgrid(np.arange(n), np.arange(n))
+    rest = np.stack(
+        [cols.ravel() * l0 - net.side / 2, rows.ravel() * l0 - net.side / 2, np.zeros(n * n)],
+        axis=1,
+    )
+    omega_c = contact.v_max / (0.01 * net.contact_radius)
+    ln_e = np.log(contact.restitution)
+    zeta_c = float(-ln_e / np.sqrt(np.pi**2 + ln_e**2))
+    s = contact.samples_per_thread
+    sample_t = np.arange(1, s + 1, dtype=float) / (s + 1)
+    w = inv_mass.reshape(n, n)
+    return Model(
+        net=net,
+        contact=contact,
+        hooks=hooks,
+        debris=lib,
+        n=n,
+        mass=_readonly(mass),
+        inv_mass=_readonly(inv_mass),
+        actuators=_readonly(actuators),
+        edges=_readonly(edges),
+        rest_positions=_readonly(rest),
+        node_stiffness=_readonly(mass * omega_c**2),
+        omega_contact=float(omega_c),
+        zeta_contact=zeta_c,
+        sample_t=_readonly(sample_t),
+        w_h=_readonly(w[:, :-1] + w[:, 1:]),
+        w_v=_readonly(w[:-1, :] + w[1:, :]),
+        w_grid=_readonly(w[:, :, None].copy()),
+    )
+
+
+@dataclass
+class State:
+    """The changing part of B simulations, batch first.
+
+    A solver never modifies its input state; it returns a new one.
+    """
+
+    x: np.ndarray
+    """Node positions [m], shape (B, N, 3)."""
+    v: np.ndarray
+    """Node velocities [m/s], shape (B, N, 3)."""
+    debris_pos: np.ndarray
+    """Debris centre of mass [m], shape (B, 3)."""
+    debris_vel: np.ndarray
+    """Debris centre-of-mass velocity [m/s], shape (B, 3)."""
+    debris_quat: np.ndarray
+    """Debris attitude, unit quaternion (w, x, y, z) rotating body to world, shape (B, 4)."""
+    debris_omega: np.ndarray
+    """Debris angular velocity in the body (principal) frame [rad/s], shape (B, 3)."""
+    shape_id: np.ndarray
+    """Index of each simulation's debris in the model's library, shape (B,), int."""
+    t: np.ndarray
+    """Simulated time [s], shape (B,)."""
+
+    @property
+    def batch_size(self) -> int:
+        return int(self.x.shape[0])
+
+    def copy(self) -> State:
+        return State(**{k: np.array(v, copy=True) for k, v in self.__dict__.items()})
+
+    def select(self, index: np.ndarray | slice | int) -> State:
+        """Sub-batch of the given simulations (always keeps the batch dimension)."""
+        if isinstance(index, int | np.integer):
+            index = slice(int(index), int(index) + 1)
+        return State(**{k: np.array(v[index], copy=True) for k, v in self.__dict__.items()})
+
+    def assign(self, index: np.ndarray | slice | int, other: State) -> None:
+        """Overwrite the simulations ``index`` with ``other`` (same sub-batch size), in place."""
+        if isinstance(index, int | np.integer):
+            index = slice(int(index), int(index) + 1)
+        for k, v in self.__dict__.items():
+            v[index] = getattr(other, k)
+
+    @staticmethod
+    def concatenate(states: Sequence[State]) -> State:
+        keys = states[0].__dict__.keys()
+        return State(**{k: np.concatenate([getattr(s, k) for s in states]) for k in keys})
+
+    def finite(self) -> np.ndarray:
+        """Per simulation: are all positions and velocities finite? shape (B,), bool."""
+        ok = np.isfinite(self.x).all(axis=(1, 2)) & np.isfinite(self.v).all(axis=(1, 2))
+        for a in (self.debris_pos, self.debris_vel, self.debris_quat, self.debris_omega):
+            ok &= np.isfinite(a).all(axis=1)
+        return ok
