@@ -11,10 +11,9 @@ The net is tested as the triangles of a coarse sub-grid (every ``stride``-th nod
 8 x 8 quads for the 16 x 16 net), which costs (B, 128, 64) sign tests instead of (B, 900, 64); a
 coarse triangle lies within a few millimetres of the threads it replaces when the net is wrapped.
 
-Piercing: the debris has pierced the net if one of its vertices lies more than ``depth`` beyond
-the net along the ray from the centre of mass to that vertex, i.e. the net surface (full
-resolution) crosses the segment from the centre to the vertex pulled back by ``depth``. A net that
-only wraps the debris never crosses those segments; a corner sticking through a cell does.
+Piercing is judged from the contact depths (``physics.simulate``): a corner of the debris may
+poke into a 4 cm cell, as it would into a real net with 4 cm mesh, but a thread must never end up
+inside the debris.
 """
 
 from __future__ import annotations
@@ -29,7 +28,6 @@ __all__ = [
     "fibonacci_directions",
     "net_triangles",
     "opening_area",
-    "pierced",
     "ray_hits",
     "thread_lengths",
     "thread_strain",
@@ -159,27 +157,3 @@ def envelopment(
     tri = x[:, tri_idx]
     max_dist = model.debris.bounding_radius[shape_id] + reach
     return ray_hits(tri, debris_pos, dirs, max_dist).mean(axis=1)
-
-
-def pierced(
-    model: Model,
-    x: np.ndarray,
-    debris_pos: np.ndarray,
-    rot: np.ndarray,
-    shape_id: np.ndarray,
-    *,
-    depth: float = 0.01,
-) -> np.ndarray:
-    """Whether a debris vertex sticks through the net by more than ``depth`` [m], shape (B,).
-
-    Args:
-        rot: debris rotation matrices body -> world, shape (B, 3, 3).
-    """
-    lib = model.debris
-    verts = lib.vertices[shape_id]  # (B, V, 3), body frame
-    world = np.einsum("bij,bvj->bvi", rot, verts)
-    dist = np.sqrt(np.sum(world * world, axis=-1))
-    dirs = world / np.maximum(dist, 1e-12)[..., None]
-    tri_idx = _TRI_CACHE.setdefault((model.n, 1), net_triangles(model.n, 1))
-    hits = ray_hits(x[:, tri_idx], debris_pos, dirs, dist - depth)
-    return hits.any(axis=1)

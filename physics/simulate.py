@@ -45,8 +45,10 @@ class CaptureThresholds:
     escape_margin: float = 0.15
     """After first contact, the debris has escaped once its centre is farther than its bounding
     radius plus this from every node [m]."""
-    pierce_depth: float = 0.01
-    """A debris vertex this far beyond the net counts as piercing it [m]."""
+    pierce_depth: float = 0.005
+    """The net counts as pierced once a node or thread point is found this far inside the debris
+    [m] (5 thread radii; the soft contact itself allows 1 % of one radius at v_max). A debris
+    corner poking into a cell between threads does not count: a 4 cm mesh allows that."""
 
 
 @dataclass
@@ -141,6 +143,9 @@ def run(
             per_env = np.zeros(bsz)
             np.maximum.at(per_env, con.env, fmag)
             max_contact = np.maximum(max_contact, per_env)
+            deepest = np.zeros(bsz)
+            np.maximum.at(deepest, con.env, con.depth)
+            pierced |= deepest > thr.pierce_depth
             newly = np.isnan(first_contact) & (counts > 0)
             first_contact[newly] = state.t[newly]
         if (i + 1) % rec_every == 0 or i == n_steps - 1:
@@ -157,9 +162,6 @@ def run(
             rel = x - state.debris_pos[:, None]
             nearest = np.sqrt(np.min(np.sum(rel * rel, axis=2), axis=1))
             escaped |= ~np.isnan(first_contact) & (nearest > radius + thr.escape_margin)
-            pierced |= metrics.pierced(
-                model, x, state.debris_pos, rot, state.shape_id, depth=thr.pierce_depth
-            )
             hit = np.isnan(enveloped_at) & (env >= thr.enveloped)
             enveloped_at[hit] = state.t[hit]
             omega_w = np.einsum("bij,bj->bi", rot, state.debris_omega)

@@ -164,12 +164,19 @@ def _external_acceleration(model: Model, state: State) -> tuple[np.ndarray, np.n
     return a_nodes, a_debris[:, 0]
 
 
-def _solve_threads(model: Model, x: np.ndarray, dt: float, iterations: int = 1) -> np.ndarray:
+def _solve_threads(
+    model: Model, x: np.ndarray, x_start: np.ndarray, dt: float, iterations: int = 1
+) -> np.ndarray:
     """Project the threads (in place on x); returns their tensions lambda / dt^2 [N] (B, T).
 
     Four Gauss-Seidel sweeps: even and odd horizontal threads, even and odd vertical threads.
     Threads of one sweep share no node, so each sweep is one vectorised slice update, with no
     gather or scatter. Tension-only: a thread is corrected only while it is longer than l0.
+
+    Corrections act along each thread's direction at the start of the step (SHAKE, Ryckaert et
+    al. 1977), with the Newton denominator of the current direction: a force along the segment
+    between the old positions has no moment about the old positions, which makes the free net
+    conserve angular momentum exactly (to round-off), not only linear momentum.
 
     No warm start from the last step's tensions: with light nodes between 10 kg actuators a
     warm-started single sweep acts as an integrator on the chain's tension and winds up (it was
@@ -178,32 +185,38 @@ def _solve_threads(model: Model, x: np.ndarray, dt: float, iterations: int = 1) 
     bsz = x.shape[0]
     n = model.n
     grid = x.reshape(bsz, n, n, 3)
+    g0 = x_start.reshape(bsz, n, n, 3)
     wg = model.w_grid
     l0 = model.rest_length
     h2 = dt * dt
     alpha = 1.0 / (model.stiffness * h2)
+    d0h = g0[:, :, 1:] - g0[:, :, :-1]
+    d0v = g0[:, 1:] - g0[:, :-1]
+    u0h = d0h / np.sqrt(np.einsum("...i,...i->...", d0h, d0h))[..., None]
+    u0v = d0v / np.sqrt(np.einsum("...i,...i->...", d0v, d0v))[..., None]
     lam_h = np.zeros((bsz, n, n - 1))
     lam_v = np.zeros((bsz, n - 1, n))
     sweeps = (
-        (lam_h, model.w_h, (slice(None), slice(None))),
-        (lam_v, model.w_v, (slice(None),)),
+        (lam_h, u0h, model.w_h, (slice(None), slice(None))),
+        (lam_v, u0v, model.w_v, (slice(None),)),
     )
-    for lam_all, wsum_all, lead in sweeps * iterations:
+    for lam_all, u0_all, wsum_all, lead in sweeps * iterations:
         for first in (0, 1):
             sl_a = (*lead, slice(first, n - 1, 2))
             sl_b = (*lead, slice(first + 1, n, 2))
             a = grid[sl_a]
             b = grid[sl_b]
-            lam = lam_all[sl_a]
-            wsum = wsum_all[sl_a[1:]]
+            u0 = u0_all[sl_a]
             d = b - a
             length = np.sqrt(np.einsum("...i,...i->...", d, d))
-            new = np.maximum(length - l0, 0.0) / (wsum + alpha)
-            corr = d * (new / length)[..., None]
-            new += lam
+            # d(length)/d(lambda) along u0 is -(w_a + w_b) u.u0; a thread turns by far less
+            # than 60 degrees in a step, the clamp only guards against division by ~0.
+            cos = np.maximum(np.einsum("...i,...i->...", d, u0) / length, 0.5)
+            dlam = np.maximum(length - l0, 0.0) / (wsum_all[sl_a[1:]] * cos + alpha)
+            corr = u0 * dlam[..., None]
             a += wg[sl_a[1:]] * corr
             b -= wg[sl_b[1:]] * corr
-            lam[...] = new
+            lam_all[sl_a] += dlam
     return np.concatenate([lam_h.reshape(bsz, -1), lam_v.reshape(bsz, -1)], axis=1) / h2
 
 
@@ -231,7 +244,7 @@ def _xpbd_step(
     inv_dt2 = 1.0 / (dt * dt)
     quat, omega_b = free_rotate(state.debris_quat, state.debris_omega, inertia, dt)
 
-    tension = _solve_threads(model, x, dt, iterations)
+    tension = _solve_threads(model, x, state.x, dt, iterations)
 
     rot = quat_to_matrix(quat)
     con = detect(model, x, dpos, rot, sid)

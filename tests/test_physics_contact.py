@@ -1,0 +1,215 @@
+"""Contact between the net and the debris: restitution, friction, tunnelling, piercing."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+from physics_helpers import four_node_model, state_for
+
+from physics import (
+    ContactParams,
+    Integrator,
+    box_debris,
+    build_model,
+    debris_from_mesh,
+    step,
+)
+from physics.rigid import quat_to_matrix
+
+KAPPA = 1e-3  # thread radius [m]
+TOP = 0.1  # top face of the default 20 cm test box [m]
+
+
+def _node_above_face(model, *, gap: float, vz: float = 0.0, vx: float = 0.0):
+    """Node 0 just above the box's top face; the others higher, their threads slack and away."""
+    x = np.array(
+        [
+            [0.0, 0.0, TOP + KAPPA + gap],
+            # Above the middle of node 0's path (x in [0, 3.5 cm]): threads stay slack.
+            [0.018, 0.0, TOP + 0.03],
+            [0.018, 0.01, TOP + 0.03],
+            [0.028, 0.01, TOP + 0.03],
+        ]
+    )
+    v = np.zeros((4, 3))
+    v[0] = [vx, 0.0, vz]
+    return state_for(model, x, v, debris_pos=np.zeros(3))
+
+
+def _relative_vz(state):
+    return state.v[0, 0, 2] - state.debris_vel[0, 2]
+
+
+@pytest.mark.parametrize("integrator", [Integrator.XPBD, Integrator.REFERENCE])
+def test_node_rebounds_from_a_face_with_restitution_one_half(integrator):
+    model = four_node_model(node_mass=1e-3)
+    v_in = -0.1
+    if integrator is Integrator.XPBD:
+        dt, gap, n = 1e-3, 0.05e-3, 5
+    else:
+        dt, gap, n = 1e-7, 1e-6, 1500
+    state = _node_above_face(model, gap=gap, vz=v_in)
+    touched = False
+    for _ in range(n):
+        state, info = step(model, state, None, dt, integrator=integrator)
+        touched |= info.contacts.count > 0
+    assert touched and info.contacts.count == 0, "the node must have hit and left the face"
+    e = -_relative_vz(state) / v_in
+    if integrator is Integrator.XPBD:
+        # The velocity pass sets the relative normal speed to -e times its value before the
+        # step: exact but for round-off.
+        assert e == pytest.approx(0.5, rel=1e-9)
+    else:
+        # Eq. 6 makes the linear spring-dashpot's restitution exactly 0.5 in continuous time
+        # (contact while the depth is positive). Explicit steps detect entry and exit within
+        # one step, each worth at most dt * a_max / v_in = (1 + 2 zeta) omega_c dt of e.
+        tol = (1 + 2 * model.zeta_contact) * model.omega_contact * dt
+        assert e == pytest.approx(0.5, abs=tol)
+
+
+def _press(model, integrator, dt, n, *, tangential: float, normal: float, vx: float = 0.0):
+    state = _node_above_face(model, gap=0.0, vx=vx)
+    thrust = np.zeros((1, 4, 3))
+    thrust[0, 0] = [tangential, 0.0, -normal]
+    xs, vs = [], []
+    for _ in range(n):
+        state, _ = step(model, state, thrust, dt, integrator=integrator)
+        # Slip relative to the debris, which the friction drags along (and turns) too.
+        rel = state.x[0, 0] - state.debris_pos[0]
+        rot = quat_to_matrix(state.debris_quat[0])
+        omega_w = rot @ state.debris_omega[0]
+        xs.append((rot.T @ rel)[0])
+        vs.append((state.v[0, 0] - state.debris_vel[0] - np.cross(omega_w, rel))[0])
+    return np.array(xs), np.array(vs)
+
+
+FRICTION = dict(mu_static=1.0, mu_dynamic=0.8)
+# A box so heavy that it does not move: the friction law alone is under test. (With a 100 kg box
+# the friction drags and turns the box, and a single Jacobi pass leaves a slip of the box's share
+# of the correction, w_box / w_node ~ 1e-2 of the step's slip.)
+ANVIL = box_debris((0.2, 0.2, 0.2), mass=1e6)
+# Short enough that a sliding node stays on the 20 cm face (7 m/s^2 for 0.1 s: 3.5 cm).
+CASES = [(Integrator.XPBD, 1e-3, 100), (Integrator.REFERENCE, 2e-6, 25000)]
+
+
+@pytest.mark.parametrize(("integrator", "dt", "n"), CASES)
+def test_static_friction_holds_below_mu_s_times_the_load(integrator, dt, n):
+    m, load = 1.0, 10.0
+    model = four_node_model(node_mass=m, debris=ANVIL, **FRICTION)
+    xs, vs = _press(model, integrator, dt, n, tangential=0.5 * 1.0 * load, normal=load)
+    if integrator is Integrator.XPBD:
+        # Position-level static friction removes the slip of each step but for the anvil's
+        # share of the correction, w_box / w_node (2.5e-6 here), which accumulates as velocity:
+        # at most n^2 w_box / w_node F_t dt^2 / m after n steps (free sliding: 0.1 m).
+        w_box = 1 / 1e6 + 0.1**2 / (1e6 * 0.08 / 12)
+        assert np.abs(xs - xs[0]).max() < n**2 * w_box * 5.0 * dt**2
+    else:
+        # Eq. 8 regularised: below the slip speed eps the friction is linear in the slip rate,
+        # so the node creeps at F_t eps / (mu_s N) = eps / 2 and never faster than eps.
+        eps = model.contact.slip_speed
+        assert np.abs(vs[n // 2 :]).max() <= eps
+        assert np.mean(vs[n // 2 :]) == pytest.approx(0.5 * eps, rel=0.05)
+
+
+@pytest.mark.parametrize(("integrator", "dt", "n"), CASES)
+def test_sliding_friction_is_mu_d_times_the_load(integrator, dt, n):
+    m, load, push = 1.0, 10.0, 15.0
+    model = four_node_model(node_mass=m, debris=ANVIL, **FRICTION)
+    _, vs = _press(model, integrator, dt, n, tangential=push, normal=load)
+    t = dt * np.arange(1, n + 1)
+    late = slice(n // 4, None)
+    accel = np.polyfit(t[late], vs[late], 1)[0]
+    # Above mu_s N the node slides and Coulomb friction mu_d N opposes it. The reference's
+    # normal force rings at omega_c with damping ratio 0.215 for ~1e-4 s, then is N to 1e-6.
+    assert accel == pytest.approx((push - 0.8 * load) / m, rel=1e-4)
+
+
+@pytest.mark.parametrize(("integrator", "dt", "n"), CASES)
+def test_a_sliding_node_decelerates_at_mu_d_load_over_m_and_stops(integrator, dt, n):
+    m, load, v0 = 1.0, 10.0, 0.05
+    model = four_node_model(node_mass=m, debris=ANVIL, **FRICTION)
+    _, vs = _press(model, integrator, dt, n, tangential=0.0, normal=load, vx=v0)
+    t = dt * np.arange(1, n + 1)
+    decel = 0.8 * load / m
+    t_stop = v0 / decel
+    moving = (t > 0.1 * t_stop) & (t < 0.8 * t_stop)
+    slope = np.polyfit(t[moving], vs[moving], 1)[0]
+    assert slope == pytest.approx(-decel, rel=1e-3)
+    # Stopped: static friction holds it (the reference within its slip speed).
+    assert np.abs(vs[t > 1.2 * t_stop]).max() <= model.contact.slip_speed
+
+
+def test_a_node_at_1_m_s_does_not_tunnel_through_a_thin_plate_at_the_default_step():
+    # A 4 mm plate: at 1 m/s a node moves 1 mm per 1 ms step, and the SDF's depth (not just
+    # its sign) sends it back out of the side it entered while the depth is below half the
+    # thickness plus the thread radius.
+    plate = box_debris((0.06, 0.06, 0.004), mass=100.0, sdf_spacing=0.001)
+    model = four_node_model(node_mass=3.6e-4, debris=plate)
+    x = np.array(
+        [[0.0, 0.0, 0.002 + KAPPA + 0.5e-3], [0.01, 0, 0.03], [0, 0.01, 0.03], [0.01, 0.01, 0.03]]
+    )
+    v = np.zeros((4, 3))
+    v[0, 2] = -1.0
+    state = state_for(model, x, v, debris_pos=np.zeros(3))
+    for _ in range(20):
+        state, _ = step(model, state, None, 1e-3)
+        assert state.x[0, 0, 2] > 0.0, "the node passed the plate's mid-plane"
+    assert state.x[0, 0, 2] > 0.002
+    assert _relative_vz(state) == pytest.approx(0.5, rel=1e-9)  # and it rebounded, e = 0.5
+
+
+def _wedge(half_angle: float, height: float = 0.04, length: float = 0.1) -> trimesh.Trimesh:
+    """Triangular prism with its knife edge along x at z = 0 (before centring)."""
+    w = height * np.tan(half_angle)
+    prof = [(0.0, 0.0), (w, height), (-w, height)]
+    verts = [(x, y, z) for x in (-length / 2, length / 2) for (y, z) in prof]
+    faces = [[0, 2, 1], [3, 4, 5], [0, 1, 4], [0, 4, 3], [1, 2, 5], [1, 5, 4], [2, 0, 3], [2, 3, 5]]
+    mesh = trimesh.Trimesh(vertices=verts, faces=faces, process=True)
+    mesh.fix_normals()
+    return mesh
+
+
+def _push_wedge_into_a_cell(samples: int) -> float:
+    """Largest protrusion [m] of the wedge's edge beyond the threads it crosses."""
+    theta = np.deg2rad(30.0)
+    mesh = _wedge(theta)
+    shape = debris_from_mesh(mesh, mass=2.0, sdf_spacing=0.002)
+    model = build_model(shape, contact=ContactParams(samples_per_thread=samples))
+    # Body frame: the knife edge is the minimum-z line of the mesh in the body frame.
+    verts = shape.vertices
+    n = model.n
+    l0 = model.rest_length
+    row = n // 2 - 1
+    y_edge = model.rest_positions[row * n, 1] + 0.375 * l0  # between two thread points
+    edge_z_body = verts[:, 2].min()
+    edge_y_body = verts[np.argmin(verts[:, 2]), 1]
+    # The principal frame may flip axes: keep the edge along x by checking the extents.
+    assert np.ptp(verts[:, 0]) == pytest.approx(0.1, rel=1e-6)
+    pos = np.array([0.0, y_edge - edge_y_body, KAPPA + 0.5e-3 - edge_z_body])
+    state = state_for(model, model.rest_positions, debris_pos=pos, debris_vel=[0.0, 0.0, -0.2])
+    worst = -np.inf
+    cols = np.nonzero(np.abs(model.rest_positions[:n, 0]) < 0.045)[0]
+    for i in range(300):
+        state, _ = step(model, state, None, 1e-3)
+        if i % 10:
+            continue
+        z_edge = state.debris_pos[0, 2] + edge_z_body
+        # Vertical threads (along y) of the crossed columns, between rows row and row + 1.
+        a = state.x[0, row * n + cols]
+        b = state.x[0, (row + 1) * n + cols]
+        t = (y_edge - a[:, 1]) / (b[:, 1] - a[:, 1])
+        z_thread = a[:, 2] + t * (b[:, 2] - a[:, 2])
+        worst = max(worst, float(np.max(z_thread - z_edge)))
+    return worst
+
+
+def test_a_sharp_edge_pushed_into_a_cell_is_stopped_by_the_threads():
+    theta = np.deg2rad(30.0)
+    s = ContactParams().samples_per_thread
+    # Thread points l0 / (S + 1) apart meet an edge between them once it is
+    # (l0 / (2 (S + 1))) / tan(theta) past them, plus the contact radius along the wedge face.
+    bound = (0.04 / (2 * (s + 1))) / np.tan(theta) + KAPPA / np.sin(theta)
+    assert _push_wedge_into_a_cell(s) < bound
+    # Node contact alone lets the same edge through the cell (the check can fail).
+    assert _push_wedge_into_a_cell(0) > 2 * bound
