@@ -63,6 +63,11 @@ class Model:
     """(w_lower + w_upper) of vertical threads [1/kg], shape (n - 1, n)."""
     w_grid: np.ndarray = field(repr=False)
     """Inverse node masses as a grid [1/kg], shape (n, n, 1)."""
+    edge_pairs: np.ndarray = field(repr=False)
+    """Actuator pairs joined by a boundary edge, as indices into ``actuators``, shape (4, 2):
+    (0, 1), (2, 3), (1, 2), (3, 0), two colours of two pairs that share no actuator."""
+    edge_threads: np.ndarray = field(repr=False)
+    """Thread indices along each boundary edge, shape (4, n - 1), in ``edge_pairs`` order."""
 
     @property
     def num_nodes(self) -> int:
@@ -175,7 +180,19 @@ def build_model(
         w_h=_readonly(w[:, :-1] + w[:, 1:]),
         w_v=_readonly(w[:-1, :] + w[1:, :]),
         w_grid=_readonly(w[:, :, None].copy()),
+        edge_pairs=_readonly(np.array([[0, 1], [2, 3], [1, 2], [3, 0]])),
+        edge_threads=_readonly(_edge_threads(n)),
     )
+
+
+def _edge_threads(n: int) -> np.ndarray:
+    nh = n * (n - 1)
+    c = np.arange(n - 1)
+    bottom = c  # row 0, between actuators 0 and 1
+    top = (n - 1) * (n - 1) + c  # row n - 1, actuators 3 and 2
+    left = nh + c * n  # column 0, actuators 0 and 3
+    right = nh + c * n + (n - 1)  # column n - 1, actuators 1 and 2
+    return np.stack([bottom, top, right, left])
 
 
 @dataclass

@@ -164,6 +164,45 @@ def _external_acceleration(model: Model, state: State) -> tuple[np.ndarray, np.n
     return a_nodes, a_debris[:, 0]
 
 
+def _solve_edges(model: Model, x: np.ndarray, x_start: np.ndarray, dt: float) -> np.ndarray:
+    """Long-range constraints between actuators joined by a boundary edge (in place on x).
+
+    Why: the threads alone cannot carry a load between two 10 kg actuators through the 14 light
+    nodes (0.27 g) of the edge between them within a step. A Gauss-Seidel sweep moves the light
+    nodes and hardly the actuators, so the load takes O(n^2) sweeps to cross, and under thrust
+    the net stretches like a soft spring of stiffness m_node / dt^2 per thread (20 N on the
+    corners opened a 3600 cm^2 net to 4500 cm^2). An edge of inextensible threads implies
+    |x_a - x_b| <= (n - 1) l0 between its actuators: that inequality is enforced directly, with
+    the compliance of the (n - 1) threads in series, (n - 1) / k. It is inactive unless the edge
+    is pulled straight, exact when it is, and long-range attachments of this kind (Kim et al.,
+    "Long Range Attachments", 2012) are the usual remedy for inextensible cloth. Its tension
+    is carried by the edge threads and is added to theirs.
+
+    Returns:
+        Tension of each edge [N], shape (B, 4), in ``model.edge_pairs`` order.
+    """
+    act = model.actuators
+    rest = (model.n - 1) * model.rest_length
+    alpha = (model.n - 1) / (model.stiffness * dt * dt)
+    w = model.inv_mass[act]
+    out = np.zeros((x.shape[0], 4))
+    for colour in (slice(0, 2), slice(2, 4)):
+        ia = act[model.edge_pairs[colour, 0]]
+        ib = act[model.edge_pairs[colour, 1]]
+        wsum = w[model.edge_pairs[colour, 0]] + w[model.edge_pairs[colour, 1]]
+        d0 = x_start[:, ib] - x_start[:, ia]
+        u0 = d0 / np.sqrt(np.einsum("...i,...i->...", d0, d0))[..., None]
+        d = x[:, ib] - x[:, ia]
+        length = np.sqrt(np.einsum("...i,...i->...", d, d))
+        cos = np.maximum(np.einsum("...i,...i->...", d, u0) / length, 0.5)
+        dlam = np.maximum(length - rest, 0.0) / (wsum * cos + alpha)
+        corr = u0 * dlam[..., None]
+        x[:, ia] += model.inv_mass[ia][None, :, None] * corr
+        x[:, ib] -= model.inv_mass[ib][None, :, None] * corr
+        out[:, colour] = dlam / (dt * dt)
+    return out
+
+
 def _solve_threads(
     model: Model, x: np.ndarray, x_start: np.ndarray, dt: float, iterations: int = 1
 ) -> np.ndarray:
@@ -244,7 +283,9 @@ def _xpbd_step(
     inv_dt2 = 1.0 / (dt * dt)
     quat, omega_b = free_rotate(state.debris_quat, state.debris_omega, inertia, dt)
 
+    edge_tension = _solve_edges(model, x, state.x, dt)
     tension = _solve_threads(model, x, state.x, dt, iterations)
+    tension[:, model.edge_threads.ravel()] += np.repeat(edge_tension, model.n - 1, axis=1)
 
     rot = quat_to_matrix(quat)
     con = detect(model, x, dpos, rot, sid)

@@ -2,31 +2,76 @@
 
 Subcommands:
     simulate   run one capture scenario with the physics core and write summary.json + a time series
+    demo       paper scenario a with and without the sliding-mode controller: table, plots, GIF
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import platform
 import sys
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-__all__ = ["main"]
+__all__ = ["build_parser", "main"]
+
+POLICIES = ("smc", "passive", "random")
 
 
-def _simulate(args: argparse.Namespace) -> int:
+# --- shared --------------------------------------------------------------------------------------
+def _positive(name: str) -> Any:
+    def parse(text: str) -> float:
+        try:
+            val = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name}: expected a number, got {text!r}") from None
+        if not (math.isfinite(val) and val > 0):
+            raise argparse.ArgumentTypeError(f"{name}: must be a finite number > 0, got {text!r}")
+        return val
+
+    parse.__name__ = name
+    return parse
+
+
+def _frames_arg(text: str) -> int:
+    try:
+        val = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"frames: expected an integer, got {text!r}") from None
+    if val < 1:
+        raise argparse.ArgumentTypeError(f"frames: must be >= 1, got {text!r}")
+    return val
+
+
+def _machine() -> str:
+    import os
+
+    return (
+        f"{platform.node()} {platform.machine()} {platform.processor() or ''}".strip()
+        + f", {os.cpu_count()} CPUs, Python {platform.python_version()}"
+    )
+
+
+def _replace(scenario, **kw):  # type: ignore[no-untyped-def]
+    from dataclasses import replace
+
+    return replace(scenario, **kw)
+
+
+def _setup(args: argparse.Namespace):  # type: ignore[no-untyped-def]
+    """(scenario, model, state) from --scenario / --debris-mesh / --debris-mass / --seed."""
     from physics import (
-        Integrator,
         build_model,
         debris_from_mesh,
         initial_state,
         paper_scenario,
         random_scenario,
     )
-    from physics.simulate import run
 
     if args.scenario.startswith("random"):
         seed = int(args.scenario.split(":", 1)[1]) if ":" in args.scenario else args.seed
@@ -46,14 +91,32 @@ def _simulate(args: argparse.Namespace) -> int:
         shape = scenario.debris()
     model = build_model(shape)
     state = initial_state(model, [scenario], [0])
+    return scenario, model, state
+
+
+def _controller(policy: str, model, scenario, *, seed: int = 0):  # type: ignore[no-untyped-def]
+    """Thrust callback for the simulate loop: the policy fed with observations computed from the
+    physics state (``agents.PolicyController``), targets from the scenario."""
+    from agents import PolicyController, make_policy
+
+    return PolicyController(make_policy(policy, seed=seed), model, np.asarray(scenario.targets))
+
+
+# --- simulate ------------------------------------------------------------------------------------
+def _simulate(args: argparse.Namespace) -> int:
+    from physics import Integrator
+    from physics.simulate import run
+
+    scenario, model, state = _setup(args)
     integrator = Integrator(args.integrator)
     dt = args.dt if args.dt is not None else (1e-3 if integrator is Integrator.XPBD else None)
     if dt is None:
         dt = 0.95 * model.reference_dt_max()
     duration = args.duration if args.duration is not None else scenario.duration
+    policy = "passive" if args.no_control else args.policy
     controller = None
     if not args.no_control:
-        controller = _controller(args.policy, model, scenario)
+        controller = _controller(policy, model, scenario, seed=args.seed)
     rec = run(
         model,
         state,
@@ -68,9 +131,9 @@ def _simulate(args: argparse.Namespace) -> int:
     summary = dict(rec.summary[0])
     summary.update(
         scenario=scenario.name,
-        control="none" if controller is None else args.policy,
+        control="none" if controller is None else policy,
         paper=scenario.paper,
-        machine=f"{platform.node()} {platform.machine()} {platform.processor() or ''}".strip(),
+        machine=_machine(),
         command=" ".join(sys.argv),
     )
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
@@ -84,48 +147,472 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _replace(scenario, **kw):  # type: ignore[no-untyped-def]
-    from dataclasses import replace
+# --- demo ----------------------------------------------------------------------------------------
+PAPER_A = {
+    "first_contact_s": 13.7,
+    "contact_to_envelopment_s": 6.3,
+    "enveloped_s": 20.0,
+    "max_tension_N": {"smc": 0.87, "passive": 0.3},
+    "max_contact_force_N": 1.0,
+    "final_open_area_cm2": 839.2552,
+    "residual_spin_rad_s": 0.0,
+}
+"""What the paper reports for scenario a (paper-notes.md): max rope force 0.87 N with control,
+below 0.3 N without; max contact force below 1 N; spin decays to about zero."""
 
-    return replace(scenario, **kw)
+
+@dataclass
+class _Frames:
+    """Snapshots of simulation 0 taken by a controller wrapper every ``every`` control ticks."""
+
+    inner: Any
+    every: int
+    t: list[float] = field(default_factory=list)
+    x: list[np.ndarray] = field(default_factory=list)
+    debris_pos: list[np.ndarray] = field(default_factory=list)
+    debris_quat: list[np.ndarray] = field(default_factory=list)
+    calls: int = 0
+
+    def __call__(self, state, info):  # type: ignore[no-untyped-def]
+        if self.calls % self.every == 0:
+            self.t.append(float(state.t[0]))
+            self.x.append(state.x[0].copy())
+            self.debris_pos.append(state.debris_pos[0].copy())
+            self.debris_quat.append(state.debris_quat[0].copy())
+        self.calls += 1
+        if self.inner is None:
+            return np.zeros((state.batch_size, 4, 3))
+        return self.inner(state, info)
 
 
-def _controller(policy: str, model, scenario):  # type: ignore[no-untyped-def]
-    """Thrust callback for the simulate loop; control policies arrive with the env issue."""
-    raise ValueError(
-        f"policy: {policy!r} is not available yet; use --no-control for the passive run"
+def _demo_run(
+    model, scenario, state, policy: str | None, duration: float, frames: int, progress: bool
+):  # type: ignore[no-untyped-def]
+    from physics.simulate import run
+
+    control_period = 0.05
+    ticks = max(1, round(duration / control_period))
+    inner = None if policy is None else _controller(policy, model, scenario)
+    rec_frames = _Frames(inner, every=max(1, math.ceil(ticks / frames)))
+    rec = run(
+        model,
+        state.copy(),
+        duration=duration,
+        controller=rec_frames,
+        control_period=control_period,
+        progress=progress,
     )
+    return rec, rec_frames
+
+
+def _fmt(v: Any, nd: int = 3) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        return f"{v:.{nd}f}"
+    return str(v)
+
+
+def _demo_rows(summaries: dict[str, dict[str, Any]], series: dict[str, dict[str, np.ndarray]]):  # type: ignore[no-untyped-def]
+    """(rows for the table, json dict): metric, paper (control), paper (none), ours per run."""
+    ours: dict[str, dict[str, Any]] = {}
+    for name, s in summaries.items():
+        fc, env = s["first_contact_s"], s["enveloped_s"]
+        spin = s["residual_spin_rad_s"]
+        ours[name] = {
+            "first_contact_s": fc,
+            "enveloped_s": env,
+            "contact_to_envelopment_s": None if fc is None or env is None else env - fc,
+            "envelopment_final": s["envelopment_final"],
+            "max_tension_N": s["max_tension_N"],
+            "max_contact_force_N": s["max_contact_force_N"],
+            "final_open_area_cm2": s["final_open_area_cm2"],
+            "residual_spin_rad_s": float(np.linalg.norm(spin)),
+            "residual_spin_vec_rad_s": spin,
+            "fuel_Ns": s["fuel_Ns"],
+            "max_thrust_N": float(np.abs(series[name]["thrust_N"]).max()),
+            "actuator_collision": s["actuator_collision"],
+            "escaped": s["escaped"],
+            "pierced": s["pierced"],
+            "min_actuator_distance_m": float(series[name]["actuator_min_distance_m"].min()),
+            "final_debris_speed_m_s": float(np.linalg.norm(series[name]["debris_vel_m_s"][-1])),
+        }
+    paper = {
+        "first_contact_s": ("13.7", "13.7"),
+        "contact_to_envelopment_s": ("6.3", "-"),
+        "enveloped_s": ("20", "-"),
+        "envelopment_final": ("enveloped", "-"),
+        "max_tension_N": ("0.87", "< 0.3"),
+        "max_contact_force_N": ("< 1", "-"),
+        "final_open_area_cm2": ("839.2552", "falls to 0"),
+        "residual_spin_rad_s": ("~0", "-"),
+        "fuel_Ns": ("-", "0"),
+        "max_thrust_N": ("far below 100", "0"),
+        "actuator_collision": ("no", "yes"),
+        "escaped": ("no", "-"),
+        "pierced": ("no", "-"),
+        "min_actuator_distance_m": ("-", "-"),
+        "final_debris_speed_m_s": ("~0.03", "-"),
+    }
+    labels = {
+        "first_contact_s": "first contact [s]",
+        "contact_to_envelopment_s": "first contact -> enveloped [s]",
+        "enveloped_s": "enveloped [s]",
+        "envelopment_final": "final envelopment [-]",
+        "max_tension_N": "max thread tension [N]",
+        "max_contact_force_N": "max contact force [N]",
+        "final_open_area_cm2": "final opening area [cm^2]",
+        "residual_spin_rad_s": "residual spin norm(omega) [rad/s]",
+        "fuel_Ns": "fuel (sum of abs(F) dt) [N s]",
+        "max_thrust_N": "max thrust per axis [N]",
+        "actuator_collision": "actuators collide",
+        "escaped": "debris escapes",
+        "pierced": "net pierced",
+        "min_actuator_distance_m": "min actuator distance [m]",
+        "final_debris_speed_m_s": "final debris speed [m/s]",
+    }
+    rows = []
+    for key, label in labels.items():
+        rows.append(
+            [
+                label,
+                paper[key][0],
+                _fmt(ours["smc"][key]),
+                paper[key][1],
+                _fmt(ours["passive"][key]),
+            ]
+        )
+    data = {
+        "scenario": "paper-a",
+        "paper": {k: {"control": v[0], "no_control": v[1]} for k, v in paper.items()},
+        "ours": ours,
+    }
+    return rows, data
+
+
+def _markdown_table(rows: list[list[str]]) -> str:
+    head = ["quantity", "paper, SMC", "ours, SMC", "paper, no control", "ours, no control"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def _plots(
+    out: Path, series: dict[str, dict[str, np.ndarray]], points: dict[str, np.ndarray]
+) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written: list[str] = []
+    runs = {"smc": "SMC", "passive": "no control"}
+    styles = {"smc": "-", "passive": "--"}
+    act_names = ["A1 (-x,-y)", "A2 (+x,-y)", "A3 (+x,+y)", "A4 (-x,+y)"]
+    axis_names = "xyz"
+
+    def save(fig, name: str) -> None:  # type: ignore[no-untyped-def]
+        fig.tight_layout()
+        fig.savefig(out / name, dpi=110)
+        plt.close(fig)
+        written.append(name)
+
+    # 1-2. tension and opening area
+    fig, axs = plt.subplots(1, 2, figsize=(11, 4))
+    for k, lab in runs.items():
+        s = series[k]
+        axs[0].plot(s["t"], s["max_tension_N"], styles[k], label=lab)
+        axs[1].plot(s["t"], s["open_area_cm2"], styles[k], label=lab)
+    axs[0].set(xlabel="t [s]", ylabel="max thread tension [N]", title="Thread tension")
+    axs[1].axhline(839.2552, color="gray", lw=0.8, ls=":", label="paper final (SMC)")
+    axs[1].set(xlabel="t [s]", ylabel="opening area [cm$^2$]", title="Opening area")
+    for a in axs:
+        a.legend()
+        a.grid(alpha=0.3)
+    save(fig, "tension_area.png")
+
+    # 3-4. actuator and node position / velocity
+    for key, title, labels, fname in (
+        ("actuator", "Actuator", act_names, "actuators.png"),
+        ("node", "Net node (sampled)", [f"node {i + 1}" for i in range(4)], "nodes.png"),
+    ):
+        fig, axs = plt.subplots(2, 3, figsize=(13, 6.5), sharex=True)
+        for k, lab in runs.items():
+            s = series[k]
+            pos, vel = s[f"{key}_pos_m"], s[f"{key}_vel_m_s"]
+            for j in range(3):
+                for i in range(4):
+                    color = f"C{i}"
+                    axs[0, j].plot(
+                        s["t"],
+                        pos[:, i, j],
+                        styles[k],
+                        color=color,
+                        label=f"{labels[i]}, {lab}" if j == 0 else None,
+                    )
+                    axs[1, j].plot(s["t"], vel[:, i, j], styles[k], color=color)
+        for j in range(3):
+            axs[0, j].set(title=f"{title} position {axis_names[j]}", ylabel="[m]")
+            axs[1, j].set(title=f"{title} velocity {axis_names[j]}", ylabel="[m/s]", xlabel="t [s]")
+            axs[0, j].grid(alpha=0.3)
+            axs[1, j].grid(alpha=0.3)
+        axs[0, 0].legend(fontsize=6, ncol=2)
+        save(fig, fname)
+
+    # 5. debris spin and velocity
+    fig, axs = plt.subplots(1, 2, figsize=(11, 4))
+    for k, lab in runs.items():
+        s = series[k]
+        for j in range(3):
+            axs[0].plot(
+                s["t"],
+                s["debris_omega_rad_s"][:, j],
+                styles[k],
+                color=f"C{j}",
+                label=f"$\\omega_{axis_names[j]}$, {lab}",
+            )
+            axs[1].plot(
+                s["t"],
+                s["debris_vel_m_s"][:, j],
+                styles[k],
+                color=f"C{j}",
+                label=f"$v_{axis_names[j]}$, {lab}",
+            )
+    axs[0].set(xlabel="t [s]", ylabel="[rad/s]", title="Debris angular velocity (world)")
+    axs[1].set(xlabel="t [s]", ylabel="[m/s]", title="Debris velocity")
+    for a in axs:
+        a.legend(fontsize=7, ncol=2)
+        a.grid(alpha=0.3)
+    save(fig, "debris_motion.png")
+
+    # 6. contact forces and count
+    fig, axs = plt.subplots(1, 2, figsize=(11, 4))
+    for k, lab in runs.items():
+        s = series[k]
+        axs[0].plot(s["t"], s["max_contact_force_N"], styles[k], label=lab)
+        axs[1].plot(s["t"], s["contact_count"], styles[k], label=lab)
+    axs[0].set(xlabel="t [s]", ylabel="[N]", title="Largest contact force")
+    axs[1].set(xlabel="t [s]", ylabel="active contact points", title="Contacts")
+    for a in axs:
+        a.legend()
+        a.grid(alpha=0.3)
+    save(fig, "contact_forces.png")
+
+    # 7. contact points on the debris, body frame
+    fig = plt.figure(figsize=(11, 5))
+    for n, (k, lab) in enumerate(runs.items()):
+        ax = fig.add_subplot(1, 2, n + 1, projection="3d")
+        p = points[k]
+        if len(p):
+            step = max(1, len(p) // 20000)
+            ax.scatter(p[::step, 0], p[::step, 1], p[::step, 2], s=1, alpha=0.3)
+        ax.set(
+            title=f"Contact points on the debris (body frame), {lab}",
+            xlabel="x [m]",
+            ylabel="y [m]",
+            zlabel="z [m]",
+        )
+    save(fig, "contact_points.png")
+
+    # 8. control forces
+    fig, axs = plt.subplots(1, 3, figsize=(13, 4), sharey=True)
+    s = series["smc"]
+    for j in range(3):
+        for i in range(4):
+            axs[j].plot(s["t"], s["thrust_N"][:, i, j], color=f"C{i}", label=act_names[i])
+        axs[j].set(xlabel="t [s]", title=f"SMC thrust {axis_names[j]}", ylabel="[N]")
+        axs[j].grid(alpha=0.3)
+    axs[0].legend(fontsize=7)
+    save(fig, "control_forces.png")
+    return written
+
+
+def _animation(out: Path, model, frames: dict[str, _Frames], progress: bool) -> str:  # type: ignore[no-untyped-def]
+    import imageio.v2 as imageio
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
+    from tqdm.auto import tqdm
+
+    from physics.rigid import quat_to_matrix
+
+    shape = model.debris.shapes[0]
+    verts, faces = np.asarray(shape.mesh.vertices), np.asarray(shape.mesh.faces)
+    n = model.n
+    act = np.asarray(model.actuators)
+    runs = {"smc": "SMC", "passive": "no control"}
+    count = min(len(f.t) for f in frames.values())
+    allx = np.concatenate([np.stack(f.x[:count]).reshape(-1, 3) for f in frames.values()])
+    lo, hi = allx.min(axis=0) - 0.05, allx.max(axis=0) + 0.05
+    images: list[Any] = []
+    fig = plt.figure(figsize=(9, 4.6), dpi=80)
+    for k in tqdm(range(count), desc="animation", unit="frame", disable=not progress):
+        fig.clf()
+        for m, (name, lab) in enumerate(runs.items()):
+            f = frames[name]
+            ax = fig.add_subplot(1, 2, m + 1, projection="3d")
+            x = f.x[k].reshape(n, n, 3)
+            segs = [x[r] for r in range(n)] + [x[:, c] for c in range(n)]
+            ax.add_collection3d(Line3DCollection(segs, colors="tab:blue", linewidths=0.5))
+            pa = f.x[k][act]
+            ax.scatter(pa[:, 0], pa[:, 1], pa[:, 2], color="tab:red", s=25, depthshade=False)
+            rot = quat_to_matrix(f.debris_quat[k][None])[0]
+            w = verts @ rot.T + f.debris_pos[k]
+            ax.add_collection3d(
+                Poly3DCollection(
+                    w[faces], facecolor="0.6", edgecolor="0.3", linewidths=0.1, alpha=0.9
+                )
+            )
+            ax.set_xlim(lo[0], hi[0])
+            ax.set_ylim(lo[1], hi[1])
+            ax.set_zlim(lo[2], hi[2])
+            ax.set_box_aspect(hi - lo)
+            ax.view_init(elev=18, azim=-60)
+            ax.set_title(f"{lab}, t = {f.t[k]:.1f} s", fontsize=9)
+            ax.tick_params(labelsize=6)
+        fig.subplots_adjust(left=0.0, right=1.0, bottom=0.02, top=0.95, wspace=0.0)
+        fig.canvas.draw()
+        images.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())  # type: ignore[attr-defined]
+    plt.close(fig)
+    name = "capture.gif"
+    imageio.mimsave(out / name, images, duration=0.1, loop=0)
+    return name
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from physics import build_model, initial_state, paper_scenario
+
+    scenario = paper_scenario("paper-a")
+    model = build_model(scenario.debris())
+    state = initial_state(model, [scenario], [0])
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    progress = not args.no_progress
+    recs: dict[str, Any] = {}
+    frames: dict[str, _Frames] = {}
+    for name, policy in (("smc", "smc"), ("passive", None)):
+        if progress:
+            print(f"demo: paper-a, {'SMC' if policy else 'no control'}", file=sys.stderr)
+        recs[name], frames[name] = _demo_run(
+            model, scenario, state, policy, args.duration, args.frames, progress
+        )
+    series = {k: {n: v[0] for n, v in r.series.items()} for k, r in recs.items()}
+    summaries = {k: r.summary[0] for k, r in recs.items()}
+    points = {
+        k: (
+            np.concatenate(r.contact_points)
+            if any(len(p) for p in r.contact_points)
+            else np.zeros((0, 3))
+        )
+        for k, r in recs.items()
+    }
+    rows, data = _demo_rows(summaries, series)
+    data.update(
+        duration_s=args.duration,
+        machine=_machine(),
+        command=" ".join(sys.argv),
+        note=(
+            "Our paper-a keeps the paper's stated 4 cm gap at 4 cm/s, so first contact comes ~1 s "
+            "after the start (the paper: 13.7 s); compare the time from first contact to "
+            "envelopment (paper 6.3 s). Targets are the consistent reading of the paper's "
+            "(physics.scenarios.PAPER_TARGETS)."
+        ),
+        summaries=summaries,
+    )
+    table = _markdown_table(rows)
+    md = [
+        "# netcapture demo: paper scenario a",
+        "",
+        f"Duration {args.duration:g} s, XPBD dt = 1 ms, control every 0.05 s. {data['note']}",
+        "",
+        table,
+        "",
+        f"Machine: {data['machine']}. Command: `{data['command']}`",
+        "",
+    ]
+    (out / "summary.md").write_text("\n".join(md))
+    (out / "summary.json").write_text(json.dumps(data, indent=2, default=float))
+    np.savez_compressed(
+        out / "timeseries.npz",
+        **{f"{k}/{n}": v for k, s in series.items() for n, v in s.items()},
+    )
+    written = ["summary.md", "summary.json", "timeseries.npz"]
+    if not args.no_plots:
+        written += _plots(out, series, points)
+        written.append(_animation(out, model, frames, progress))
+    print(table)
+    print(f"demo: wrote {', '.join(written)} to {out}")
+    return 0
+
+
+# --- parser --------------------------------------------------------------------------------------
+def _add_scenario_args(s: argparse.ArgumentParser) -> None:
+    s.add_argument(
+        "--scenario",
+        default="paper-a",
+        help="paper-a .. paper-d, or random[:SEED] (default paper-a)",
+    )
+    s.add_argument(
+        "--debris-mesh", type=Path, default=None, help="watertight STL/OBJ/PLY of the debris [m]"
+    )
+    s.add_argument(
+        "--debris-mass", type=float, default=None, help="debris mass [kg] with --debris-mesh"
+    )
+    s.add_argument("--seed", type=int, default=0, help="seed of a random scenario / policy")
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="netcapture", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
     s = sub.add_parser("simulate", help="run one capture scenario")
+    _add_scenario_args(s)
     s.add_argument(
-        "--scenario",
-        default="paper-a",
-        help="paper-a .. paper-d, or random[:SEED] (default paper-a)",
+        "--out", type=Path, required=True, help="output folder for summary.json and timeseries.npz"
     )
-    s.add_argument("--out", required=True, help="output folder for summary.json and timeseries.npz")
     s.add_argument("--integrator", choices=["xpbd", "reference"], default="xpbd")
     s.add_argument(
         "--dt",
-        type=float,
+        type=_positive("dt"),
         default=None,
         help="physics step [s] (default 1e-3 for xpbd, 0.95 of the stable limit for reference)",
     )
     s.add_argument(
-        "--duration", type=float, default=None, help="simulated time [s] (default: the scenario's)"
+        "--duration",
+        type=_positive("duration"),
+        default=None,
+        help="simulated time [s] (default: the scenario's)",
     )
-    s.add_argument("--no-control", action="store_true", help="passive run: zero thrust")
-    s.add_argument("--policy", default="smc", help="controller when control is on (default smc)")
-    s.add_argument("--debris-mesh", default=None, help="watertight STL/OBJ/PLY of the debris [m]")
+    s.add_argument("--no-control", action="store_true", help="passive run: no controller at all")
     s.add_argument(
-        "--debris-mass", type=float, default=None, help="debris mass [kg] with --debris-mesh"
+        "--policy",
+        choices=POLICIES,
+        default="smc",
+        help="controller when control is on: the paper's sliding-mode controller (default), "
+        "zero thrust, or uniform random thrust",
     )
-    s.add_argument("--seed", type=int, default=0, help="seed of a random scenario")
     s.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     s.set_defaults(func=_simulate)
+
+    d = sub.add_parser(
+        "demo", help="paper scenario a with and without SMC: table vs the paper, plots, GIF"
+    )
+    d.add_argument("--out", type=Path, default=Path("demo"), help="output folder (default demo)")
+    d.add_argument(
+        "--duration",
+        type=_positive("duration"),
+        default=20.0,
+        help="simulated time of each run [s] (default 20)",
+    )
+    d.add_argument(
+        "--frames", type=_frames_arg, default=60, help="frames of the animation (default 60)"
+    )
+    d.add_argument("--no-plots", action="store_true", help="only the table (no PNG, no GIF)")
+    d.add_argument("--no-progress", action="store_true", help="hide the progress bars")
+    d.set_defaults(func=_demo)
     return p
 
 

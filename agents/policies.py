@@ -1,0 +1,280 @@
+"""Hand-written policies for NetCapture-v0: the paper's sliding-mode controller and two baselines.
+
+Every policy maps observations to actions with one interface::
+
+    action = policy.act(obs)   # obs (120,) -> (12,), or obs (B, 120) -> (B, 12); float32 in [-1, 1]
+    policy.reset(mask=None)    # forget per-env state (all envs, or those where mask is True)
+
+An action is the thrust of the four actuators divided by the engine limit (100 N per axis),
+(4, 3) row-major in actuator order, in the net's initial frame. Policies read only the
+observation (layout ``netcapture_env.OBS_SLICES``), so they work the same on the Gymnasium env,
+its batched vector env and the ``netcapture simulate`` loop (``agents.observation``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agents.observation import obs_slices
+
+__all__ = ["PassivePolicy", "Policy", "RandomPolicy", "SMCGains", "SMCPolicy"]
+
+ACTION_DIM = 12
+
+
+def _as_batch(obs: np.ndarray) -> tuple[np.ndarray, bool]:
+    o = np.asarray(obs, dtype=np.float64)
+    if o.ndim == 1:
+        return o[None], True
+    if o.ndim == 2:
+        return o, False
+    raise ValueError(f"obs: expected shape (D,) or (B, D), got {o.shape}")
+
+
+class Policy:
+    """Base class: ``act(obs) -> action`` for one observation or a batch; ``reset(mask)``."""
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Forget the per-env state of the envs where ``mask`` is True (all when None)."""
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        return self.act(obs)
+
+
+class PassivePolicy(Policy):
+    """Zero thrust: the net flies on passively (the paper's "without control" runs)."""
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        o, single = _as_batch(obs)
+        a = np.zeros((o.shape[0], ACTION_DIM), dtype=np.float32)
+        return a[0] if single else a
+
+
+class RandomPolicy(Policy):
+    """Uniform random actions in the box [-1, 1]^12, reproducible from ``seed``."""
+
+    def __init__(self, seed: int | None = 0) -> None:
+        self._seed = seed
+        self.rng = np.random.default_rng(seed)
+
+    def seed(self, seed: int | None) -> None:
+        self._seed = seed
+        self.rng = np.random.default_rng(seed)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        o, single = _as_batch(obs)
+        a = self.rng.uniform(-1.0, 1.0, size=(o.shape[0], ACTION_DIM)).astype(np.float32)
+        return a[0] if single else a
+
+
+@dataclass(frozen=True)
+class SMCGains:
+    """Gains of the sliding-mode controller (the paper gives none; these are our choices).
+
+    Per actuator and axis, with e = x - x_d(t) and e' = v - v_d(t) (m/s):
+
+        s   = alpha e + e'                                          (eq. 12)
+        F/m = -rho1 |s|^lam sgn(s) - rho2 s - alpha e' - xi e' - W + a_d   (eqs. 13-15)
+
+    so that s' = -rho1 |s|^lam sgn(s) - rho2 s - xi e' (the fast power reaching law, eq. 14),
+    then |F| <= max_thrust per axis (eq. 16). W, the other forces per unit mass, is the measured
+    thread force on the actuator divided by its mass (obs "tether_force" / m), so the controller
+    cancels the net's pull: -W m = -tether_force.
+
+    Why these defaults. The actuator is a 10 kg double integrator; the net pulls on it with well
+    under 1 N. Without the power term the loop is linear with poles at -alpha and -rho2, so
+    alpha = rho2 = 1 rad/s gives a critically damped response with a time constant of 1 s: an
+    error decays in ~4-5 s, inside the paper's 6.3 s from first contact to envelopment, and
+    control ticks every 0.05 s are 20x faster than the loop (omega dt = 0.05, far from the
+    zero-order-hold limit). Force scale: F = m (alpha rho2 e + (alpha + rho2) e'), so even a 0.4 m
+    step (the whole way to a target) would ask 4 N, and tracking errors of a few mm on a 4 cm/s
+    straight line ask ~0.1-0.5 N: far below the 100 N limit, as the paper reports. Slow, smooth
+    actuators mean small accelerations of the 0.4 kg net + debris, hence low thread tension.
+    The power term (lam = 0.5, rho1 = 0.05 (m/s)^0.5 / s) takes over for |s| below
+    (rho1 / rho2)^(1 / (1 - lam)) = 2.5 mm/s and brings s to zero in finite time; its
+    discrete-time chattering band at 0.05 s ticks, (rho1 dt / 2)^(1 / (1 - lam)), is 2e-6 m/s.
+    xi is the paper's extra damping on the actuator velocity (eq. 15); here it acts on e', which
+    is the paper's R' once the target is held; 0 by default (the linear part is already damped).
+
+    Desired trajectory: from the actuator's position when control starts (first contact) a
+    straight line to its target at ``v_traj`` (4 cm/s, the net's approach speed and about the
+    paper's 3 cm/s drag speed), or over ``traj_duration`` seconds when given, decelerating at
+    ``decel`` over the last few cm, then hold. The desired velocity is then continuous except at
+    the start, where the actuator already moves at the approach speed (4 cm/s along z, 3.5 cm/s
+    of it along the line to a paper target).
+    """
+
+    alpha: float = 1.0
+    """Slope of the sliding surface [1/s]: on s = 0 the error decays as exp(-alpha t)."""
+    rho1: float = 0.05
+    """Gain of the power term [(m/s)^(1 - lam) / s]."""
+    rho2: float = 1.0
+    """Gain of the linear reaching term [1/s]."""
+    lam: float = 0.5
+    """Exponent of the power term, in (0, 1)."""
+    xi: float = 0.0
+    """Extra velocity damping [1/s] (the paper's xi, eq. 15)."""
+    v_traj: float = 0.04
+    """Speed along the straight line to the target [m/s]."""
+    traj_duration: float | None = None
+    """If set, the cruise speed is (distance to the target) / traj_duration [s] instead of v_traj
+    (with ``decel`` the arrival is ``speed / (2 decel)`` later)."""
+    decel: float | None = 0.02
+    """Deceleration at the end of the line [m/s^2] (2 s from 4 cm/s, over the last 4 cm), so the
+    desired velocity goes to zero continuously; None: stop abruptly at the target."""
+    actuator_mass: float = 10.0
+    """Actuator mass [kg] (``physics.NetParams.actuator_mass``)."""
+    max_thrust: float = 100.0
+    """Engine limit per axis [N] (eq. 16); the action is thrust / max_thrust."""
+    cancel_tether: bool = True
+    """Cancel the measured thread force on the actuator (the -W term)."""
+
+    def __post_init__(self) -> None:
+        for name in ("alpha", "rho1", "rho2", "v_traj", "actuator_mass", "max_thrust"):
+            val = getattr(self, name)
+            if not (np.isfinite(val) and val > 0):
+                raise ValueError(f"{name}: must be finite and > 0, got {val!r}")
+        if not (np.isfinite(self.xi) and self.xi >= 0):
+            raise ValueError(f"xi: must be finite and >= 0, got {self.xi!r}")
+        if not 0.0 < self.lam < 1.0:
+            raise ValueError(f"lam: must be in (0, 1), got {self.lam!r}")
+        if self.decel is not None and not (np.isfinite(self.decel) and self.decel > 0):
+            raise ValueError(f"decel: must be finite and > 0 m/s^2 (or None), got {self.decel!r}")
+        if self.traj_duration is not None and not (
+            np.isfinite(self.traj_duration) and self.traj_duration > 0
+        ):
+            raise ValueError(f"traj_duration: must be finite and > 0 s, got {self.traj_duration!r}")
+
+
+@dataclass
+class _SMCMemory:
+    started: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    p0: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 3)))
+    t0: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    last_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    def resize(self, b: int) -> None:
+        self.started = np.zeros(b, bool)
+        self.p0 = np.zeros((b, 4, 3))
+        self.t0 = np.zeros(b)
+        self.last_t = np.full(b, -np.inf)
+
+
+class SMCPolicy(Policy):
+    """The paper's sliding-mode controller (eqs. 12-16) with straight-line trajectories.
+
+    Zero thrust until the observation reports first contact (``time_since_contact >= 0``); then,
+    per env, it remembers where each actuator is and when, and tracks a straight line from there
+    to the actuator's target (obs "target") at ``gains.v_traj``, then holds the target.
+
+    Per-env memory is sized by the first batch it sees; it is forgotten for an env when
+    ``reset(mask)`` says so, when the env's time goes backwards (a new episode) or when its
+    ``time_since_contact`` falls back below 0. A batch of another size starts afresh.
+    """
+
+    def __init__(self, gains: SMCGains | None = None) -> None:
+        self.gains = gains or SMCGains()
+        self._mem = _SMCMemory()
+        self._sl = obs_slices()
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        if mask is None:
+            self._mem = _SMCMemory()
+            return
+        m = np.asarray(mask, dtype=bool).reshape(-1)
+        if m.shape[0] != self._mem.started.shape[0]:
+            self._mem = _SMCMemory()
+            return
+        self._mem.started[m] = False
+        self._mem.last_t[m] = -np.inf
+
+    def desired(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Desired position, velocity, acceleration (B, 4, 3) for a batch, after ``act``'s
+        bookkeeping (for inspection and plots)."""
+        o, _ = _as_batch(obs)
+        return self._desired(o)
+
+    def _desired(self, o: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        g = self.gains
+        sl = self._sl
+        b = o.shape[0]
+        target = o[:, sl["target"]].reshape(b, 4, 3)
+        t = o[:, sl["time"]][:, 0]
+        p0 = self._mem.p0
+        d = target - p0
+        dist = np.sqrt(np.sum(d * d, axis=2, keepdims=True))  # (B, 4, 1)
+        u = np.divide(d, dist, out=np.zeros_like(d), where=dist > 1e-12)
+        if g.traj_duration is not None:
+            speed = dist / g.traj_duration
+        else:
+            speed = np.full_like(dist, g.v_traj)
+        tau = np.maximum(t - self._mem.t0, 0.0)[:, None, None]
+        if g.decel is None:
+            moving = speed * tau < dist
+            s = np.where(moving, speed * tau, dist)
+            sd = np.where(moving, speed, 0.0)
+            sdd = np.zeros_like(s)
+        else:
+            # Cruise at `speed`, then stop at `decel` so the desired velocity reaches zero
+            # continuously at the target (no velocity step, no overshoot from it).
+            a = g.decel
+            ve = np.minimum(speed, np.sqrt(2.0 * a * dist))
+            d_dec = ve * ve / (2.0 * a)
+            t1 = np.divide(dist - d_dec, ve, out=np.zeros_like(dist), where=ve > 0)
+            t_end = t1 + ve / a
+            r = tau - t1
+            s = np.where(
+                tau < t1,
+                ve * tau,
+                np.where(tau < t_end, dist - d_dec + ve * r - 0.5 * a * r * r, dist),
+            )
+            sd = np.where(tau < t1, ve, np.where(tau < t_end, ve - a * r, 0.0))
+            sdd = np.where((tau >= t1) & (tau < t_end), -a, 0.0)
+        xd = p0 + u * s
+        vd = u * sd
+        ad = u * sdd
+        return xd, vd, ad
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        o, single = _as_batch(obs)
+        g = self.gains
+        sl = self._sl
+        b = o.shape[0]
+        mem = self._mem
+        if mem.started.shape[0] != b:
+            mem.resize(b)
+        t = o[:, sl["time"]][:, 0]
+        tsc = o[:, sl["time_since_contact"]][:, 0]
+        pos = o[:, sl["actuator_pos"]].reshape(b, 4, 3)
+        vel = o[:, sl["actuator_vel"]].reshape(b, 4, 3)
+        # A new episode in an env: time went backwards, or the contact clock was reset.
+        new_ep = (t < mem.last_t) | (mem.started & (tsc < 0))
+        mem.started[new_ep] = False
+        mem.last_t = t.copy()
+        start = ~mem.started & (tsc >= 0)
+        if start.any():
+            mem.started[start] = True
+            mem.p0[start] = pos[start]
+            mem.t0[start] = t[start]
+        thrust = np.zeros((b, 4, 3))
+        on = mem.started
+        if on.any():
+            xd, vd, ad = self._desired(o)
+            e = pos - xd
+            ed = vel - vd
+            s = g.alpha * e + ed
+            acc = (
+                -g.rho1 * np.abs(s) ** g.lam * np.sign(s) - g.rho2 * s - (g.alpha + g.xi) * ed + ad
+            )
+            f = g.actuator_mass * acc
+            if g.cancel_tether:
+                f = f - o[:, sl["tether_force"]].reshape(b, 4, 3)
+            thrust = np.where(on[:, None, None], f, 0.0)
+        thrust = np.clip(thrust, -g.max_thrust, g.max_thrust)
+        a = (thrust / g.max_thrust).reshape(b, ACTION_DIM).astype(np.float32)
+        return a[0] if single else a

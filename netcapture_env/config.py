@@ -1,0 +1,248 @@
+"""Typed configuration of NetCapture-v0: one frozen dataclass, a docstring under each field.
+
+Every field can be overridden by a keyword argument of ``gymnasium.make`` /
+``gymnasium.make_vec`` (``make("NetCapture-v0", scenario="paper-a", control_period=0.1)``). A
+paper scenario name given as ``scenario`` starts from the preset :meth:`NetCaptureConfig.paper`.
+Invalid values raise ``ValueError`` naming the field and the allowed range.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+from typing import Any
+
+from physics import PAPER_SCENARIOS, Integrator, Scenario
+
+__all__ = ["NetCaptureConfig"]
+
+OBS_MODES = ("flat", "dict")
+
+
+@dataclass(frozen=True)
+class NetCaptureConfig:
+    """Configuration of one NetCapture-v0 environment (or of every env of a vector env)."""
+
+    # --- Scenario ---------------------------------------------------------------------------
+    scenario: str | Scenario = "random"
+    """``"random"``: a seeded random capture per episode (``physics.random_scenario``);
+    ``"paper-a"`` ... ``"paper-d"``: the paper's scenario every episode; or a ``Scenario``."""
+    n_shapes: int = 8
+    """Size of the debris shape library: shape ``i`` is ``physics.random_debris(i)``. Random
+    scenarios draw their shape from it; a fixed scenario needs ``shape_seed < n_shapes``."""
+    sdf_spacing: float = 0.0025
+    """Cell size of the debris signed distance grids [m]."""
+    max_spin: float = 6.28
+    """Random scenarios: largest debris spin rate [rad/s] (uniform in [0, max_spin], any axis)."""
+    gap_range: tuple[float, float] = (0.04, 0.10)
+    """Random scenarios: range of the initial net-to-debris gap [m] (the paper's 4 and 10 cm)."""
+    max_offset: float = 0.05
+    """Random scenarios: largest offset of the debris centre from the net axis [m]."""
+
+    # --- Time -------------------------------------------------------------------------------
+    control_period: float = 0.05
+    """Time between two agent actions [s]; the thrust is held over it."""
+    substeps: int | None = None
+    """Physics steps per control period; ``None``: ``round(control_period / 1 ms)`` (at least
+    1). The physics step is ``dt = control_period / substeps``."""
+    max_time: float = 12.0
+    """Episode length [s] used when ``max_episode_steps`` is None."""
+    max_episode_steps: int | None = None
+    """Truncation after this many env steps; ``None``: ``ceil(max_time / control_period)``
+    (240 by default). ``gymnasium.make`` also wraps the env in ``TimeLimit(240)`` (the registered
+    value); pass ``max_episode_steps=`` to ``make`` as well when you change the timing."""
+    integrator: str = "xpbd"
+    """Physics integrator (``physics.Integrator`` value); ``"xpbd"`` is the only practical one at
+    millisecond steps."""
+    iterations: int = 1
+    """XPBD thread sweeps per physics step."""
+
+    # --- Observation ------------------------------------------------------------------------
+    obs_mode: str = "flat"
+    """``"flat"``: a float32 vector laid out as ``netcapture_env.OBS_SLICES`` (what a real system
+    measures); ``"dict"``: the full state as a ``Dict`` of float32 boxes."""
+
+    # --- Events -----------------------------------------------------------------------------
+    enveloped_threshold: float = 0.7
+    """Envelopment (``physics.metrics.envelopment``) at or above which the debris is wrapped."""
+    envelopment_reach: float = 0.05
+    """How far beyond the debris' bounding radius the net counts for envelopment [m]."""
+    actuator_collision: float = 0.10
+    """Two actuators closer than this [m] have collided (episode ends)."""
+    escape_margin: float = 0.20
+    """The debris has escaped (episode ends) once its centre is farther than its bounding radius
+    plus this from every net node [m]."""
+    allowable_tension: float | None = None
+    """A thread breaks (episode ends) above this tension [N]; ``None``: the model's
+    ``net.allowable_tension`` (395.84 N, the paper's figure)."""
+    drag_target_offset: tuple[float, float, float] = (0.0, 0.0, -0.10)
+    """Drag target of the debris = mean of the four actuator targets plus this [m]: the wrapped
+    debris trails the actuators that pull the net."""
+    success_radius: float = 0.10
+    """Success: enveloped and the debris centre within this of the drag target [m]."""
+    terminate_on_success: bool = False
+    """End the episode (reason ``"success"``) at the first successful step."""
+
+    # --- Reward -----------------------------------------------------------------------------
+    w_envelopment: float = 10.0
+    """Weight of the envelopment progress (increase of envelopment since the last step)."""
+    w_tension: float = 1.0
+    """Weight of the rope-force penalty ``-(max_tension / allowable_tension)^2``."""
+    w_area: float = 1.0
+    """Weight of the opening-area band penalty (relative shortfall below ``area_min``, relative
+    excess above ``area_max`` once wrapped)."""
+    area_min: float = 0.02
+    """Opening area below which the actuators are about to collide [m^2]."""
+    area_max: float = 0.12
+    """Opening area above which a wrapped net is too open [m^2] (the paper ends at 0.084)."""
+    w_drag: float = 10.0
+    """Weight of the drag progress [1/m] (decrease of the debris' distance to the drag target,
+    after first contact)."""
+    w_effort: float = 0.01
+    """Weight of the control effort penalty ``-mean(action^2)``."""
+    failure_penalty: float = 10.0
+    """Reward subtracted once when the episode ends in failure (any termination but success)."""
+
+    # --- Rendering --------------------------------------------------------------------------
+    render_width: int = 480
+    """Width of an ``rgb_array`` frame [px]."""
+    render_height: int = 480
+    """Height of an ``rgb_array`` frame [px]."""
+
+    def __post_init__(self) -> None:
+        if isinstance(self.scenario, str):
+            if self.scenario != "random" and self.scenario not in PAPER_SCENARIOS:
+                raise ValueError(
+                    "scenario: must be 'random', one of "
+                    f"{sorted(PAPER_SCENARIOS)} or a physics.Scenario, got {self.scenario!r}"
+                )
+        elif not isinstance(self.scenario, Scenario):
+            raise ValueError(f"scenario: must be a str or Scenario, got {self.scenario!r}")
+        _int("n_shapes", self.n_shapes, 1)
+        sc = self.scenario
+        if isinstance(sc, Scenario) and not 0 <= sc.shape_seed < self.n_shapes:
+            raise ValueError(
+                f"n_shapes: must exceed the scenario's shape_seed {sc.shape_seed}, "
+                f"got {self.n_shapes}"
+            )
+        for name in (
+            "sdf_spacing",
+            "control_period",
+            "max_time",
+            "envelopment_reach",
+            "escape_margin",
+            "success_radius",
+            "area_min",
+            "area_max",
+        ):
+            _pos(name, getattr(self, name))
+        _nonneg("max_spin", self.max_spin)
+        _nonneg("max_offset", self.max_offset)
+        _nonneg("actuator_collision", self.actuator_collision)
+        lo, hi = self.gap_range
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo <= hi):
+            raise ValueError(f"gap_range: must be (lo, hi) with 0 <= lo <= hi [m], got {lo, hi}")
+        if self.substeps is not None:
+            _int("substeps", self.substeps, 1)
+        if self.max_episode_steps is not None:
+            _int("max_episode_steps", self.max_episode_steps, 1)
+        _int("iterations", self.iterations, 1)
+        if self.integrator not in [i.value for i in Integrator]:
+            raise ValueError(
+                f"integrator: must be one of {[i.value for i in Integrator]}, "
+                f"got {self.integrator!r}"
+            )
+        if self.obs_mode not in OBS_MODES:
+            raise ValueError(f"obs_mode: must be one of {OBS_MODES}, got {self.obs_mode!r}")
+        if not 0.0 < self.enveloped_threshold <= 1.0:
+            raise ValueError(
+                f"enveloped_threshold: must be in (0, 1], got {self.enveloped_threshold!r}"
+            )
+        if self.allowable_tension is not None:
+            _pos("allowable_tension", self.allowable_tension)
+        if len(self.drag_target_offset) != 3 or not all(
+            math.isfinite(v) for v in self.drag_target_offset
+        ):
+            raise ValueError(
+                f"drag_target_offset: must be 3 finite numbers [m], got {self.drag_target_offset}"
+            )
+        for name in ("w_envelopment", "w_tension", "w_area", "w_drag", "w_effort"):
+            _nonneg(name, getattr(self, name))
+        _nonneg("failure_penalty", self.failure_penalty)
+        if self.area_min >= self.area_max:
+            raise ValueError(
+                f"area_min: must be below area_max ({self.area_max}), got {self.area_min}"
+            )
+        _int("render_width", self.render_width, 16)
+        _int("render_height", self.render_height, 16)
+
+    # --- Derived ----------------------------------------------------------------------------
+    @property
+    def num_substeps(self) -> int:
+        """Physics steps per control period."""
+        if self.substeps is not None:
+            return int(self.substeps)
+        return max(1, round(self.control_period / 1e-3))
+
+    @property
+    def dt(self) -> float:
+        """Physics step [s]."""
+        return self.control_period / self.num_substeps
+
+    @property
+    def episode_steps(self) -> int:
+        """Env steps before truncation."""
+        if self.max_episode_steps is not None:
+            return int(self.max_episode_steps)
+        return max(1, math.ceil(self.max_time / self.control_period - 1e-9))
+
+    # --- Construction -----------------------------------------------------------------------
+    @classmethod
+    def paper(cls, name: str, **overrides: Any) -> NetCaptureConfig:
+        """Preset for a paper scenario (``"paper-a"`` ... ``"paper-d"``): that scenario every
+        episode, a one-shape library (the paper's shape is ``random_debris(0)``), its duration."""
+        if name not in PAPER_SCENARIOS:
+            raise ValueError(f"scenario: must be one of {sorted(PAPER_SCENARIOS)}, got {name!r}")
+        base: dict[str, Any] = {
+            "scenario": name,
+            "n_shapes": 1,
+            "max_time": PAPER_SCENARIOS[name].duration,
+        }
+        base.update(overrides)
+        return cls(**base)
+
+    @classmethod
+    def from_kwargs(cls, config: NetCaptureConfig | None = None, **kwargs: Any) -> NetCaptureConfig:
+        """A config from ``gymnasium.make`` keyword arguments, on top of ``config`` if given.
+
+        Without ``config``, a paper scenario name as ``scenario`` starts from :meth:`paper`.
+        Unknown names raise ``TypeError`` listing the fields.
+        """
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(kwargs) - names)
+        if unknown:
+            raise TypeError(
+                f"NetCapture-v0: unknown argument(s) {unknown}; config fields are {sorted(names)}"
+            )
+        if config is not None:
+            return replace(config, **kwargs)
+        sc = kwargs.get("scenario")
+        if isinstance(sc, str) and sc in PAPER_SCENARIOS:
+            rest = {k: v for k, v in kwargs.items() if k != "scenario"}
+            return cls.paper(sc, **rest)
+        return cls(**kwargs)
+
+
+def _pos(name: str, v: float) -> None:
+    if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+        raise ValueError(f"{name}: must be a finite number > 0, got {v!r}")
+
+
+def _nonneg(name: str, v: float) -> None:
+    if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
+        raise ValueError(f"{name}: must be a finite number >= 0, got {v!r}")
+
+
+def _int(name: str, v: int, lo: int) -> None:
+    if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+        raise ValueError(f"{name}: must be an integer >= {lo}, got {v!r}")

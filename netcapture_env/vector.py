@@ -1,0 +1,189 @@
+"""NetCaptureVectorEnv: B NetCapture-v0 envs stepped in one batched physics call.
+
+Autoreset: ``AutoresetMode.SAME_STEP``. When env i terminates or truncates in ``step``, it is
+reset within the same call: the returned observation of env i is the first of its new episode,
+its last observation is in ``info["final_obs"][i]`` (``info["_final_obs"][i]`` True) and its last
+step's info in ``info["final_info"]`` (masked by ``info["final_info"]["_<key>"]``), while the
+top-level info of env i holds its reset info (``scenario``, ``shape_id``); the reward,
+terminated and truncated are those of the finished step. This is what Gymnasium's
+``SyncVectorEnv(autoreset_mode=SAME_STEP)`` returns, and it maps one to one onto SB3's VecEnv
+contract (``terminal_observation``).
+
+Seeding: ``reset(seed=s)`` seeds env i with ``s + i`` (a list seeds each env), so env i equals a
+single ``NetCaptureEnv`` reset with seed ``s + i``; later episodes draw from each env's own
+generator, as the single env does across resets.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from netcapture_env.config import NetCaptureConfig
+from netcapture_env.core import REWARD_TERMS, NetCaptureCore
+from netcapture_env.env import make_spaces, render_env
+
+__all__ = ["NetCaptureVectorEnv"]
+
+_STEP_KEYS = (
+    "is_success",
+    "envelopment",
+    "open_area",
+    "max_tension",
+    "distance_to_target",
+    "first_contact_time",
+    "time",
+)
+
+
+class NetCaptureVectorEnv(VectorEnv):
+    """B NetCapture-v0 envs in one batch (see ``NetCaptureEnv`` for the task and this module's
+    docstring for autoreset and seeding). Keyword arguments are ``NetCaptureConfig`` fields."""
+
+    metadata: dict[str, Any] = {  # noqa: RUF012
+        "render_modes": ["human", "rgb_array"],
+        "render_fps": 20,
+        "autoreset_mode": AutoresetMode.SAME_STEP,
+    }
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        config: NetCaptureConfig | None = None,
+        *,
+        render_mode: str | None = None,
+        **kwargs: Any,
+    ):
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs: must be an integer >= 1, got {num_envs!r}")
+        self.config = NetCaptureConfig.from_kwargs(config, **kwargs)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode: must be one of {self.metadata['render_modes']} or None, "
+                f"got {render_mode!r}"
+            )
+        self.num_envs = num_envs
+        self.render_mode = render_mode
+        self.metadata = {**type(self).metadata, "render_fps": 1.0 / self.config.control_period}
+        self.single_observation_space, self.single_action_space = make_spaces(self.config)
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self.core = NetCaptureCore(self.config, num_envs)
+        self._renderer: Any = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        d = self.__dict__.copy()
+        d["_renderer"] = None
+        return d
+
+    # --- helpers -------------------------------------------------------------------------------
+    def _obs(self) -> Any:
+        return self.core.observation()
+
+    def _obs_row(self, obs: Any, i: int) -> Any:
+        if isinstance(obs, dict):
+            return {k: v[i].copy() for k, v in obs.items()}
+        return obs[i].copy()
+
+    def _reset_info(self, idx: np.ndarray) -> dict[str, Any]:
+        b = self.num_envs
+        mask = np.zeros(b, dtype=bool)
+        mask[idx] = True
+        names = np.full(b, None, dtype=object)
+        ids = np.zeros(b, dtype=np.int64)
+        for i in idx:
+            sc = self.core.scenarios[i]
+            assert sc is not None
+            names[i] = sc.name
+            ids[i] = sc.shape_seed
+        return {"scenario": names, "_scenario": mask, "shape_id": ids, "_shape_id": mask.copy()}
+
+    def _step_info(self, out: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:
+        terms: dict[str, Any] = {}
+        for k in REWARD_TERMS:
+            terms[k] = np.where(mask, out["reward_terms"][k], 0.0)
+            terms[f"_{k}"] = mask.copy()
+        info: dict[str, Any] = {"reward_terms": terms, "_reward_terms": mask.copy()}
+        reason = np.full(self.num_envs, None, dtype=object)
+        reason[mask] = out["reason"][mask]
+        info["termination_reason"] = reason
+        info["_termination_reason"] = mask.copy()
+        for k in _STEP_KEYS:
+            v = out[k]
+            info[k] = np.where(mask, v, np.zeros((), dtype=v.dtype))
+            info[f"_{k}"] = mask.copy()
+        return info
+
+    # --- API -----------------------------------------------------------------------------------
+    def reset(
+        self,
+        *,
+        seed: int | list[int | None] | None = None,
+        options: dict[str, Any] | None = None,
+    ) -> tuple[Any, dict[str, Any]]:
+        """Reset every env (or those of ``options["reset_mask"]``, a (B,) bool array)."""
+        b = self.num_envs
+        if isinstance(seed, int | np.integer):
+            super().reset(seed=int(seed))
+            seeds: list[int | None] = [int(seed) + i for i in range(b)]
+        elif seed is None:
+            super().reset(seed=None)
+            seeds = [None] * b
+        else:
+            seeds = list(seed)
+            if len(seeds) != b:
+                raise ValueError(f"seed: expected {b} seeds, got {len(seeds)}")
+        mask = np.ones(b, dtype=bool)
+        if options and "reset_mask" in options:
+            mask = np.asarray(options["reset_mask"], dtype=bool)
+            if mask.shape != (b,):
+                raise ValueError(f"options['reset_mask']: expected shape ({b},), got {mask.shape}")
+            if self.core.state is None and not mask.all():
+                raise ValueError("options['reset_mask']: the first reset must reset every env")
+        idx = np.nonzero(mask)[0]
+        for i in idx:
+            if seeds[i] is not None:
+                self.core.rngs[i] = np.random.default_rng(seeds[i])
+        self.core.reset(idx)
+        return self._obs(), self._reset_info(idx)
+
+    def step(self, actions: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict]:
+        a = self.core.validate_actions(actions)
+        out = self.core.step(a)
+        term, trunc = out["terminated"], out["truncated"]
+        reward = out["reward"]
+        done = term | trunc
+        obs = self._obs()
+        if not done.any():
+            return obs, reward, term, trunc, self._step_info(out, np.ones(self.num_envs, bool))
+        idx = np.nonzero(done)[0]
+        final_obs = np.full(self.num_envs, None, dtype=object)
+        for i in idx:
+            final_obs[i] = self._obs_row(obs, int(i))
+        final_info = self._step_info(out, done)
+        self.core.reset(idx)
+        obs = self._obs()
+        info = self._step_info(out, ~done)
+        info.update(self._reset_info(idx))
+        info["final_obs"] = final_obs
+        info["_final_obs"] = done.copy()
+        info["final_info"] = final_info
+        info["_final_info"] = done.copy()
+        return obs, reward, term, trunc, info
+
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """``rgb_array``: a tuple of (H, W, 3) uint8 frames, one per env; ``human``: env 0."""
+        if self.render_mode is None:
+            return None
+        if self.render_mode == "human":
+            render_env(self, 0)
+            return None
+        return tuple(render_env(self, i) for i in range(self.num_envs))  # type: ignore[misc]
+
+    def close_extras(self, **kwargs: Any) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

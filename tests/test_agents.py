@@ -1,0 +1,393 @@
+"""agents: SMC / passive / random policies, the physics adapter and the SB3 VecEnv wrapper."""
+
+from __future__ import annotations
+
+import types
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from agents import (
+    CONTRACT_LAYOUT,
+    PassivePolicy,
+    PolicyController,
+    RandomPolicy,
+    SMCGains,
+    SMCPolicy,
+    build_observation,
+    layout_slices,
+    make_policy,
+    obs_slices,
+)
+from physics import PAPER_TARGETS
+
+OBS_DIM = 120
+
+
+def _env_slices() -> dict[str, slice] | None:
+    try:
+        from netcapture_env import OBS_SLICES
+    except ImportError:
+        return None
+    return dict(OBS_SLICES)
+
+
+# The env's layout when it is importable, else the contract's local copy.
+SL = _env_slices() or layout_slices(CONTRACT_LAYOUT)
+
+
+def make_obs(
+    b: int = 1,
+    *,
+    t: float | np.ndarray = 0.0,
+    tsc: float | np.ndarray = -1.0,
+    pos: np.ndarray | None = None,
+    vel: np.ndarray | None = None,
+    target: np.ndarray | None = None,
+    tether: np.ndarray | None = None,
+) -> np.ndarray:
+    o = np.zeros((b, OBS_DIM), np.float32)
+    o[:, SL["time"]] = np.asarray(t, np.float32).reshape(-1, 1)
+    o[:, SL["time_since_contact"]] = np.asarray(tsc, np.float32).reshape(-1, 1)
+    for name, val in (
+        ("actuator_pos", pos),
+        ("actuator_vel", vel),
+        ("target", target),
+        ("tether_force", tether),
+    ):
+        if val is not None:
+            o[:, SL[name]] = np.broadcast_to(np.asarray(val, np.float32), (b, 4, 3)).reshape(b, 12)
+    if target is None:
+        o[:, SL["target"]] = np.broadcast_to(PAPER_TARGETS, (b, 4, 3)).reshape(b, 12)
+    return o
+
+
+CORNERS = np.array([[-0.3, -0.3, 0.0], [0.3, -0.3, 0.0], [0.3, 0.3, 0.0], [-0.3, 0.3, 0.0]])
+
+
+# --- layout --------------------------------------------------------------------------------------
+def test_layout_is_the_contract_and_the_envs() -> None:
+    contract = layout_slices(CONTRACT_LAYOUT)
+    assert max(s.stop for s in contract.values()) == OBS_DIM
+    assert obs_slices() == SL
+    env = _env_slices()
+    if env is None:
+        pytest.skip("netcapture_env not importable yet")
+    assert env == contract
+
+
+# --- SMC -----------------------------------------------------------------------------------------
+def test_smc_shapes_and_range_single_and_batch() -> None:
+    pol = SMCPolicy()
+    single = pol.act(make_obs(1, t=2.0, tsc=0.5, pos=CORNERS)[0])
+    assert single.shape == (12,) and single.dtype == np.float32
+    pol = SMCPolicy()
+    far = CORNERS + np.array([50.0, -50.0, 40.0])  # huge errors saturate at +-100 N
+    batch = pol.act(make_obs(5, t=2.0, tsc=0.5, pos=far, vel=np.full((4, 3), 30.0)))
+    assert batch.shape == (5, 12) and batch.dtype == np.float32
+    assert np.all(np.abs(batch) <= 1.0)
+    assert np.isclose(np.abs(batch).max(), 1.0)
+
+
+def test_smc_is_zero_before_contact() -> None:
+    pol = SMCPolicy()
+    obs = make_obs(3, t=[0.0, 1.0, 5.0], tsc=-1.0, pos=CORNERS + 1.0, vel=np.ones((4, 3)))
+    assert np.all(pol.act(obs) == 0.0)
+    # contact in env 1 only
+    obs = make_obs(3, t=[0.05, 1.05, 5.05], tsc=[-1.0, 0.0, -1.0], pos=CORNERS + 0.1)
+    a = pol.act(obs)
+    assert np.all(a[[0, 2]] == 0.0) and np.abs(a[1]).max() > 0
+
+
+def test_smc_cancels_measured_tether_force() -> None:
+    # At the start of control with the actuator on its line at the line's speed, the only thrust
+    # left is minus the measured thread force.
+    g = SMCGains()
+    pol = SMCPolicy(g)
+    d = PAPER_TARGETS - CORNERS
+    vd = g.v_traj * d / np.linalg.norm(d, axis=1, keepdims=True)
+    tether = np.array([[0.3, -0.2, 0.1]] * 4)
+    a = pol.act(make_obs(1, t=1.0, tsc=0.0, pos=CORNERS, vel=vd, tether=tether))
+    np.testing.assert_allclose(a.reshape(4, 3) * 100.0, -tether, atol=1e-4)
+    off = SMCPolicy(SMCGains(cancel_tether=False))
+    a = off.act(make_obs(1, t=1.0, tsc=0.0, pos=CORNERS, vel=vd, tether=tether))
+    np.testing.assert_allclose(a, 0.0, atol=1e-5)
+
+
+def _double_integrator(
+    gains: SMCGains,
+    *,
+    t_contact: float = 1.0,
+    duration: float = 30.0,
+    disturbance: np.ndarray | None = None,
+) -> dict[str, np.ndarray]:
+    """Four 10 kg point masses under the SMC law: 1 ms steps, control held for 0.05 s."""
+    m = 10.0
+    dt, ctrl = 1e-3, 50
+    x = CORNERS.copy()
+    v = np.tile([0.0, 0.0, 0.04], (4, 1))
+    dist = np.zeros((4, 3)) if disturbance is None else disturbance
+    pol = SMCPolicy(gains)
+    f = np.zeros((4, 3))
+    fmax = 0.0
+    dev = 0.0
+    p0 = None
+    ts, xs = [], []
+    for i in range(round(duration / dt)):
+        t = i * dt
+        if i % ctrl == 0:
+            tsc = t - t_contact if t >= t_contact else -1.0
+            a = pol.act(make_obs(1, t=t, tsc=tsc, pos=x, vel=v, tether=dist)[0])
+            f = a.reshape(4, 3).astype(float) * 100.0
+            fmax = max(fmax, float(np.abs(f).max()))
+            if tsc >= 0 and p0 is None:
+                p0 = x.copy()
+        if p0 is not None:  # distance from the straight line p0 -> target
+            u = (PAPER_TARGETS - p0) / np.linalg.norm(PAPER_TARGETS - p0, axis=1, keepdims=True)
+            r = x - p0
+            dev = max(
+                dev, float(np.linalg.norm(r - np.sum(r * u, 1, keepdims=True) * u, axis=1).max())
+            )
+        v = v + dt * (f + dist) / m
+        x = x + dt * v
+        ts.append(t)
+        xs.append(x.copy())
+    return {
+        "x": x,
+        "v": v,
+        "fmax": np.array(fmax),
+        "dev": np.array(dev),
+        "t": np.array(ts),
+        "xs": np.array(xs),
+    }
+
+
+def test_smc_converges_an_isolated_actuator_without_exceeding_the_limit() -> None:
+    out = _double_integrator(SMCGains())
+    assert np.abs(out["x"] - PAPER_TARGETS).max() < 1e-3
+    assert np.abs(out["v"]).max() < 1e-3
+    assert out["fmax"] < 100.0
+    assert out["fmax"] < 5.0  # the gains keep thrust far below the limit
+    assert out["dev"] < 0.01  # it follows the straight line
+    assert (out["xs"][:, :, 2] - PAPER_TARGETS[:, 2]).max() < 1e-3  # no overshoot (decel ramp)
+    # Before contact it coasts: at t = 0.9 s the actuators moved 3.6 cm along z only.
+    k = np.searchsorted(out["t"], 0.9)
+    np.testing.assert_allclose(out["xs"][k] - CORNERS, [[0, 0, 0.036]] * 4, atol=1e-3)
+
+
+def test_smc_rejects_a_constant_net_pull_and_supports_xi_and_duration() -> None:
+    pull = np.tile([0.5, -0.5, -0.8], (4, 1))  # measured (tether_force) and applied
+    out = _double_integrator(SMCGains(xi=0.5, traj_duration=6.0), duration=25.0, disturbance=pull)
+    assert np.abs(out["x"] - PAPER_TARGETS).max() < 1e-3
+    assert out["fmax"] < 100.0
+    # over a duration: the targets are reached about 6 s after control starts (t = 7 s)
+    k = np.searchsorted(out["t"], 8.5)
+    assert np.abs(out["xs"][k] - PAPER_TARGETS).max() < 0.02
+
+
+def test_smc_memory_reset_and_new_episode() -> None:
+    pol = SMCPolicy()
+    pol.act(make_obs(2, t=1.0, tsc=0.0, pos=CORNERS))
+    assert pol._mem.started.all()
+    pol.reset(np.array([True, False]))
+    assert pol._mem.started.tolist() == [False, True]
+    pol.act(make_obs(2, t=[0.0, 1.1], tsc=[-1.0, 0.1], pos=CORNERS))
+    # time went backwards in env 1: a new episode, not started before contact
+    a = pol.act(make_obs(2, t=[0.05, 0.0], tsc=[-1.0, -1.0], pos=CORNERS))
+    assert not pol._mem.started.any() and np.all(a == 0)
+    pol.reset()
+    assert pol._mem.started.shape == (0,)
+
+
+def test_smc_gains_are_validated() -> None:
+    with pytest.raises(ValueError, match="lam"):
+        SMCGains(lam=1.0)
+    with pytest.raises(ValueError, match="alpha"):
+        SMCGains(alpha=0.0)
+    with pytest.raises(ValueError, match="xi"):
+        SMCGains(xi=-1.0)
+
+
+# --- baselines -----------------------------------------------------------------------------------
+def test_passive_and_random() -> None:
+    obs1, obsb = make_obs(1)[0], make_obs(7)
+    p = PassivePolicy()
+    assert p.act(obs1).shape == (12,) and np.all(p.act(obsb) == 0) and p.act(obsb).shape == (7, 12)
+    r1, r2 = RandomPolicy(3), RandomPolicy(3)
+    a, b = r1.act(obsb), r2.act(obsb)
+    assert a.shape == (7, 12) and a.dtype == np.float32
+    np.testing.assert_array_equal(a, b)
+    assert np.all(np.abs(a) <= 1.0) and a.std() > 0.3
+    assert r1.act(obs1).shape == (12,)
+    assert not np.array_equal(RandomPolicy(4).act(obsb), a)
+    assert isinstance(make_policy("smc"), SMCPolicy)
+    with pytest.raises(ValueError, match="policy"):
+        make_policy("pid")
+
+
+# --- observation builder ---------------------------------------------------------------------
+def test_build_observation_matches_the_env() -> None:
+    ne = pytest.importorskip("netcapture_env")
+    env = ne.NetCaptureVectorEnv(num_envs=2, scenario="paper-a")
+    obs, _ = env.reset(seed=0)
+    pol = SMCPolicy()
+    for _ in range(30):  # past first contact (~1 s)
+        obs, *_ = env.step(pol.act(obs))
+    core = env.core
+    info = types.SimpleNamespace(tension=core.tension, contacts=types.SimpleNamespace(count=0))
+    mine = build_observation(core.model, core.state, info, core.targets, core.first_contact)
+    assert mine.shape == obs.shape and mine.dtype == np.float32
+    for name, sl in SL.items():
+        if name in ("max_tension", "contact_count"):  # env: over its control period
+            continue
+        np.testing.assert_allclose(mine[:, sl], obs[:, sl], atol=1e-6, err_msg=name)
+    assert np.all(obs[:, SL["time_since_contact"]] >= 0)
+
+
+# --- SB3 VecEnv ----------------------------------------------------------------------------------
+class _Counter(gym.Env):
+    """obs = [episode step, index]; env 0 terminates at step 3, others truncate at 4 (TimeLimit)."""
+
+    def __init__(self, index: int = 0) -> None:
+        self.index = index
+        self.observation_space = gym.spaces.Box(-100, 100, (2,), np.float32)
+        self.action_space = gym.spaces.Box(-1, 1, (12,), np.float32)
+        self.k = 0
+        self.render_mode = None
+
+    def reset(self, *, seed=None, options=None):  # type: ignore[no-untyped-def]
+        super().reset(seed=seed)
+        self.k = 0
+        return np.array([0, self.index], np.float32), {"reset": True}
+
+    def step(self, action):  # type: ignore[no-untyped-def]
+        self.k += 1
+        term = self.index == 0 and self.k == 3
+        return np.array([self.k, self.index], np.float32), 1.0, term, False, {"k": self.k}
+
+
+def _counter_vec(mode: str) -> gym.vector.SyncVectorEnv:
+    return gym.vector.SyncVectorEnv(
+        [lambda i=i: gym.wrappers.TimeLimit(_Counter(i), 4) for i in range(2)],
+        autoreset_mode=gym.vector.AutoresetMode(mode),
+    )
+
+
+@pytest.mark.parametrize("mode", ["NextStep", "SameStep", "Disabled"])
+def test_sb3_vecenv_contract_in_every_autoreset_mode(mode: str) -> None:
+    pytest.importorskip("stable_baselines3")
+    from agents.sb3_vec_env import SB3NetCaptureVecEnv
+
+    venv = SB3NetCaptureVecEnv(_counter_vec(mode))
+    assert venv.autoreset_mode == mode
+    obs = venv.reset()
+    np.testing.assert_array_equal(obs[:, 0], [0, 0])
+    act = np.zeros((2, 12), np.float32)
+    seen = []
+    for _ in range(8):
+        obs, rew, dones, infos = venv.step(act)
+        seen.append(obs[:, 0].tolist())
+        assert isinstance(infos, list) and len(infos) == 2
+        for i in range(2):
+            if dones[i]:
+                assert obs[i, 0] == 0  # first observation of the new episode
+                term_obs = infos[i]["terminal_observation"]
+                assert term_obs[0] == (3 if i == 0 else 4)
+                assert infos[i]["TimeLimit.truncated"] is (i == 1)
+            else:
+                assert "terminal_observation" not in infos[i]
+        assert rew.dtype == np.float32 and np.all(rew == 1.0)
+    # env 0: episodes of 3 steps, env 1: of 4, no wasted reset step in any mode
+    assert [s[0] for s in seen] == [1, 2, 0, 1, 2, 0, 1, 2]
+    assert [s[1] for s in seen] == [1, 2, 3, 0, 1, 2, 3, 0]
+    venv.close()
+
+
+def test_sb3_vecenv_methods_and_attributes() -> None:
+    pytest.importorskip("stable_baselines3")
+    from agents.sb3_vec_env import SB3NetCaptureVecEnv
+
+    venv = SB3NetCaptureVecEnv(_counter_vec("SameStep"))
+    assert venv.get_attr("index") == [0, 1]
+    venv.set_attr("index", 5, indices=[1])
+    assert venv.get_attr("index", indices=1) == [5]
+    assert venv.env_is_wrapped(gym.wrappers.TimeLimit) == [True, True]
+    assert venv.env_is_wrapped(gym.wrappers.RecordEpisodeStatistics) == [False, False]
+    assert venv.seed(10) == [10, 11]
+    venv.reset()
+    assert venv.env_method("reset", indices=[0])[0][1] == {"reset": True}
+    assert venv.reset_infos[0].get("reset")
+    venv.close()
+
+
+def test_sb3_vecenv_on_the_batched_netcapture_env() -> None:
+    pytest.importorskip("stable_baselines3")
+    ne = pytest.importorskip("netcapture_env")
+    from agents.sb3_vec_env import SB3NetCaptureVecEnv
+
+    inner = ne.NetCaptureVectorEnv(num_envs=3, scenario="paper-a", max_episode_steps=3)
+    venv = SB3NetCaptureVecEnv(inner)
+    assert venv.num_envs == 3 and venv.observation_space.shape == (OBS_DIM,)
+    assert venv.action_space.shape == (12,)
+    venv.seed(0)
+    obs = venv.reset()
+    assert obs.shape == (3, OBS_DIM)
+    act = np.zeros((3, 12), np.float32)
+    for _ in range(3):
+        obs, rew, dones, infos = venv.step(act)
+        assert rew.shape == (3,) and dones.shape == (3,)
+    assert dones.all()
+    for i in range(3):
+        term = infos[i]["terminal_observation"]
+        assert term.shape == (OBS_DIM,)
+        np.testing.assert_allclose(term[SL["time"]], 0.15, atol=1e-6)
+        assert infos[i]["TimeLimit.truncated"] is True
+    np.testing.assert_allclose(obs[:, SL["time"]], 0.0)  # already reset
+    assert venv.get_attr("num_envs") == [3, 3, 3]
+    assert venv.env_is_wrapped(gym.Wrapper) == [False] * 3
+    venv.close()
+
+
+@pytest.mark.slow
+def test_sb3_ppo_runs_on_the_wrapper() -> None:
+    pytest.importorskip("torch")
+    sb3 = pytest.importorskip("stable_baselines3")
+    ne = pytest.importorskip("netcapture_env")
+    from agents.sb3_vec_env import SB3NetCaptureVecEnv
+
+    venv = SB3NetCaptureVecEnv(
+        ne.NetCaptureVectorEnv(num_envs=2, scenario="paper-a", max_episode_steps=5)
+    )
+    model = sb3.PPO("MlpPolicy", venv, n_steps=8, batch_size=16, n_epochs=1, seed=0, device="cpu")
+    model.learn(total_timesteps=16)
+    assert model.num_timesteps >= 16
+    venv.close()
+
+
+# --- acceptance ----------------------------------------------------------------------------------
+@pytest.mark.slow
+def test_smc_envelops_paper_a_without_actuator_collision() -> None:
+    """Acceptance: SMC from first contact envelops the debris in paper scenario a; the
+    actuators reach their targets without colliding, thrust stays far below 100 N."""
+    from physics import build_model, initial_state, paper_scenario
+    from physics.simulate import run
+
+    sc = paper_scenario("paper-a")
+    model = build_model(sc.debris())
+    state = initial_state(model, [sc], [0])
+    ctl = PolicyController(SMCPolicy(), model, np.asarray(sc.targets))
+    rec = run(model, state, duration=14.0, controller=ctl, progress=False)
+    s = rec.summary[0]
+    assert not s["nonfinite"]
+    assert s["first_contact_s"] is not None
+    assert s["enveloped_s"] is not None and s["enveloped_s"] > s["first_contact_s"]
+    assert s["envelopment_final"] >= 0.7
+    assert not s["actuator_collision"]
+    assert not s["escaped"]
+    assert s["fuel_Ns"] > 0
+    act = rec.series["actuator_pos_m"][0, -1]
+    assert np.abs(act - PAPER_TARGETS).max() < 0.01
+    assert np.abs(rec.series["thrust_N"]).max() < 10.0
+    assert s["max_tension_N"] < 5.0
+    assert 700.0 < s["final_open_area_cm2"] < 900.0

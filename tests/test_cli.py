@@ -1,0 +1,150 @@
+"""The ``netcapture`` command end to end, in subprocesses."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SUMMARY_KEYS = {
+    "duration_s",
+    "first_contact_s",
+    "enveloped_s",
+    "max_tension_N",
+    "max_contact_force_N",
+    "final_open_area_cm2",
+    "residual_spin_rad_s",
+    "actuator_collision",
+    "escaped",
+    "pierced",
+    "fuel_Ns",
+    "nonfinite",
+    "scenario",
+    "control",
+    "paper",
+    "machine",
+    "command",
+}
+
+
+def cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "train.cli", *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+def test_simulate_passive_writes_summary(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    r = cli(
+        "simulate",
+        "--scenario",
+        "paper-a",
+        "--out",
+        str(out),
+        "--no-control",
+        "--duration",
+        "1.5",
+        "--no-progress",
+    )
+    assert r.returncode == 0, r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert SUMMARY_KEYS <= set(s)
+    assert s["control"] == "none" and s["scenario"] == "paper-a"
+    assert s["fuel_Ns"] == 0.0
+    assert abs(s["duration_s"] - 1.5) < 1e-6
+    assert s["first_contact_s"] is not None  # 4 cm at 4 cm/s: about 1 s
+    assert (out / "timeseries.npz").exists()
+
+
+def test_simulate_runs_the_smc_by_default(tmp_path: Path) -> None:
+    out = tmp_path / "smc"
+    r = cli("simulate", "--out", str(out), "--duration", "1.5", "--no-progress")
+    assert r.returncode == 0, r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["control"] == "smc"
+    assert s["fuel_Ns"] > 0.0  # control starts at first contact (~1 s)
+
+
+def test_simulate_random_policy(tmp_path: Path) -> None:
+    out = tmp_path / "rnd"
+    r = cli(
+        "simulate", "--out", str(out), "--duration", "0.2", "--policy", "random", "--no-progress"
+    )
+    assert r.returncode == 0, r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["control"] == "random" and s["fuel_Ns"] > 0.0
+
+
+def test_bad_debris_mesh_exits_2_naming_the_field(tmp_path: Path) -> None:
+    bad = tmp_path / "broken.stl"
+    bad.write_text("solid broken\n  facet normal 0 0 1\nendsolid\n")
+    r = cli(
+        "simulate",
+        "--out",
+        str(tmp_path / "o"),
+        "--debris-mesh",
+        str(bad),
+        "--debris-mass",
+        "0.3",
+        "--no-progress",
+    )
+    assert r.returncode == 2
+    assert "debris_mesh" in r.stderr
+    r = cli("simulate", "--out", str(tmp_path / "o"), "--debris-mesh", str(bad), "--no-progress")
+    assert r.returncode == 2 and "debris_mass" in r.stderr
+
+
+@pytest.mark.parametrize(
+    ("args", "field"),
+    [
+        (["--duration", "-1"], "duration"),
+        (["--dt", "nan"], "dt"),
+        (["--policy", "pid"], "policy"),
+        (["--scenario", "paper-z"], "scenario"),
+    ],
+)
+def test_bad_arguments_exit_2(tmp_path: Path, args: list[str], field: str) -> None:
+    r = cli("simulate", "--out", str(tmp_path / "o"), "--no-progress", *args)
+    assert r.returncode == 2
+    assert field in r.stderr
+
+
+def test_demo_writes_table_plots_and_animation(tmp_path: Path) -> None:
+    out = tmp_path / "demo"
+    r = cli("demo", "--out", str(out), "--duration", "1.3", "--frames", "4", "--no-progress")
+    assert r.returncode == 0, r.stderr
+    data = json.loads((out / "summary.json").read_text())
+    assert set(data["ours"]) == {"smc", "passive"}
+    for run in data["ours"].values():
+        for key in (
+            "first_contact_s",
+            "enveloped_s",
+            "max_tension_N",
+            "max_contact_force_N",
+            "final_open_area_cm2",
+            "residual_spin_rad_s",
+            "fuel_Ns",
+        ):
+            assert key in run
+    assert data["paper"]["final_open_area_cm2"]["control"] == "839.2552"
+    md = (out / "summary.md").read_text()
+    assert "| final opening area [cm^2] | 839.2552 |" in md
+    for name in (
+        "tension_area.png",
+        "actuators.png",
+        "nodes.png",
+        "debris_motion.png",
+        "contact_forces.png",
+        "contact_points.png",
+        "control_forces.png",
+        "capture.gif",
+    ):
+        assert (out / name).stat().st_size > 1000, name

@@ -1,0 +1,90 @@
+"""The fast integrator against the reference on a 0.5 s contact benchmark.
+
+Benchmark: a 6 x 6 net (20 cm, the paper's threads and 10 kg corners) approaching the default
+debris (spinning at 1 rad/s) at 4 cm/s from a 1 mm gap: the net strikes the debris at once, the
+debris rebounds (restitution 0.5) and both fly on for the rest of the 0.5 s. The reference runs
+explicit symplectic Euler at 95 % of its stability limit (about 2e-6 s, 250 000 steps); XPBD runs
+at 1, 0.5 and 0.25 ms.
+
+Tolerance, derived before running, from two parts:
+* XPBD is first order in dt: a contact event is resolved within one step, and a body whose
+  velocity changes by dv over it is displaced by at most dv * dt at its start and at its end.
+  The largest change is a rebound from the approach speed, dv = (1 + e) v = 0.06 m/s, so the
+  heavy bodies (actuators, debris) and the net's centroid agree within 2 (1 + e) v dt.
+* The reference is not exact either: its penalty contact (omega_c = 5e4 rad/s) is resolved in
+  steps of 2e-6 s, and each end of a contact misses the exact rebound by up to one step, which
+  is worth (1 + 2 zeta) omega_c dt_ref of the restitution (``test_physics_contact``); over the
+  time T after the rebound that velocity error becomes a position error of that times v T.
+The sum is the tolerance; the gap must also shrink when XPBD's step does. The light nodes (0.3 g)
+of slack parts of the net flutter between taut and slack and are compared through the centroid.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from physics import (
+    Integrator,
+    NetParams,
+    build_model,
+    initial_state,
+    paper_scenario,
+    random_debris,
+    step,
+)
+
+DURATION = 0.5
+APPROACH = 0.04  # [m/s]
+
+
+def _setup():
+    scenario = replace(paper_scenario("paper-a"), gap=0.001)
+    model = build_model(random_debris(0), net=NetParams(side=0.20))
+    return model, initial_state(model, [scenario], [0])
+
+
+def _run(model, state, integrator, dt):
+    contacts = 0
+    for _ in range(round(DURATION / dt)):
+        state, info = step(model, state, None, dt, integrator=integrator)
+        contacts += info.contacts.count > 0
+    return state, contacts
+
+
+@pytest.fixture(scope="module")
+def reference():
+    model, state = _setup()
+    dt = 0.95 * model.reference_dt_max()
+    out, contacts = _run(model, state, Integrator.REFERENCE, dt)
+    assert contacts > 0, "the benchmark must make contact"
+    return out, dt
+
+
+def _errors(model, s, ref):
+    act = model.actuators
+    return {
+        "actuators": float(np.linalg.norm(s.x[0, act] - ref.x[0, act], axis=1).max()),
+        "debris": float(np.linalg.norm(s.debris_pos[0] - ref.debris_pos[0])),
+        "centroid": float(np.linalg.norm(s.x[0].mean(axis=0) - ref.x[0].mean(axis=0))),
+    }
+
+
+@pytest.mark.slow
+def test_xpbd_converges_to_the_reference_as_its_step_shrinks(reference):
+    ref, dt_ref = reference
+    model, state = _setup()
+    e = model.contact.restitution
+    ref_err = (1 + 2 * model.zeta_contact) * model.omega_contact * dt_ref * APPROACH * DURATION
+    errors = {}
+    for dt in (1e-3, 5e-4, 2.5e-4):
+        out, _ = _run(model, state, Integrator.XPBD, dt)
+        errors[dt] = _errors(model, out, ref)
+        tol = 2 * (1 + e) * APPROACH * dt + ref_err
+        for key, err in errors[dt].items():
+            assert err < tol, f"{key} differs by {err:.2e} m at dt = {dt:g} s (tolerance {tol:.2e})"
+    for key in ("actuators", "debris", "centroid"):
+        seq = [errors[dt][key] for dt in (1e-3, 5e-4, 2.5e-4)]
+        assert seq[2] < seq[0], f"{key}: no better at a quarter of the step: {seq}"

@@ -1,0 +1,440 @@
+"""NetCapture-v0 and NetCaptureVectorEnv: API checks, determinism, batch equality, robustness."""
+
+from __future__ import annotations
+
+import pickle
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import netcapture_env as ne
+from netcapture_env import (
+    OBS_DIM,
+    OBS_SLICES,
+    REWARD_TERMS,
+    NetCaptureConfig,
+    NetCaptureEnv,
+    NetCaptureVectorEnv,
+)
+
+# Short, cheap episodes: 10 physics steps of 2 ms per env step, a two-shape library.
+FAST = {"control_period": 0.02, "substeps": 10, "n_shapes": 2, "max_episode_steps": 25}
+
+
+def make(**kw):
+    return gym.make("NetCapture-v0", **{**FAST, **kw})
+
+
+def actions(seed: int, n: int, b: int | None = None) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    shape = (n, 12) if b is None else (n, b, 12)
+    return rng.uniform(-1.0, 1.0, shape).astype(np.float32)
+
+
+def state_arrays(env) -> dict[str, np.ndarray]:
+    st = env.unwrapped.core.state
+    return {k: np.array(v, copy=True) for k, v in st.__dict__.items()}
+
+
+# --- registration and API checkers ---------------------------------------------------------
+
+
+def test_make_and_make_vec_via_registered_id():
+    env = make()
+    assert isinstance(env.unwrapped, NetCaptureEnv)
+    assert gym.spec("NetCapture-v0").max_episode_steps == ne.MAX_EPISODE_STEPS == 240
+    assert env.spec.max_episode_steps == FAST["max_episode_steps"]  # make's TimeLimit
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (OBS_DIM,) and obs.dtype == np.float32
+    env2 = gym.make("netcapture_env:NetCapture-v0", **FAST)
+    assert isinstance(env2.unwrapped, NetCaptureEnv)
+    venv = gym.make_vec(
+        "NetCapture-v0", num_envs=3, vectorization_mode="vector_entry_point", **FAST
+    )
+    assert isinstance(venv, NetCaptureVectorEnv)
+    assert venv.metadata["autoreset_mode"] is gym.vector.AutoresetMode.SAME_STEP
+    obs, _ = venv.reset(seed=0)
+    assert obs.shape == (3, OBS_DIM)
+    obs, rew, term, trunc, _ = venv.step(venv.action_space.sample())
+    assert rew.shape == term.shape == trunc.shape == (3,)
+    paper = gym.make("NetCapture-v0", scenario="paper-a", control_period=0.1, substeps=20)
+    cfg = paper.unwrapped.config
+    assert cfg.scenario == "paper-a" and cfg.n_shapes == 1 and cfg.control_period == 0.1
+    assert paper.reset(seed=0)[1]["scenario"] == "paper-a"
+
+
+@pytest.mark.parametrize("obs_mode", ["flat", "dict"])
+def test_gymnasium_check_env_no_warnings(obs_mode):
+    from gymnasium.utils.env_checker import check_env
+
+    env = make(obs_mode=obs_mode, render_mode="rgb_array" if obs_mode == "flat" else None)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env.unwrapped, skip_render_check=obs_mode != "flat")
+
+
+def test_sb3_check_env_no_warnings():
+    sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        sb3_checker.check_env(make().unwrapped)
+
+
+def test_config_validation_and_kwargs():
+    with pytest.raises(ValueError, match="control_period"):
+        NetCaptureConfig(control_period=-1.0)
+    with pytest.raises(ValueError, match="scenario"):
+        NetCaptureConfig(scenario="paper-z")
+    with pytest.raises(ValueError, match="obs_mode"):
+        NetCaptureConfig(obs_mode="image")
+    with pytest.raises(TypeError, match="unknown argument"):
+        NetCaptureEnv(not_a_field=1)
+    cfg = NetCaptureConfig.paper("paper-d", control_period=0.1)
+    assert cfg.scenario == "paper-d" and cfg.num_substeps == 100 and cfg.episode_steps == 120
+    assert NetCaptureConfig().episode_steps == 240 and NetCaptureConfig().dt == pytest.approx(1e-3)
+
+
+# --- observation layout --------------------------------------------------------------------
+
+
+def test_observation_layout_at_reset():
+    assert OBS_DIM == 120
+    ends = [s.stop for s in OBS_SLICES.values()]
+    starts = [s.start for s in OBS_SLICES.values()]
+    assert starts[0] == 0 and ends[-1] == OBS_DIM and starts[1:] == ends[:-1]
+    env = make()
+    obs, _ = env.reset(seed=4)
+    core = env.unwrapped.core
+    model, st = core.model, core.state
+    x = st.x[0]
+    np.testing.assert_allclose(
+        obs[OBS_SLICES["actuator_pos"]], x[model.actuators].ravel(), atol=1e-6
+    )
+    sc = core.scenarios[0]
+    np.testing.assert_allclose(obs[OBS_SLICES["target"]], np.asarray(sc.targets).ravel(), atol=1e-6)
+    np.testing.assert_allclose(obs[OBS_SLICES["actuator_vel"]], 0.04 * np.tile([0, 0, 1], 4))
+    assert np.all(obs[OBS_SLICES["tether_force"]] == 0)
+    assert obs[OBS_SLICES["time"]][0] == 0 and obs[OBS_SLICES["time_since_contact"]][0] == -1
+    centroid = x.mean(axis=0)
+    np.testing.assert_allclose(obs[OBS_SLICES["net_centroid"]], centroid, atol=1e-6)
+    np.testing.assert_allclose(
+        obs[OBS_SLICES["debris_rel_pos"]], st.debris_pos[0] - centroid, atol=1e-6
+    )
+    nodes = obs[OBS_SLICES["net_nodes"]].reshape(16, 3)
+    np.testing.assert_allclose(nodes[0], x[0] - centroid, atol=1e-6)
+    np.testing.assert_allclose(nodes[-1], x[15 * 16 + 15] - centroid, atol=1e-6)
+    np.testing.assert_allclose(nodes[1], x[5] - centroid, atol=1e-6)
+    np.testing.assert_allclose(obs[OBS_SLICES["open_area"]], 0.36, rtol=1e-5)
+    q = obs[OBS_SLICES["debris_quat"]]
+    assert abs(np.linalg.norm(q) - 1) < 1e-5
+
+
+def test_tether_force_is_thread_load_on_actuators():
+    env = make()
+    env.reset(seed=1)
+    # Pull the four corners apart: the threads at each corner pull it back toward the net.
+    pull = np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], np.float32).ravel()
+    obs, *_ = env.step(pull)
+    f = obs[OBS_SLICES["tether_force"]].reshape(4, 3)
+    assert np.all(np.sum(f * pull.reshape(4, 3), axis=1) < 0)
+    assert obs[OBS_SLICES["max_tension"]][0] > 0
+
+
+# --- determinism, batching, pickling -------------------------------------------------------
+
+
+def _rollout(env, seed, acts, resets=0):
+    out = []
+    obs, _ = env.reset(seed=seed)
+    out.append(obs)
+    for r in range(resets + 1):
+        if r:
+            out.append(env.reset()[0])
+        for a in acts:
+            obs, rew, term, trunc, _ = env.step(a)
+            out.append(np.append(obs, [rew, term, trunc]))
+            if term or trunc:
+                break
+    return out
+
+
+def test_seeded_determinism_100_steps():
+    acts = 0.1 * actions(0, 100)  # gentle enough to last the 100 steps
+    kw = {"max_episode_steps": 100}
+    a = _rollout(make(**kw), 7, acts)
+    b = _rollout(make(**kw), 7, acts)
+    assert len(a) == len(b) == 101
+    for x, y in zip(a, b, strict=True):
+        assert np.array_equal(x, y)
+    c = _rollout(make(**kw), 8, acts[:5])
+    assert not np.array_equal(a[0], c[0])
+
+
+def test_seeded_determinism_across_resets():
+    acts = actions(1, 6)
+    a = _rollout(make(), 3, acts, resets=3)
+    b = _rollout(make(), 3, acts, resets=3)
+    for x, y in zip(a, b, strict=True):
+        assert np.array_equal(x, y)
+    env = make()
+    first = env.reset(seed=3)[0]
+    second = env.reset()[0]
+    again = env.reset(seed=3)[0]
+    assert np.array_equal(first, again) and not np.array_equal(first, second)
+
+
+def _compare_vector_to_singles(b: int, n_steps: int, seed: int):
+    kw = {**FAST, "max_episode_steps": 12}
+    venv = NetCaptureVectorEnv(num_envs=b, **kw)
+    singles = [NetCaptureEnv(**kw) for _ in range(b)]
+    vobs, vinfo = venv.reset(seed=seed)
+    for i, s in enumerate(singles):
+        o, info = s.reset(seed=seed + i)
+        assert np.array_equal(vobs[i], o)
+        assert vinfo["scenario"][i] == info["scenario"]
+    acts = actions(seed, n_steps, b)
+    resets = 0
+    for t in range(n_steps):
+        vobs, vrew, vterm, vtrunc, vinfo = venv.step(acts[t])
+        for i, s in enumerate(singles):
+            o, r, term, trunc, info = s.step(acts[t, i])
+            assert vrew[i] == r and vterm[i] == term and vtrunc[i] == trunc, (t, i)
+            if term or trunc:
+                resets += 1
+                assert vinfo["_final_obs"][i]
+                assert np.array_equal(vinfo["final_obs"][i], o)
+                fi = vinfo["final_info"]
+                assert fi["termination_reason"][i] == info["termination_reason"]
+                for k in REWARD_TERMS:
+                    assert fi["reward_terms"][k][i] == info["reward_terms"][k]
+                o, info = s.reset()
+                assert vinfo["scenario"][i] == info["scenario"]
+            else:
+                for k in REWARD_TERMS:
+                    assert vinfo["reward_terms"][k][i] == info["reward_terms"][k]
+            assert np.array_equal(vobs[i], o), (t, i)
+    assert resets >= b  # autoreset exercised
+
+
+def test_vector_num_envs_1_equals_single_env():
+    _compare_vector_to_singles(1, 30, seed=11)
+
+
+def test_batch_equals_single_envs():
+    _compare_vector_to_singles(3, 26, seed=20)
+
+
+def test_pickle_round_trip():
+    env = make()
+    env.reset(seed=5)
+    for a in actions(2, 3):
+        env.step(a)
+    clone = pickle.loads(pickle.dumps(env))
+    assert len(pickle.dumps(env)) < 1_000_000  # the model is rebuilt from the cache, not pickled
+    for a in actions(3, 5):
+        o1, r1, *_ = env.step(a)
+        o2, r2, *_ = clone.step(a)
+        assert np.array_equal(o1, o2) and r1 == r2
+    venv = NetCaptureVectorEnv(num_envs=2, **FAST)
+    venv.reset(seed=0)
+    vclone = pickle.loads(pickle.dumps(venv))
+    a = actions(4, 1, 2)[0]
+    assert np.array_equal(venv.step(a)[0], vclone.step(a)[0])
+
+
+# --- reward, bad input, failures -----------------------------------------------------------
+
+
+def test_reward_terms_sum_exactly_to_reward():
+    env = make()
+    env.reset(seed=2)
+    for a in actions(5, 25):
+        _, reward, term, trunc, info = env.step(a)
+        terms = info["reward_terms"]
+        assert tuple(terms) == REWARD_TERMS
+        assert sum(terms.values()) == reward
+        assert np.isfinite(reward)
+        if term or trunc:
+            break
+    venv = NetCaptureVectorEnv(num_envs=3, **FAST)
+    venv.reset(seed=0)
+    _, rew, *_, info = venv.step(actions(6, 1, 3)[0])
+    total = np.zeros(3)
+    for k in REWARD_TERMS:
+        total = total + info["reward_terms"][k]
+    assert np.array_equal(total, rew)
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        np.full(12, np.nan, np.float32),
+        np.array([np.inf] + [0.0] * 11, np.float32),
+        np.zeros(11, np.float32),
+        np.zeros((4, 3), np.float32),
+        np.zeros(13, np.float32),
+    ],
+    ids=["nan", "inf", "short", "4x3", "long"],
+)
+def test_bad_action_raises_and_changes_nothing(bad):
+    env = make()
+    env.reset(seed=0)
+    env.step(np.zeros(12, np.float32))
+    before = state_arrays(env)
+    core = env.unwrapped.core
+    steps_before, prev_env = core.steps.copy(), core.prev_envelopment.copy()
+    with pytest.raises(ValueError, match="action"):
+        env.step(bad)
+    after = state_arrays(env)
+    for k in before:
+        assert np.array_equal(before[k], after[k], equal_nan=True), k
+    assert np.array_equal(core.steps, steps_before)
+    assert np.array_equal(core.prev_envelopment, prev_env)
+
+
+def test_vector_bad_action_raises():
+    venv = NetCaptureVectorEnv(num_envs=2, **FAST)
+    venv.reset(seed=0)
+    x = venv.core.state.x.copy()
+    with pytest.raises(ValueError, match="action"):
+        venv.step(np.zeros((3, 12), np.float32))
+    bad = np.zeros((2, 12), np.float32)
+    bad[1, 4] = np.nan
+    with pytest.raises(ValueError, match="action"):
+        venv.step(bad)
+    assert np.array_equal(venv.core.state.x, x)
+
+
+def test_nan_state_ends_episode_with_finite_observation():
+    env = make()
+    env.reset(seed=0)
+    obs1, *_ = env.step(np.zeros(12, np.float32))
+    env.unwrapped.core.state.x[0, 37, 1] = np.nan
+    obs, reward, term, trunc, info = env.step(np.zeros(12, np.float32))
+    assert term and not trunc
+    assert info["termination_reason"] == "nonfinite"
+    assert np.isfinite(obs).all() and np.isfinite(reward)
+    assert np.array_equal(obs, obs1)  # the last finite observation
+    assert info["reward_terms"]["failure"] == -env.unwrapped.config.failure_penalty
+    assert not info["is_success"]
+
+
+def test_vector_nan_state_autoresets_only_that_env():
+    venv = NetCaptureVectorEnv(num_envs=3, **FAST)
+    venv.reset(seed=0)
+    venv.core.state.v[1, 0, 2] = np.inf
+    obs, _, term, _, info = venv.step(np.zeros((3, 12), np.float32))
+    assert list(term) == [False, True, False]
+    assert info["final_info"]["termination_reason"][1] == "nonfinite"
+    assert np.isfinite(obs).all() and np.isfinite(info["final_obs"][1]).all()
+    assert venv.core.state.finite().all()  # env 1 was reset in the same step
+    assert obs[1][OBS_SLICES["time"]][0] == 0
+
+
+def test_actuator_collision_terminates():
+    env = make(max_episode_steps=60)
+    env.reset(seed=0)
+    inward = np.array([[1, 1, 0], [-1, 1, 0], [-1, -1, 0], [1, -1, 0]], np.float32).ravel()
+    for _ in range(60):
+        _, _, term, trunc, info = env.step(inward)
+        if term or trunc:
+            break
+    assert term and info["termination_reason"] == "actuator_collision"
+    assert info["reward_terms"]["failure"] == -10.0
+
+
+def test_thread_break_terminates():
+    env = make(allowable_tension=0.5)
+    env.reset(seed=0)
+    pull = np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], np.float32).ravel()
+    for _ in range(10):
+        _, _, term, _, info = env.step(pull)
+        if term:
+            break
+    assert term and info["termination_reason"] == "thread_broke"
+    assert info["max_tension"] > 0.5
+
+
+def test_escaped_debris_terminates():
+    env = make()
+    env.reset(seed=0)
+    env.unwrapped.core.state.debris_pos[0] = [0.0, 0.0, 2.0]
+    _, _, term, _, info = env.step(np.zeros(12, np.float32))
+    assert term and info["termination_reason"] == "escaped"
+
+
+def test_truncation_at_time_limit():
+    env = NetCaptureEnv(**{**FAST, "max_episode_steps": 4})
+    env.reset(seed=0)
+    flags = [env.step(np.zeros(12, np.float32))[2:4] for _ in range(4)]
+    assert flags[-1] == (False, True) and all(f == (False, False) for f in flags[:-1])
+
+
+def test_dict_observation_mode():
+    env = make(obs_mode="dict")
+    obs, _ = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
+    assert obs["node_pos"].shape == (256, 3) and obs["tension"].shape == (480,)
+    obs, *_ = env.step(np.zeros(12, np.float32))
+    assert env.observation_space.contains(obs)
+
+
+# --- rendering -----------------------------------------------------------------------------
+
+
+def test_render_rgb_array_headless():
+    pytest.importorskip("matplotlib")
+    env = make(render_mode="rgb_array", render_width=160, render_height=120)
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.shape == (120, 160, 3) and frame.dtype == np.uint8
+    assert frame.min() < 200  # something was drawn
+    env.close()
+    venv = NetCaptureVectorEnv(num_envs=2, render_mode="rgb_array", **FAST, render_width=64)
+    venv.reset(seed=0)
+    frames = venv.render()
+    assert len(frames) == 2 and frames[0].shape == (480, 64, 3)
+
+
+def test_record_episode_gif(tmp_path):
+    pytest.importorskip("imageio")
+    env = make(render_mode="rgb_array", render_width=96, render_height=96)
+    out = ne.record_episode(
+        env, lambda obs: np.zeros(12, np.float32), tmp_path / "ep.gif", seed=0, max_steps=3
+    )
+    assert out["steps"] == 3 and out["frames"] == 4
+    assert (tmp_path / "ep.gif").stat().st_size > 0
+
+
+# --- packaging -----------------------------------------------------------------------------
+
+
+def test_import_pulls_no_torch_or_matplotlib():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, netcapture_env; "
+        "bad = [m for m in ('torch', 'matplotlib', 'imageio', 'agents', 'train') "
+        "if m in sys.modules]; "
+        "assert not bad, bad"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_async_vector_env_with_spawn():
+    # What SubprocVecEnv(start_method="spawn") relies on. A spawned worker has not imported
+    # netcapture_env, so the factory names the id with its module prefix, which imports it.
+    venv = gym.vector.AsyncVectorEnv(
+        [lambda: gym.make("netcapture_env:NetCapture-v0", **FAST)] * 2, context="spawn"
+    )
+    try:
+        obs, _ = venv.reset(seed=0)
+        obs2, rew, *_ = venv.step(np.zeros((2, 12), np.float32))
+        assert obs.shape == obs2.shape == (2, OBS_DIM) and np.isfinite(rew).all()
+        single = NetCaptureEnv(**FAST)
+        assert np.array_equal(single.reset(seed=1)[0], obs[1])
+    finally:
+        venv.close()
