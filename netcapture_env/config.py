@@ -13,6 +13,10 @@ from dataclasses import dataclass, fields, replace
 from typing import Any
 
 from physics import PAPER_SCENARIOS, Integrator, Scenario
+from physics.simulate import CaptureThresholds
+
+# One definition of the capture events for the simulate command and the env.
+_EVENTS = CaptureThresholds()
 
 __all__ = ["NetCaptureConfig"]
 
@@ -63,13 +67,13 @@ class NetCaptureConfig:
     measures); ``"dict"``: the full state as a ``Dict`` of float32 boxes."""
 
     # --- Events -----------------------------------------------------------------------------
-    enveloped_threshold: float = 0.7
+    enveloped_threshold: float = _EVENTS.enveloped
     """Envelopment (``physics.metrics.envelopment``) at or above which the debris is wrapped."""
-    envelopment_reach: float = 0.05
+    envelopment_reach: float = _EVENTS.envelopment_reach
     """How far beyond the debris' bounding radius the net counts for envelopment [m]."""
-    actuator_collision: float = 0.10
+    actuator_collision: float = _EVENTS.actuator_collision
     """Two actuators closer than this [m] have collided (episode ends)."""
-    escape_margin: float = 0.20
+    escape_margin: float = _EVENTS.escape_margin
     """The debris has escaped (episode ends) once its centre is farther than its bounding radius
     plus this from every net node [m]."""
     allowable_tension: float | None = None

@@ -12,8 +12,8 @@ the part a capture spends its time in:
 The contact state is made once per net size: scenario ``paper-a`` on ``random_debris(0)``,
 stepped with XPBD at 1e-3 s from t = 0 for at least 2 s of simulated time (first contact comes at
 about 1 s and is intermittent until about 1.8 s) and until the debris has touched the net without
-a break for 0.1 s, at B = 1, then replicated B times with
-``State.concatenate``. Every timed run starts from that same state. Steps are timed with
+a break for 0.1 s, at B = 1, then replicated B times with ``State.concatenate``. Every timed run
+starts from that same state. Steps are timed with
 ``time.perf_counter`` after a few warm-up steps; the step count of a run is chosen from the
 warm-up so that a run lasts about ``--seconds``, bounded to 20-200 XPBD steps (at most 0.2 s of
 simulated time, so every run stays in contact) and 20-2000 reference steps, and the figure
@@ -39,8 +39,9 @@ together per wall second (the figure that matters for collecting experience for 
 "rows": [...]}``, where each row is ``{"integrator", "B", "nodes", "rtf", "step_s", ...}`` (plus
 ``net``, ``dt``, ``rtf_aggregate``, ``step_s_per_node``, ``linear``, ``steps``,
 ``contacts_per_sim``). The numbers depend on the machine and on what else runs on it (the
-header prints the load average before and after the run and flags an oversubscribed machine);
-numpy's BLAS threads play little part (the step is elementwise).
+header prints the CPU time / wall time of the run, flagged below 0.9 when other work took the
+CPU from it, and the load average before and after); numpy's BLAS threads play little part (the
+step is elementwise).
 """
 
 from __future__ import annotations
@@ -257,12 +258,12 @@ def linear_ratios(rows: list[Row]) -> list[float | None]:
 def _fmt_load(machine: dict) -> str:
     load = machine.get("load_average") or {}
     before, after = load.get("before"), load.get("after")
-    if before is None or after is None:
-        return "unknown"
-    text = f"1/5/15-min load average {before} before, {after} after the run"
-    cores = machine.get("cores_usable") or machine.get("cores") or 1
-    if max(before[0], after[0]) > max(cores - 0.5, 1.5):
-        text += " (the cores were oversubscribed: other work ran, timings are inflated)"
+    share = machine.get("cpu_share")
+    text = f"bench took {machine.get('bench_wall_s')} s wall, CPU time / wall time {share}"
+    if before is not None and after is not None:
+        text += f"; 1/5/15-min load average {before} before, {after} after"
+    if share is not None and share < 0.9:
+        text += " (the process was preempted by other work: timings are inflated)"
     return text
 
 
@@ -276,7 +277,7 @@ def report(rows: list[Row], machine: dict, command: str, settings: dict) -> str:
             if machine["cores_usable"] != machine["cores"]
             else ""
         ),
-        f"load:     {_fmt_load(machine)}",
+        f"run:      {_fmt_load(machine)}",
         f"command:  {command}",
         f"settings: scenario {settings['scenario']}, random_debris(0), contact pre-roll with XPBD "
         f"at 1e-3 s to t >= {PREROLL_MIN_S:g} s; median of {settings['repeat']} runs of up to "
@@ -356,8 +357,12 @@ def main(argv: list[str] | None = None) -> int:
         "reference_dt": f"{REFERENCE_SAFETY} * model.reference_dt_max()",
     }
     load_before = _loadavg()
+    wall0, cpu0 = time.perf_counter(), time.process_time()
     rows = run(seconds, repeat, BATCHES, progress=not args.json)
+    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
     machine["load_average"] = {"before": load_before, "after": _loadavg()}
+    machine["cpu_share"] = round(cpu / wall, 3)
+    machine["bench_wall_s"] = round(wall, 1)
     if args.json:
         out = {
             "machine": machine,

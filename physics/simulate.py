@@ -42,7 +42,7 @@ class CaptureThresholds:
     actuator_collision: float = 0.10
     """Two actuators closer than this collide [m] (centre distance; the paper gives no size:
     taken as 10 cm bodies)."""
-    escape_margin: float = 0.15
+    escape_margin: float = 0.20
     """After first contact, the debris has escaped once its centre is farther than its bounding
     radius plus this from every node [m]."""
     pierce_depth: float = 0.005

@@ -300,7 +300,10 @@ def _xpbd_step(
         dpos = dpos - sum_imp * inv_m_deb[:, None]
         dvel = dvel - sum_imp * (inv_m_deb / dt)[:, None]
         dtheta = -_inv_inertia_world(sum_ang, rot, inv_inertia)
-        quat = rotate_quat_world(quat, dtheta)
+        # Only where there was contact: renormalising an untouched attitude would change its
+        # last bit, and a simulation must not depend on what else is in the batch.
+        touched = np.bincount(con.env, minlength=bsz) > 0
+        quat = np.where(touched[:, None], rotate_quat_world(quat, dtheta), quat)
         omega_b = omega_b + world_to_body(dtheta / dt, rot)
         contact_force = imp * inv_dt2
         debris_force -= sum_imp * inv_dt2
