@@ -73,14 +73,19 @@ class Contacts:
         return int(self.env.shape[0])
 
 
+# Row-wise products by einsum: one call instead of a dozen (the cost at small sizes is the call
+# count), and each row's sum is computed alike whatever the number of rows, which keeps a
+# simulation's result independent of the rest of the batch (no BLAS, whose blocking varies).
+
+
 def world_to_body(d: np.ndarray, rot: np.ndarray) -> np.ndarray:
-    """R^T d for d (M, 3) and per-row rotations rot (M, 3, 3); elementwise, no BLAS."""
-    return d[:, 0:1] * rot[:, 0, :] + d[:, 1:2] * rot[:, 1, :] + d[:, 2:3] * rot[:, 2, :]
+    """R^T d for d (M, 3) and per-row rotations rot (M, 3, 3)."""
+    return np.einsum("mji,mj->mi", rot, d)
 
 
 def body_to_world(d: np.ndarray, rot: np.ndarray) -> np.ndarray:
-    """R d for d (M, 3) and per-row rotations rot (M, 3, 3); elementwise, no BLAS."""
-    return d[:, 0:1] * rot[:, :, 0] + d[:, 1:2] * rot[:, :, 1] + d[:, 2:3] * rot[:, :, 2]
+    """R d for d (M, 3) and per-row rotations rot (M, 3, 3)."""
+    return np.einsum("mij,mj->mi", rot, d)
 
 
 def detect(

@@ -134,20 +134,18 @@ def step(
     )
 
 
+_NEXT = np.array([1, 2, 0])
+_PREV = np.array([2, 0, 1])
+
+
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Row-wise cross product of (M, 3) arrays (np.cross carries a large fixed overhead)."""
-    return np.stack(
-        [
-            a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
-            a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
-            a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0],
-        ],
-        axis=1,
-    )
+    return a[:, _NEXT] * b[:, _PREV] - a[:, _PREV] * b[:, _NEXT]
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2]
+    """Row-wise dot product of (M, 3) arrays."""
+    return np.einsum("mi,mi->m", a, b)
 
 
 def _inv_inertia_world(u: np.ndarray, rot: np.ndarray, inv_inertia: np.ndarray) -> np.ndarray:
@@ -280,7 +278,6 @@ def _xpbd_step(
         dvel += dt * ext[1]
     x = state.x + dt * v
     dpos = state.debris_pos + dt * dvel
-    inv_dt2 = 1.0 / (dt * dt)
     quat, omega_b = free_rotate(state.debris_quat, state.debris_omega, inertia, dt)
 
     edge_tension = _solve_edges(model, x, state.x, dt)
@@ -292,35 +289,19 @@ def _xpbd_step(
     debris_force = np.zeros((bsz, 3))
     debris_torque = np.zeros((bsz, 3))
     if con.count:
-        imp, sum_imp, sum_ang = _xpbd_contact_positions(
-            model, state, con, x, dpos, rot, inv_m_deb, inv_inertia, dt
-        )
-        # The debris takes the opposite positional impulse; its velocity is the free-flight
-        # prediction plus the correction over the step.
-        dpos = dpos - sum_imp * inv_m_deb[:, None]
-        dvel = dvel - sum_imp * (inv_m_deb / dt)[:, None]
-        dtheta = -_inv_inertia_world(sum_ang, rot, inv_inertia)
-        # Only where there was contact: renormalising an untouched attitude would change its
-        # last bit, and a simulation must not depend on what else is in the batch.
-        touched = np.bincount(con.env, minlength=bsz) > 0
-        quat = np.where(touched[:, None], rotate_quat_world(quat, dtheta), quat)
-        omega_b = omega_b + world_to_body(dtheta / dt, rot)
-        contact_force = imp * inv_dt2
-        debris_force -= sum_imp * inv_dt2
-        debris_torque -= sum_ang * inv_dt2
-        v = (x - state.x) / dt
-        _xpbd_velocity_pass(
+        v, dpos, dvel, quat, omega_b, contact_force = _xpbd_contacts(
             model,
             state,
             con,
-            v,
+            x,
+            dpos,
             dvel,
-            omega_b,
             quat,
+            rot,
+            omega_b,
             inv_m_deb,
             inv_inertia,
             dt,
-            contact_force,
             debris_force,
             debris_torque,
         )
@@ -349,135 +330,130 @@ def _xpbd_step(
     return out, info
 
 
-def _xpbd_contact_positions(
+def _xpbd_contacts(
     model: Model,
     state: State,
     con: Contacts,
     x: np.ndarray,
     dpos: np.ndarray,
+    dvel: np.ndarray,
+    quat: np.ndarray,
     rot: np.ndarray,
+    omega_b: np.ndarray,
     inv_m_deb: np.ndarray,
     inv_inertia: np.ndarray,
     dt: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Position pass of the contacts: normal constraint, then static friction.
+    debris_force: np.ndarray,
+    debris_torque: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The contact passes of an XPBD step (Mueller et al. 2020, sections 3.5 and 3.6).
 
-    Moves the net nodes in place (x) and returns the positional impulse on each contact point
-    [kg m] (C, 3) and, per simulation, its sum and its moment about the debris centre, (B, 3)
-    each, for the caller to apply to the debris with the opposite sign.
+    Position pass: each contact point is pushed out along the debris normal (compliance of the
+    soft-sphere stiffness, eq. 5) and, where that takes less than mu_s times the normal
+    multiplier, its tangential slip over the step is undone (static friction). Velocities follow
+    from positions. Velocity pass: the relative normal velocity is set to -e times its value
+    before the step (restitution; zero for approach speeds below the threshold), and dynamic
+    friction removes tangential relative velocity up to mu_d |f_n| dt. The debris takes every
+    impulse with the opposite sign. Nodes move in place in ``x``; ``debris_force`` and
+    ``debris_torque`` accumulate in place.
+
+    Returns:
+        v, dpos, dvel, quat, omega_b after the contacts, and the force on each contact point [N]
+        (C, 3).
     """
     bsz, nn, _ = x.shape
+    cp = model.contact
     env, nrm, r = con.env, con.normal, con.r
     rot_c = rot[env]
     inv_i_c = inv_inertia[env]
     inv_md_c = inv_m_deb[env]
-    rn = _cross(r, nrm)
-    w_deb = inv_md_c + _dot(rn, _inv_inertia_world(rn, rot_c, inv_i_c))
-    # Compliance 1/K of the soft-sphere stiffness K = m omega_c^2 (eq. 5): w / (omega dt)^2.
-    alpha = con.w / (model.omega_contact * dt) ** 2
-    dlam_n = con.scale * con.depth / (con.w + w_deb + alpha)
-
-    # Static friction: undo the tangential slip of the step if that needs less than mu_s lambda_n.
-    xf0 = state.x.reshape(bsz * nn, 3)
     ia, ib = env * nn + con.a, env * nn + con.b
     tc = con.t[:, None]
+    inner = ~con.is_node
+    # Per-point weights that hand a point's impulse to its end nodes.
+    w_to_a = (1.0 - tc) * model.inv_mass[con.a][:, None]
+    w_to_b = (tc * model.inv_mass[con.b][:, None])[inner]
+    ib_in = ib[inner]
+
+    def gen_mass(d: np.ndarray) -> np.ndarray:
+        """Point plus debris inverse mass along unit directions d (C, 3) [1/kg]."""
+        rd = _cross(r, d)
+        return con.w + inv_md_c + _dot(rd, _inv_inertia_world(rd, rot_c, inv_i_c))
+
+    def apply(flat: np.ndarray, imp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Impulse on each point (C, 3) to its nodes; its sum and moment per simulation."""
+        np.add.at(flat, ia, w_to_a * imp)
+        np.add.at(flat, ib_in, w_to_b * imp[inner])
+        total = np.zeros((bsz, 3))
+        moment = np.zeros((bsz, 3))
+        np.add.at(total, env, imp)
+        np.add.at(moment, env, _cross(r, imp))
+        return total, moment
+
+    # Start-of-step kinematics of each point and of the debris material point under it.
+    xf0 = state.x.reshape(bsz * nn, 3)
+    vf0 = state.v.reshape(bsz * nn, 3)
+    rot0 = quat_to_matrix(state.debris_quat)
+    rot0_c = rot0[env]
+    omega_w0 = body_to_world(state.debris_omega, rot0)
+    v_pt0 = vf0[ia] * (1.0 - tc) + vf0[ib] * tc
+    vn0 = _dot(v_pt0 - state.debris_vel[env] - _cross(omega_w0[env], r), nrm)
+
+    # Position pass: normal constraint with compliance w / (omega_c dt)^2 (K = m omega_c^2).
+    w_n = gen_mass(nrm)
+    dlam_n = con.scale * con.depth / (w_n + con.w / (model.omega_contact * dt) ** 2)
     p0 = xf0[ia] * (1.0 - tc) + xf0[ib] * tc
-    rot0 = quat_to_matrix(state.debris_quat[env])
     anchor_move = (
         (dpos[env] - state.debris_pos[env])
         + body_to_world(con.p_body, rot_c)
-        - body_to_world(con.p_body, rot0)
+        - body_to_world(con.p_body, rot0_c)
     )
     slip = (con.p - p0) - anchor_move
     slip -= _dot(slip, nrm)[:, None] * nrm
     slip_len = np.sqrt(_dot(slip, slip))
     tang = slip / np.where(slip_len > 0.0, slip_len, 1.0)[:, None]
-    rt = _cross(r, tang)
-    w_deb_t = inv_md_c + _dot(rt, _inv_inertia_world(rt, rot_c, inv_i_c))
-    dlam_t = con.scale * slip_len / (con.w + w_deb_t)
-    dlam_t = np.where(dlam_t < model.contact.mu_static * dlam_n, dlam_t, 0.0)
-
+    dlam_t = con.scale * slip_len / gen_mass(tang)
+    dlam_t = np.where(dlam_t < cp.mu_static * dlam_n, dlam_t, 0.0)
     imp = dlam_n[:, None] * nrm - dlam_t[:, None] * tang
-    _scatter_to_nodes(model, con, x.reshape(bsz * nn, 3), ia, ib, imp)
-    sum_imp = np.zeros((bsz, 3))
-    sum_ang = np.zeros((bsz, 3))
-    np.add.at(sum_imp, env, imp)
-    np.add.at(sum_ang, env, _cross(r, imp))
-    return imp, sum_imp, sum_ang
+    total, moment = apply(x.reshape(bsz * nn, 3), imp)
+    # The debris takes the opposite impulse: its velocity is the free-flight prediction plus
+    # the correction over the step.
+    dpos = dpos - total * inv_m_deb[:, None]
+    dvel = dvel - total * (inv_m_deb / dt)[:, None]
+    dtheta = -_inv_inertia_world(moment, rot, inv_inertia)
+    # Only where there was contact: renormalising an untouched attitude would change its last
+    # bit, and a simulation must not depend on what else is in the batch.
+    touched = np.bincount(env, minlength=bsz) > 0
+    quat = np.where(touched[:, None], rotate_quat_world(quat, dtheta), quat)
+    omega_b = omega_b + world_to_body(dtheta / dt, rot)
+    inv_dt2 = 1.0 / (dt * dt)
+    force = imp * inv_dt2
+    debris_force -= total * inv_dt2
+    debris_torque -= moment * inv_dt2
+    v = (x - state.x) / dt
 
-
-def _scatter_to_nodes(
-    model: Model, con: Contacts, flat: np.ndarray, ia: np.ndarray, ib: np.ndarray, imp: np.ndarray
-) -> None:
-    """Add an impulse on each contact point (C, 3) to its owner nodes, weighted by w and t."""
-    tc = con.t[:, None]
-    np.add.at(flat, ia, (1.0 - tc) * model.inv_mass[con.a][:, None] * imp)
-    inner = ~con.is_node
-    np.add.at(flat, ib[inner], (tc * model.inv_mass[con.b][:, None] * imp)[inner])
-
-
-def _xpbd_velocity_pass(
-    model: Model,
-    state: State,
-    con: Contacts,
-    v: np.ndarray,
-    dvel: np.ndarray,
-    omega_b: np.ndarray,
-    quat: np.ndarray,
-    inv_m_deb: np.ndarray,
-    inv_inertia: np.ndarray,
-    dt: float,
-    contact_force: np.ndarray,
-    debris_force: np.ndarray,
-    debris_torque: np.ndarray,
-) -> None:
-    """Restitution and dynamic friction on velocities (in place on v, dvel, omega_b, forces)."""
-    bsz, nn, _ = v.shape
-    env, nrm, r = con.env, con.normal, con.r
-    rot = quat_to_matrix(quat)
-    rot_c = rot[env]
-    inv_i_c = inv_inertia[env]
-    inv_md_c = inv_m_deb[env]
-    ia, ib = env * nn + con.a, env * nn + con.b
-    tc = con.t[:, None]
+    # Velocity pass: restitution and dynamic friction (the attitude change of the position pass
+    # is far below a degree, so the predicted frame is kept for the lever arms).
     vf = v.reshape(bsz * nn, 3)
-    v_pt = vf[ia] * (1.0 - tc) + vf[ib] * tc
     omega_w = body_to_world(omega_b, rot)
-    v_rel = v_pt - dvel[env] - _cross(omega_w[env], r)
-    # Relative normal velocity before the step (what restitution acts on).
-    vf0 = state.v.reshape(bsz * nn, 3)
-    v_pt0 = vf0[ia] * (1.0 - tc) + vf0[ib] * tc
-    rot0 = quat_to_matrix(state.debris_quat)
-    omega_w0 = body_to_world(state.debris_omega, rot0)
-    vn0 = _dot(v_pt0 - state.debris_vel[env] - _cross(omega_w0[env], r), nrm)
+    v_rel = vf[ia] * (1.0 - tc) + vf[ib] * tc - dvel[env] - _cross(omega_w[env], r)
     vn = _dot(v_rel, nrm)
-    cp = model.contact
     target = np.where(vn0 < -cp.restitution_threshold, -cp.restitution * vn0, 0.0)
-    rn = _cross(r, nrm)
-    w_n = con.w + inv_md_c + _dot(rn, _inv_inertia_world(rn, rot_c, inv_i_c))
-    jn = con.scale * (target - vn) / w_n  # normal impulse [N s]
-
-    # Dynamic friction: an impulse mu_d |f_n| dt against the tangential slip, at most stopping it.
+    jn = con.scale * (target - vn) / w_n
     vt = v_rel - vn[:, None] * nrm
     vt_len = np.sqrt(_dot(vt, vt))
     tang = vt / np.where(vt_len > 0.0, vt_len, 1.0)[:, None]
-    rt = _cross(r, tang)
-    w_t = con.w + inv_md_c + _dot(rt, _inv_inertia_world(rt, rot_c, inv_i_c))
-    fn = _dot(contact_force, nrm)
-    jt = np.minimum(cp.mu_dynamic * np.maximum(fn, 0.0) * dt, con.scale * vt_len / w_t)
+    fn = np.maximum(dlam_n * inv_dt2, 0.0)
+    jt = np.minimum(cp.mu_dynamic * fn * dt, con.scale * vt_len / gen_mass(tang))
     imp = jn[:, None] * nrm - jt[:, None] * tang
-    _scatter_to_nodes(model, con, vf, ia, ib, imp)
-    sum_imp = np.zeros((bsz, 3))
-    sum_ang = np.zeros((bsz, 3))
-    np.add.at(sum_imp, env, imp)
-    np.add.at(sum_ang, env, _cross(r, imp))
-    dvel -= sum_imp * inv_m_deb[:, None]
-    omega_b -= world_to_body(_inv_inertia_world(sum_ang, rot, inv_inertia), rot)
-    # The friction impulse acted over the step; report it as a force. The normal impulse of the
-    # velocity pass is the restitution correction, part of the same contact event.
-    contact_force += imp / dt
-    debris_force -= sum_imp / dt
-    debris_torque -= sum_ang / dt
+    total, moment = apply(vf, imp)
+    dvel -= total * inv_m_deb[:, None]
+    omega_b -= world_to_body(_inv_inertia_world(moment, rot, inv_inertia), rot)
+    # The velocity pass's impulses act over the step: reported as forces, with the same sign.
+    force += imp / dt
+    debris_force -= total / dt
+    debris_torque -= moment / dt
+    return v, dpos, dvel, quat, omega_b, force
 
 
 def _reference_step(
