@@ -30,6 +30,7 @@ __all__ = [
     "opening_area",
     "ray_hits",
     "thread_lengths",
+    "thread_stress",
     "thread_strain",
 ]
 
@@ -43,6 +44,11 @@ def thread_lengths(model: Model, x: np.ndarray) -> np.ndarray:
 def thread_strain(model: Model, x: np.ndarray) -> np.ndarray:
     """Thread strain (L - l0) / l0 [-], shape (B, T); negative for slack threads."""
     return thread_lengths(model, x) / model.rest_length - 1.0
+
+
+def thread_stress(model: Model, tension: np.ndarray) -> np.ndarray:
+    """Axial stress of the threads [Pa] from their tensions [N], same shape: T / A."""
+    return tension / model.net.area
 
 
 def opening_area(model: Model, x: np.ndarray, *, axis: int = 2) -> tuple[np.ndarray, np.ndarray]:

@@ -210,6 +210,7 @@ def run(
                 "enveloped_s": _opt(enveloped_at[b]),
                 "envelopment_final": float(env_final[b]),
                 "max_tension_N": float(max_tension[b]),
+                "max_stress_Pa": float(metrics.thread_stress(model, max_tension[b])),
                 "max_strain": float(max_strain[b]),
                 "max_contact_force_N": float(max_contact[b]),
                 "final_open_area_cm2": float(area3[b] * 1e4),
