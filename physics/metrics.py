@@ -30,8 +30,8 @@ __all__ = [
     "opening_area",
     "ray_hits",
     "thread_lengths",
-    "thread_stress",
     "thread_strain",
+    "thread_stress",
 ]
 
 

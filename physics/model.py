@@ -15,7 +15,7 @@ actuators are the corners, counter-clockwise about +z seen from above:
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -109,11 +109,6 @@ class Model:
         omega = float(np.sqrt(omega2))
         zeta = 2.0 * self.damping / (m_min * omega)
         return 2.0 * (np.sqrt(1.0 + zeta * zeta) - zeta) / omega
-
-    def with_debris(self, debris: DebrisLibrary | Sequence[DebrisShape]) -> Model:
-        """The same net with another debris library."""
-        lib = debris if isinstance(debris, DebrisLibrary) else DebrisLibrary(debris)
-        return replace(self, debris=lib)
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:

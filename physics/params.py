@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -184,8 +184,6 @@ class HookParams:
     """Mean motion n [rad/s] of a circular target orbit. When set, every body feels the
     Clohessy-Wiltshire (Hill) terms in the target's local frame: x radial, y along-track,
     z orbit normal: a = (3 n^2 x + 2 n vy, -2 n vx, -n^2 z). ``None`` switches it off."""
-    extra: dict[str, float] = field(default_factory=dict)
-    """Free-form numbers for user hooks; not used by the core."""
 
     def __post_init__(self) -> None:
         if self.cw_mean_motion is not None:

@@ -21,9 +21,16 @@ Body Simulation with XPBD", 2020). Why XPBD rather than implicit Euler:
   step, so the paper's restitution 0.5 holds at any step, and static friction is enforced at the
   position level.
 
-One step of size dt is one XPBD substep with one iteration ("small steps"): predict, four thread
-sweeps, one contact pass (Jacobi over contacts, averaged per node, see ``physics.contact``), update
-velocities, one velocity pass (restitution, dynamic friction). Its error is first order in dt and
+One step of size dt is one XPBD substep with one iteration ("small steps"): predict, the
+long-range edge constraints between the actuators, four thread sweeps, one contact pass (Jacobi
+over contacts, averaged per node, see ``physics.contact``), update velocities, one velocity pass
+(restitution, dynamic friction).
+
+What it leaves: each step rebuilds the thread tensions from zero, so a light node (0.27 g) carries
+a tension T only by stretching its threads by about T dt^2 / m: 5.7e-3 strain at 0.03 N in the
+passive paper-a run at 1 ms, falling with dt (warm-starting the tensions from the last step would
+remove it, but with one sweep it winds up and diverges; tried). Loads between actuators go
+through the edge constraints instead and leave 5e-5 at 14 N. Its error is first order in dt and
 it converges to the reference as dt shrinks (``tests/test_convergence.py``). The thread damping of
 eq. 1 enters XPBD as gamma = c / (k dt), below 0.4 % at dt >= 1e-3 s against a constraint that the
 step already makes rigid (the axial mode the damping acts on is far above 1/dt and not resolved),
