@@ -241,10 +241,10 @@ def _solve_threads(
     lam_h = np.zeros((bsz, n, n - 1))
     lam_v = np.zeros((bsz, n - 1, n))
     sweeps = (
-        (lam_h, u0h, model.w_h, (slice(None), slice(None))),
-        (lam_v, u0v, model.w_v, (slice(None),)),
+        (lam_h, u0h, model.w_h + alpha, (slice(None), slice(None))),
+        (lam_v, u0v, model.w_v + alpha, (slice(None),)),
     )
-    for lam_all, u0_all, wsum_all, lead in sweeps * iterations:
+    for lam_all, u0_all, denom_all, lead in sweeps * iterations:
         for first in (0, 1):
             sl_a = (*lead, slice(first, n - 1, 2))
             sl_b = (*lead, slice(first + 1, n, 2))
@@ -253,10 +253,9 @@ def _solve_threads(
             u0 = u0_all[sl_a]
             d = b - a
             length = np.sqrt(np.einsum("...i,...i->...", d, d))
-            # d(length)/d(lambda) along u0 is -(w_a + w_b) u.u0; a thread turns by far less
-            # than 60 degrees in a step, the clamp only guards against division by ~0.
-            cos = np.maximum(np.einsum("...i,...i->...", d, u0) / length, 0.5)
-            dlam = np.maximum(length - l0, 0.0) / (wsum_all[sl_a[1:]] * cos + alpha)
+            # The exact Newton step along u0 would divide by (w_a + w_b) u.u0; a thread turns
+            # by milliradians in a step, so u.u0 = 1 - O(1e-6) and is left out (three calls).
+            dlam = np.maximum(length - l0, 0.0) / denom_all[sl_a[1:]]
             corr = u0 * dlam[..., None]
             a += wg[sl_a[1:]] * corr
             b -= wg[sl_b[1:]] * corr
