@@ -18,13 +18,13 @@ import numpy as np
 
 __all__ = [
     "free_rotate",
-    "quat_from_rotvec",
-    "quat_multiply",
     "quat_to_matrix",
     "rotate_quat_world",
 ]
 
 _CYCLE = ((0, 1, 2), (1, 2, 0), (2, 0, 1))
+_NEXT = np.array([1, 2, 0])
+_PREV = np.array([2, 0, 1])
 
 
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
@@ -46,38 +46,19 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     return r
 
 
-def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product a * b of quaternions (..., 4)."""
-    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
-    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
-    return np.stack(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ],
-        axis=-1,
-    )
-
-
-def quat_from_rotvec(rv: np.ndarray) -> np.ndarray:
-    """Quaternion of the rotation by angle |rv| about rv / |rv| [rad], rv (..., 3) -> (..., 4)."""
-    angle = np.sqrt(np.sum(rv * rv, axis=-1))
-    half = 0.5 * angle
-    # sin(half) / angle, with its limit 1/2 at angle -> 0.
-    scale = np.where(angle > 1e-12, np.sin(half) / np.where(angle > 1e-12, angle, 1.0), 0.5)
-    return np.concatenate([np.cos(half)[..., None], rv * scale[..., None]], axis=-1)
-
-
 def rotate_quat_world(q: np.ndarray, dtheta: np.ndarray) -> np.ndarray:
     """Apply a small world-frame rotation vector dtheta (B, 3) [rad] to q (B, 4), renormalised.
 
-    First-order update q += 0.5 [0, dtheta] * q, as XPBD does for rigid-body corrections.
+    First-order update q += 0.5 [0, dtheta] * q, as XPBD does for rigid-body corrections; the
+    product with a pure quaternion written out: (-dtheta . v, w dtheta + dtheta x v).
     """
-    dq = np.concatenate([np.zeros((*dtheta.shape[:-1], 1)), dtheta], axis=-1)
-    out = q + 0.5 * quat_multiply(dq, q)
-    return out / np.sqrt(np.sum(out * out, axis=-1, keepdims=True))
+    w, v = q[:, 0], q[:, 1:]
+    dw = -0.5 * np.einsum("bi,bi->b", dtheta, v)
+    dv = 0.5 * (
+        w[:, None] * dtheta + dtheta[:, _NEXT] * v[:, _PREV] - dtheta[:, _PREV] * v[:, _NEXT]
+    )
+    out = q + np.concatenate([dw[:, None], dv], axis=1)
+    return out / np.sqrt(np.einsum("bi,bi->b", out, out))[:, None]
 
 
 def free_rotate(
