@@ -21,9 +21,9 @@ Body Simulation with XPBD", 2020). Why XPBD rather than implicit Euler:
   step, so the paper's restitution 0.5 holds at any step, and static friction is enforced at the
   position level.
 
-One step of size dt is one XPBD substep with one iteration ("small steps"): predict, the
-long-range edge constraints between the actuators, four thread sweeps, one contact pass (Jacobi
-over contacts, averaged per node, see ``physics.contact``), update velocities, one velocity pass
+One step of size dt is one XPBD substep with one iteration ("small steps"): predict, one contact
+pass (Jacobi over contacts, averaged per node, see ``physics.contact``), the long-range edge
+constraints between the actuators, four thread sweeps, update velocities, one velocity pass
 (restitution, dynamic friction).
 
 What it leaves: each step rebuilds the thread tensions from zero, so a light node (0.27 g) carries
@@ -44,6 +44,7 @@ correction and the velocity pass).
 from __future__ import annotations
 
 import enum
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -286,16 +287,23 @@ def _xpbd_step(
     dpos = state.debris_pos + dt * dvel
     quat, omega_b = free_rotate(state.debris_quat, state.debris_omega, inertia, dt)
 
-    edge_tension = _solve_edges(model, x, state.x, dt)
-    tension = _solve_threads(model, x, state.x, dt, iterations)
-    tension[:, model.edge_threads.ravel()] += np.repeat(edge_tension, model.n - 1, axis=1)
+    def solve_net() -> np.ndarray:
+        """Edges, then threads, in place on x: their tensions [N] (B, T)."""
+        edge_tension = _solve_edges(model, x, state.x, dt)
+        tension = _solve_threads(model, x, state.x, dt, iterations)
+        tension[:, model.edge_threads.ravel()] += np.repeat(edge_tension, model.n - 1, axis=1)
+        return tension
 
+    # Contacts before the net: a thread (k = 1.4e7 N/m) is stiffer than the soft-sphere contact
+    # (K = m omega_c^2, 7e5 N/m for a node), so the threads are projected last. The other order
+    # let each contact correction stretch the threads it had just satisfied: on paper-d it left
+    # twice the strain (3.2e-2 against 1.6e-2) and twice the penetration (0.49 against 0.27 mm).
     rot = quat_to_matrix(quat)
     con = detect(model, x, dpos, rot, sid)
     debris_force = np.zeros((bsz, 3))
     debris_torque = np.zeros((bsz, 3))
     if con.count:
-        v, dpos, dvel, quat, omega_b, contact_force = _xpbd_contacts(
+        v, dpos, dvel, quat, omega_b, contact_force, tension = _xpbd_contacts(
             model,
             state,
             con,
@@ -310,8 +318,10 @@ def _xpbd_step(
             dt,
             debris_force,
             debris_torque,
+            solve_net,
         )
     else:
+        tension = solve_net()
         contact_force = np.zeros((0, 3))
         v = (x - state.x) / dt
     out = State(
@@ -351,7 +361,8 @@ def _xpbd_contacts(
     dt: float,
     debris_force: np.ndarray,
     debris_torque: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    solve_net: Callable[[], np.ndarray],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The contact passes of an XPBD step (Mueller et al. 2020, sections 3.5 and 3.6).
 
     Position pass: each contact point is pushed out along the debris normal (compliance of the
@@ -363,9 +374,12 @@ def _xpbd_contacts(
     impulse with the opposite sign. Nodes move in place in ``x``; ``debris_force`` and
     ``debris_torque`` accumulate in place.
 
+    ``solve_net`` projects the net (edges and threads) between the two passes and returns the
+    tensions.
+
     Returns:
-        v, dpos, dvel, quat, omega_b after the contacts, and the force on each contact point [N]
-        (C, 3).
+        v, dpos, dvel, quat, omega_b after the contacts, the force on each contact point [N]
+        (C, 3), and the thread tensions [N] (B, T).
     """
     bsz, nn, _ = x.shape
     cp = model.contact
@@ -436,6 +450,7 @@ def _xpbd_contacts(
     force = imp * inv_dt2
     debris_force -= total * inv_dt2
     debris_torque -= moment * inv_dt2
+    tension = solve_net()  # the net's projection sits between the two contact passes
     v = (x - state.x) / dt
 
     # Velocity pass: restitution and dynamic friction (the attitude change of the position pass
@@ -459,7 +474,7 @@ def _xpbd_contacts(
     force += imp / dt
     debris_force -= total / dt
     debris_torque -= moment / dt
-    return v, dpos, dvel, quat, omega_b, force
+    return v, dpos, dvel, quat, omega_b, force, tension
 
 
 def _reference_step(
