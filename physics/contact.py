@@ -150,6 +150,14 @@ def detect(
     rel_c = p - debris_pos[env]
     pb = world_to_body(rel_c, rot_c)
     sid = shape_id[env]
+    # Second broad phase: only points within the mesh's own box (plus kappa) can touch. The
+    # bounding sphere above passes about 35 candidates per contact; at large batches the
+    # SDF query over all of them costs more than this filter.
+    inbox = ((pb >= lib.mesh_lo[sid] - kappa) & (pb <= lib.mesh_hi[sid] + kappa)).all(axis=1)
+    if not inbox.any():
+        return _empty()
+    env, a, b, t, ia, ib = env[inbox], a[inbox], b[inbox], t[inbox], ia[inbox], ib[inbox]
+    p, pb, rel_c, rot_c, sid = p[inbox], pb[inbox], rel_c[inbox], rot_c[inbox], sid[inbox]
     phi, grad = lib.query(sid, pb)
     act = phi < kappa
     if not act.any():

@@ -500,6 +500,7 @@ class DebrisLibrary:
         vertices: body-frame vertices [m], shape (K, Vmax, 3), padded with each shape's first
             vertex (so padded rows are harmless duplicates for min/max/contact tests).
         vertex_count: number of real vertices per shape, shape (K,), int.
+        mesh_lo, mesh_hi: body-frame corners of each mesh's bounding box [m], shape (K, 3).
     """
 
     def __init__(self, shapes: Sequence[DebrisShape]):
@@ -523,6 +524,8 @@ class DebrisLibrary:
         for i, s in enumerate(shapes):
             self.vertices[i] = s.vertices[0]
             self.vertices[i, : len(s.vertices)] = s.vertices
+        self.mesh_lo = self.vertices.min(axis=1)
+        self.mesh_hi = self.vertices.max(axis=1)
 
         # All grids in one flat C-ordered array; per-shape parameter rows are gathered once per
         # query with a single fancy index each (no per-shape Python loop in the hot path).
@@ -565,6 +568,8 @@ class DebrisLibrary:
             self.box_hi,
             self.vertices,
             self.vertex_count,
+            self.mesh_lo,
+            self.mesh_hi,
             self._flat,
             self._iparams_t,
             self._fparams_t,
