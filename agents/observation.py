@@ -7,15 +7,14 @@ when the env does not export one.
 
 :func:`build_observation` computes the observation as a pure function of (model, state, last step
 info, targets, first-contact time); :class:`PolicyController` turns any ``Policy`` into a
-``physics.simulate.Controller`` (state, info) -> thrust [N] (B, 4, 3).
+``physics.simulate.Controller`` (state, info, first_contact) -> thrust [N] (B, 4, 3).
 
 netcapture_env computes its observation inside its batched core (``NetCaptureCore``, from its own
 substep loop), not as a function of a physics state, so this module rebuilds the same layout from
 (model, state, info): same quantities, frame, node subsample (net nodes relative to the net
 centroid) and clipping bounds. Two differences, both from what ``physics.simulate.run`` hands a
 controller: "max_tension" and "contact_count" are those of the last physics step, where the env
-reports the maximum / last count over its control period; and first contact is seen at the next
-control tick (at most one control period late, see :class:`PolicyController`).
+reports the maximum / last count over its control period.
 """
 
 from __future__ import annotations
@@ -193,11 +192,10 @@ def _env_bounds() -> tuple[np.ndarray, np.ndarray] | None:
 class PolicyController:
     """A ``physics.simulate.Controller`` driven by a policy: (state, info) -> thrust [N].
 
-    Tracks first contact per env at each control tick, from the last step's contacts and from any
-    change of the debris velocity since the previous tick (a contact's impulse; free flight keeps
-    it constant unless external hooks are on), so control starts at most one control period
-    after the physical first contact. Builds the observation and maps the policy's action to
-    thrust (action x max_thrust). Set ``record`` to keep every observation.
+    First contact per env comes from ``physics.simulate.run`` (its third argument, tracked at
+    every physics step); called from another loop without it, the last step's contacts are used.
+    Builds the observation and maps the policy's action to thrust (action x max_thrust). Set
+    ``record`` to keep every observation.
     """
 
     def __init__(
@@ -214,31 +212,27 @@ class PolicyController:
         self.targets = np.asarray(targets, float)
         self.obs_fn = obs_fn or build_observation
         self.t_contact: np.ndarray | None = None
-        self._last_debris_vel: np.ndarray | None = None
-        self.momentum_tol = 1e-9
-        """Debris velocity change between two ticks that counts as a contact [m/s]."""
         self.record = record
         self.observations: list[np.ndarray] = []
         self.times: list[np.ndarray] = []
 
-    def __call__(self, state: State, info: StepInfo | None) -> np.ndarray:
+    def __call__(
+        self, state: State, info: StepInfo | None, first_contact: np.ndarray | None = None
+    ) -> np.ndarray:
         b = state.batch_size
         if self.t_contact is None or self.t_contact.shape[0] != b:
             self.t_contact = np.full(b, np.nan)
             if hasattr(self.policy, "reset"):
                 self.policy.reset()
-        touched = np.zeros(b, dtype=bool)
-        if info is not None and info.contacts.count:
-            touched |= np.bincount(info.contacts.env, minlength=b) > 0
-        # The simulate loop hands the controller only the last step's info, and the first
-        # contacts bounce (restitution 0.5): a contact between two ticks is seen from its impulse
-        # on the debris, whose momentum is otherwise conserved (no external hooks).
-        if self._last_debris_vel is not None and not self.model.hooks.active:
-            dv = np.abs(state.debris_vel - self._last_debris_vel).max(axis=1)
-            touched |= dv > self.momentum_tol
-        self._last_debris_vel = state.debris_vel.copy()
-        new = touched & np.isnan(self.t_contact)
-        self.t_contact[new] = state.t[new]
+        if first_contact is not None:
+            # physics.simulate.run tracks first contact at every physics step.
+            new = np.isnan(self.t_contact) & ~np.isnan(first_contact)
+            self.t_contact[new] = first_contact[new]
+        elif info is not None and info.contacts.count:
+            # A loop of one's own: contacts of the last step only.
+            touched = np.bincount(info.contacts.env, minlength=b) > 0
+            new = touched & np.isnan(self.t_contact)
+            self.t_contact[new] = state.t[new]
         obs = self.obs_fn(self.model, state, info, self.targets, self.t_contact)
         if self.record:
             self.observations.append(np.array(obs, copy=True))

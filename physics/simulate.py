@@ -22,9 +22,11 @@ from physics.solvers import Integrator, StepInfo, step
 
 __all__ = ["CaptureThresholds", "Controller", "Recording", "run"]
 
-Controller = Callable[[State, StepInfo | None], np.ndarray]
-"""``controller(state, last_info) -> thrust [N], shape (B, 4, 3)``, called every control period
-(``last_info`` is None before the first step)."""
+Controller = Callable[[State, StepInfo | None, np.ndarray], np.ndarray]
+"""``controller(state, last_info, first_contact) -> thrust [N], shape (B, 4, 3)``, called every
+control period: ``last_info`` is the last physics step's (None before the first step) and
+``first_contact`` [s], shape (B,), the time of each simulation's first contact, NaN before it
+(tracked at every physics step, so a contact between two ticks is not missed)."""
 
 SAMPLE_NODES = ((4, 4), (4, 11), (11, 11), (11, 4))
 """Grid (row, col) of the four net nodes whose motion is recorded (paper Fig. 9), scaled to the
@@ -123,7 +125,7 @@ def run(
     bar = tqdm(total=n_steps, desc="simulate", unit="step", disable=not progress, mininterval=0.5)
     for i in range(n_steps):
         if controller is not None and i % ctrl_every == 0:
-            thrust = np.where(alive[:, None, None], controller(state, info), 0.0)
+            thrust = np.where(alive[:, None, None], controller(state, info, first_contact), 0.0)
         new_state, info = step(
             model, state, thrust, dt, integrator=integrator, iterations=iterations
         )

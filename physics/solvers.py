@@ -3,7 +3,7 @@
 ``Integrator.REFERENCE`` is explicit symplectic Euler of the paper's equations as written, at the
 real thread and contact stiffness: Kelvin-Voigt threads (eq. 1), soft-sphere contact (eqs. 4-6),
 regularised Coulomb friction (eq. 8), Newton-Euler debris (eq. 3). It is stable only for
-``dt <= model.reference_dt_max()`` (about 2.6e-6 s for the defaults) and exists to check the other.
+``dt <= model.reference_dt_max()`` (2.07e-6 s for the defaults) and exists to check the other.
 
 ``Integrator.XPBD`` is the workhorse: extended position-based dynamics with small steps (Macklin et
 al., "XPBD", 2016, and "Small Steps in Physics Simulation", 2019; Mueller et al., "Detailed Rigid
@@ -60,7 +60,7 @@ class Integrator(enum.Enum):
     """Choice of integrator."""
 
     REFERENCE = "reference"
-    """Explicit symplectic Euler at the real stiffness (dt below about 2.6e-6 s)."""
+    """Explicit symplectic Euler at the real stiffness (dt below 2.07e-6 s for the defaults)."""
     XPBD = "xpbd"
     """Small-step XPBD, stable at the real stiffness for dt of 1e-3 s and more."""
 
@@ -115,7 +115,7 @@ def step(
         integrator: which integrator.
         iterations: XPBD only: Gauss-Seidel passes over the threads per step. More passes cost
             about 40 us each at B = 1 and reduce the residual strain slowly (1 -> 8 passes:
-            6e-3 -> 1.9e-3 on paper-a); a smaller dt reduces it faster (as dt^1.5).
+            6e-3 -> 1.9e-3 on paper-a); a smaller dt reduces it faster.
 
     Returns:
         The state at t + dt and what the step measured. A simulation whose state went non-finite

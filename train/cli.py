@@ -173,7 +173,7 @@ class _Frames:
     debris_quat: list[np.ndarray] = field(default_factory=list)
     calls: int = 0
 
-    def __call__(self, state, info):  # type: ignore[no-untyped-def]
+    def __call__(self, state, info, first_contact):  # type: ignore[no-untyped-def]
         if self.calls % self.every == 0:
             self.t.append(float(state.t[0]))
             self.x.append(state.x[0].copy())
@@ -182,7 +182,7 @@ class _Frames:
         self.calls += 1
         if self.inner is None:
             return np.zeros((state.batch_size, 4, 3))
-        return self.inner(state, info)
+        return self.inner(state, info, first_contact)
 
 
 def _demo_run(
