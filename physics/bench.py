@@ -35,11 +35,11 @@ advances at "RTF/sim"; the aggregate "B x RTF" is the simulated seconds of all B
 together per wall second (the figure that matters for collecting experience for training).
 "contacts/sim" is the mean number of active contact points per simulation over the timed steps.
 
-``--json`` prints one JSON object instead: ``{"machine": ..., "command": ..., "settings": ...,
-"rows": [...]}``, where each row is ``{"integrator", "B", "nodes", "rtf", "step_s", ...}`` (plus
-``net``, ``dt``, ``rtf_aggregate``, ``step_s_per_node``, ``linear``, ``steps``,
-``contacts_per_sim``). The numbers depend on the machine and on what else runs on it (the
-header prints the CPU time / wall time of the run, flagged below 0.9 when other work took the
+``--json`` prints the same as a JSON list of rows instead, each
+``{"integrator", "B", "nodes", "rtf", "step_s", ...}`` (plus ``net``, ``dt``, ``rtf_aggregate``,
+``step_s_per_node``, ``linear``, ``steps``, ``contacts_per_sim``, and the ``machine``,
+``command`` and ``settings`` of the run). The numbers depend on the machine and on what else
+runs on it (the header prints the CPU time / wall time of the run, flagged below 0.9 when other work took the
 CPU from it, and the load average before and after); numpy's BLAS threads play little part (the
 step is elementwise).
 """
@@ -364,12 +364,12 @@ def main(argv: list[str] | None = None) -> int:
     machine["cpu_share"] = round(cpu / wall, 3)
     machine["bench_wall_s"] = round(wall, 1)
     if args.json:
-        out = {
-            "machine": machine,
-            "command": command,
-            "settings": settings,
-            "rows": [r.as_dict(lin) for r, lin in zip(rows, linear_ratios(rows), strict=True)],
-        }
+        # A list of rows, as the issue asks; each row carries the machine and the command too,
+        # so that a row copied elsewhere still says where it was measured.
+        out = [
+            {**r.as_dict(lin), "machine": machine, "command": command, "settings": settings}
+            for r, lin in zip(rows, linear_ratios(rows), strict=True)
+        ]
         print(json.dumps(out, indent=2))
     else:
         print(report(rows, machine, command, settings))
