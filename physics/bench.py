@@ -39,9 +39,9 @@ together per wall second (the figure that matters for collecting experience for 
 ``{"integrator", "B", "nodes", "rtf", "step_s", ...}`` (plus ``net``, ``dt``, ``rtf_aggregate``,
 ``step_s_per_node``, ``linear``, ``steps``, ``contacts_per_sim``, and the ``machine``,
 ``command`` and ``settings`` of the run). The numbers depend on the machine and on what else
-runs on it (the header prints the CPU time / wall time of the run, flagged below 0.9 when other work took the
-CPU from it, and the load average before and after); numpy's BLAS threads play little part (the
-step is elementwise).
+runs on it (the header prints the CPU time / wall time of the run, flagged below 0.9 when other
+work took the CPU from it, and the load average before and after); numpy's BLAS threads play
+little part (the step is elementwise).
 """
 
 from __future__ import annotations
