@@ -117,6 +117,18 @@ _DICT_BOUNDS: dict[str, tuple[float, float]] = {
 _MODEL_CACHE: dict[tuple[int, float], Model] = {}
 
 
+RENDER_MODES = ("human", "rgb_array")
+
+
+def check_render_mode(render_mode: str | None) -> str | None:
+    """The render mode if it is one of ``RENDER_MODES`` or None; ValueError otherwise."""
+    if render_mode is not None and render_mode not in RENDER_MODES:
+        raise ValueError(
+            f"render_mode: must be one of {list(RENDER_MODES)} or None, got {render_mode!r}"
+        )
+    return render_mode
+
+
 def get_model(n_shapes: int, sdf_spacing: float) -> Model:
     """The model with debris library ``[random_debris(i) for i in range(n_shapes)]``, cached."""
     key = (int(n_shapes), float(sdf_spacing))

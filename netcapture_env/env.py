@@ -14,6 +14,7 @@ from netcapture_env.core import (
     OBS_HIGH,
     OBS_LOW,
     NetCaptureCore,
+    check_render_mode,
     dict_shapes,
 )
 from physics import NetParams
@@ -157,12 +158,7 @@ class NetCaptureEnv(Env):
         **kwargs: Any,
     ):
         self.config = NetCaptureConfig.from_kwargs(config, **kwargs)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode: must be one of {self.metadata['render_modes']} or None, "
-                f"got {render_mode!r}"
-            )
-        self.render_mode = render_mode
+        self.render_mode = check_render_mode(render_mode)
         self.metadata = {**type(self).metadata, "render_fps": 1.0 / self.config.control_period}
         self.observation_space, self.action_space = make_spaces(self.config)
         self.core = NetCaptureCore(self.config, 1)

@@ -23,7 +23,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from netcapture_env.config import NetCaptureConfig
-from netcapture_env.core import REWARD_TERMS, NetCaptureCore
+from netcapture_env.core import REWARD_TERMS, NetCaptureCore, check_render_mode
 from netcapture_env.env import make_spaces, render_env
 
 __all__ = ["NetCaptureVectorEnv"]
@@ -60,13 +60,8 @@ class NetCaptureVectorEnv(VectorEnv):
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs: must be an integer >= 1, got {num_envs!r}")
         self.config = NetCaptureConfig.from_kwargs(config, **kwargs)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode: must be one of {self.metadata['render_modes']} or None, "
-                f"got {render_mode!r}"
-            )
         self.num_envs = num_envs
-        self.render_mode = render_mode
+        self.render_mode = check_render_mode(render_mode)
         self.metadata = {**type(self).metadata, "render_fps": 1.0 / self.config.control_period}
         self.single_observation_space, self.single_action_space = make_spaces(self.config)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
