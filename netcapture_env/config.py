@@ -79,9 +79,12 @@ class NetCaptureConfig:
     allowable_tension: float | None = None
     """A thread breaks (episode ends) above this tension [N]; ``None``: the model's
     ``net.allowable_tension`` (395.84 N, the paper's figure)."""
-    drag_target_offset: tuple[float, float, float] = (0.0, 0.0, -0.10)
-    """Drag target of the debris = mean of the four actuator targets plus this [m]: the wrapped
-    debris trails the actuators that pull the net."""
+    drag_target_offset: tuple[float, float, float] = (0.0, 0.0, -0.32)
+    """Drag target of the debris = mean of the four actuator targets plus this [m]: where the
+    wrapped debris hangs when the actuators hold their targets. With the paper's targets the
+    corners sit 0.20 m off the axis and the net's corner-to-centre line is at most 0.42 m
+    (half its diagonal), so the bag is at most sqrt(0.42^2 - 0.20^2) = 0.37 m deep, and the
+    debris centre sits about its 5 cm half-height above the bottom: 0.32 m below the targets."""
     success_radius: float = 0.10
     """Success: enveloped and the debris centre within this of the drag target [m]."""
     terminate_on_success: bool = False
