@@ -139,12 +139,12 @@ def run(
         fuel += np.where(alive, np.abs(info.thrust).sum(axis=(1, 2)) * dt, 0.0)
         max_tension = np.maximum(max_tension, info.tension.max(axis=1))
         con = info.contacts
+        counts = np.bincount(con.env, minlength=bsz)
+        step_fmax = np.zeros(bsz)
         if con.count:
-            counts = np.bincount(con.env, minlength=bsz)
             fmag = np.sqrt(np.sum(info.contact_force**2, axis=1))
-            per_env = np.zeros(bsz)
-            np.maximum.at(per_env, con.env, fmag)
-            max_contact = np.maximum(max_contact, per_env)
+            np.maximum.at(step_fmax, con.env, fmag)
+            max_contact = np.maximum(max_contact, step_fmax)
             deepest = np.zeros(bsz)
             np.maximum.at(deepest, con.env, con.depth)
             pierced |= deepest > thr.pierce_depth
@@ -167,18 +167,14 @@ def run(
             hit = np.isnan(enveloped_at) & (env >= thr.enveloped)
             enveloped_at[hit] = state.t[hit]
             omega_w = np.einsum("bij,bj->bi", rot, state.debris_omega)
-            cnt = np.bincount(con.env, minlength=bsz) if con.count else np.zeros(bsz, int)
-            fmax = np.zeros(bsz)
-            if con.count:
-                np.maximum.at(fmax, con.env, np.sqrt(np.sum(info.contact_force**2, axis=1)))
             record("t", state.t)
             record("max_tension_N", info.tension.max(axis=1))
             record("max_strain", strain)
             record("open_area_cm2", area3 * 1e4)
             record("open_area_projected_cm2", areap * 1e4)
             record("envelopment", env)
-            record("contact_count", cnt)
-            record("max_contact_force_N", fmax)
+            record("contact_count", counts)
+            record("max_contact_force_N", step_fmax)
             record("debris_pos_m", state.debris_pos)
             record("debris_vel_m_s", state.debris_vel)
             record("debris_omega_rad_s", omega_w)

@@ -10,9 +10,10 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-SUMMARY_KEYS = {
-    "duration_s",
+# What both `simulate`'s summary and each run of the demo's table report.
+CAPTURE_KEYS = {
     "first_contact_s",
+    "envelopment_final",
     "enveloped_s",
     "max_tension_N",
     "max_contact_force_N",
@@ -22,6 +23,10 @@ SUMMARY_KEYS = {
     "escaped",
     "pierced",
     "fuel_Ns",
+}
+SUMMARY_KEYS = CAPTURE_KEYS | {
+    "duration_s",
+    "wall_s",
     "nonfinite",
     "scenario",
     "control",
@@ -124,16 +129,7 @@ def test_demo_writes_table_plots_and_animation(tmp_path: Path) -> None:
     data = json.loads((out / "summary.json").read_text())
     assert set(data["ours"]) == {"smc", "passive"}
     for run in data["ours"].values():
-        for key in (
-            "first_contact_s",
-            "enveloped_s",
-            "max_tension_N",
-            "max_contact_force_N",
-            "final_open_area_cm2",
-            "residual_spin_rad_s",
-            "fuel_Ns",
-        ):
-            assert key in run
+        assert CAPTURE_KEYS <= set(run)
     assert data["paper"]["final_open_area_cm2"]["control"] == "839.2552"
     md = (out / "summary.md").read_text()
     assert "| final opening area [cm^2] | 839.2552 |" in md

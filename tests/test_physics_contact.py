@@ -106,10 +106,13 @@ def test_static_friction_holds_below_mu_s_times_the_load(integrator, dt, n):
         assert np.abs(xs - xs[0]).max() < n**2 * w_box * 5.0 * dt**2
     else:
         # Eq. 8 regularised: below the slip speed eps the friction is linear in the slip rate,
-        # so the node creeps at F_t eps / (mu_s N) = eps / 2 and never faster than eps.
+        # so the node creeps at F_t eps / (mu_s N) = eps / 2 and never faster than eps. That
+        # creep is the fixed point of the explicit step (exact, not an approximation of it); it is
+        # reached with time constant m eps / (mu_s N) = 1e-4 s and the normal force's ringing
+        # decays as exp(-zeta omega_c t), both long gone in the second half of the run.
         eps = model.contact.slip_speed
         assert np.abs(vs[n // 2 :]).max() <= eps
-        assert np.mean(vs[n // 2 :]) == pytest.approx(0.5 * eps, rel=0.05)
+        assert np.mean(vs[n // 2 :]) == pytest.approx(0.5 * eps, rel=1e-4)
 
 
 @pytest.mark.parametrize(("integrator", "dt", "n"), CASES)

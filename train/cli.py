@@ -319,19 +319,30 @@ def _plots(
         plt.close(fig)
         written.append(name)
 
+    def two_panels(panels):  # type: ignore[no-untyped-def]
+        """One scalar series per run in each of two panels: (key, ylabel, title) each."""
+        fig, axs = plt.subplots(1, 2, figsize=(11, 4))
+        for ax, (key, ylabel, title) in zip(axs, panels, strict=True):
+            for k, lab in runs.items():
+                ax.plot(series[k]["t"], series[k][key], styles[k], label=lab)
+            ax.set(xlabel="t [s]", ylabel=ylabel, title=title)
+        return fig, axs
+
+    def finish(fig, axs, name: str, **legend) -> None:  # type: ignore[no-untyped-def]
+        for a in axs:
+            a.legend(**legend)
+            a.grid(alpha=0.3)
+        save(fig, name)
+
     # 1-2. tension and opening area
-    fig, axs = plt.subplots(1, 2, figsize=(11, 4))
-    for k, lab in runs.items():
-        s = series[k]
-        axs[0].plot(s["t"], s["max_tension_N"], styles[k], label=lab)
-        axs[1].plot(s["t"], s["open_area_cm2"], styles[k], label=lab)
-    axs[0].set(xlabel="t [s]", ylabel="max thread tension [N]", title="Thread tension")
+    fig, axs = two_panels(
+        [
+            ("max_tension_N", "max thread tension [N]", "Thread tension"),
+            ("open_area_cm2", "opening area [cm$^2$]", "Opening area"),
+        ]
+    )
     axs[1].axhline(839.2552, color="gray", lw=0.8, ls=":", label="paper final (SMC)")
-    axs[1].set(xlabel="t [s]", ylabel="opening area [cm$^2$]", title="Opening area")
-    for a in axs:
-        a.legend()
-        a.grid(alpha=0.3)
-    save(fig, "tension_area.png")
+    finish(fig, axs, "tension_area.png")
 
     # 3-4. actuator and node position / velocity
     for key, title, labels, fname in (
@@ -382,23 +393,16 @@ def _plots(
             )
     axs[0].set(xlabel="t [s]", ylabel="[rad/s]", title="Debris angular velocity (world)")
     axs[1].set(xlabel="t [s]", ylabel="[m/s]", title="Debris velocity")
-    for a in axs:
-        a.legend(fontsize=7, ncol=2)
-        a.grid(alpha=0.3)
-    save(fig, "debris_motion.png")
+    finish(fig, axs, "debris_motion.png", fontsize=7, ncol=2)
 
     # 6. contact forces and count
-    fig, axs = plt.subplots(1, 2, figsize=(11, 4))
-    for k, lab in runs.items():
-        s = series[k]
-        axs[0].plot(s["t"], s["max_contact_force_N"], styles[k], label=lab)
-        axs[1].plot(s["t"], s["contact_count"], styles[k], label=lab)
-    axs[0].set(xlabel="t [s]", ylabel="[N]", title="Largest contact force")
-    axs[1].set(xlabel="t [s]", ylabel="active contact points", title="Contacts")
-    for a in axs:
-        a.legend()
-        a.grid(alpha=0.3)
-    save(fig, "contact_forces.png")
+    fig, axs = two_panels(
+        [
+            ("max_contact_force_N", "[N]", "Largest contact force"),
+            ("contact_count", "active contact points", "Contacts"),
+        ]
+    )
+    finish(fig, axs, "contact_forces.png")
 
     # 7. contact points on the debris, body frame
     fig = plt.figure(figsize=(11, 5))
