@@ -14,6 +14,7 @@ from typing import Any
 
 from physics import PAPER_SCENARIOS, Integrator, Scenario
 from physics.simulate import CaptureThresholds
+from physics.solvers import ThreadSolver
 
 # One definition of the capture events for the simulate command and the env.
 _EVENTS = CaptureThresholds()
@@ -58,8 +59,13 @@ class NetCaptureConfig:
     integrator: str = "xpbd"
     """Physics integrator (``physics.Integrator`` value); ``"xpbd"`` is the only practical one at
     millisecond steps."""
-    iterations: int = 1
-    """XPBD thread sweeps per physics step."""
+    thread_solver: str = "direct"
+    """How XPBD projects the threads (``physics.ThreadSolver`` value): ``"direct"`` solves them
+    to a physical strain; ``"sweeps"`` is about 3 times faster in large batches but leaves a
+    strain of T dt^2 / m_node (see ``physics.ThreadSolver``)."""
+    iterations: int | None = None
+    """XPBD thread iterations per physics step; ``None``: the solver's default (``"direct"``: at
+    most ``physics.solvers.THREAD_ITERATIONS`` Newton iterations; ``"sweeps"``: one pass)."""
 
     # --- Observation ------------------------------------------------------------------------
     obs_mode: str = "flat"
@@ -153,7 +159,13 @@ class NetCaptureConfig:
             _int("substeps", self.substeps, 1)
         if self.max_episode_steps is not None:
             _int("max_episode_steps", self.max_episode_steps, 1)
-        _int("iterations", self.iterations, 1)
+        if self.iterations is not None:
+            _int("iterations", self.iterations, 1)
+        if self.thread_solver not in [t.value for t in ThreadSolver]:
+            raise ValueError(
+                f"thread_solver: must be one of {[t.value for t in ThreadSolver]}, "
+                f"got {self.thread_solver!r}"
+            )
         if self.integrator not in [i.value for i in Integrator]:
             raise ValueError(
                 f"integrator: must be one of {[i.value for i in Integrator]}, "

@@ -21,6 +21,7 @@ from physics import (
     Model,
     Scenario,
     State,
+    ThreadSolver,
     build_model,
     initial_state,
     metrics,
@@ -179,6 +180,7 @@ class NetCaptureCore:
         self.rngs: list[np.random.Generator] = [np.random.default_rng() for _ in range(num_envs)]
         self.state: State | None = None
         self._integrator = Integrator(config.integrator)
+        self._threads = ThreadSolver(config.thread_solver)
         b = self.num_envs
         self.scenarios: list[Scenario | None] = [None] * b
         self.targets = np.zeros((b, 4, 3))
@@ -410,7 +412,13 @@ class NetCaptureCore:
         counts = zeros = np.zeros(b)
         for _ in range(cfg.num_substeps):
             new, info = step(
-                model, state, thrust, dt, integrator=self._integrator, iterations=cfg.iterations
+                model,
+                state,
+                thrust,
+                dt,
+                integrator=self._integrator,
+                threads=self._threads,
+                iterations=cfg.iterations,
             )
             fin = info.finite & ~dead
             ncon = info.contacts.count

@@ -25,7 +25,7 @@ from physics.scenarios import (
     paper_scenario,
     random_scenario,
 )
-from physics.solvers import Integrator, StepInfo, clip_thrust, step
+from physics.solvers import Integrator, StepInfo, ThreadSolver, clip_thrust, step
 
 __all__ = [
     "PAPER_SCENARIOS",
@@ -42,6 +42,7 @@ __all__ = [
     "Scenario",
     "State",
     "StepInfo",
+    "ThreadSolver",
     "box_debris",
     "build_model",
     "clip_thrust",

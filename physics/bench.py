@@ -5,15 +5,19 @@ detection against the debris SDF, contact response, debris rotation, the ``StepI
 integrators, with the debris *in contact* with the net, since contact is the expensive part and
 the part a capture spends its time in:
 
-* ``Integrator.XPBD`` at dt = 1e-3 s (the workhorse);
+* ``Integrator.XPBD`` at dt = 1e-3 s (the workhorse), with each ``ThreadSolver``: ``direct`` (the
+  default: threads solved to a physical strain) and ``sweeps`` (one Gauss-Seidel pass);
 * ``Integrator.REFERENCE`` at dt = 0.95 * ``model.reference_dt_max()`` (about 2e-6 s, the
   largest step it is stable at).
 
-The contact state is made once per net size: scenario ``paper-a`` on ``random_debris(0)``,
-stepped with XPBD at 1e-3 s from t = 0 for at least 2 s of simulated time (first contact comes at
-about 1 s and is intermittent until about 1.8 s) and until the debris has touched the net without
-a break for 0.1 s, at B = 1, then replicated B times with ``State.concatenate``. Every timed run
-starts from that same state. Steps are timed with
+The contact state is made once per net size and thread solver: scenario ``paper-a`` on
+``random_debris(0)``, stepped with XPBD (that thread solver) at 1e-3 s from t = 0 for at least 2 s
+of simulated time (first contact comes at about 1 s and is intermittent until about 1.8 s) and
+until the debris has touched the net without a break for 0.1 s, at B = 1, then replicated B times
+with ``State.concatenate``. Every timed run of a solver starts from that same state; the
+reference starts from the direct solver's.
+``xpbd/direct`` is timed up to 32 x 32 nodes at B = 1 and 16 x 16 at B = 64 (its banded
+factorisation costs O(T n^2) per simulation). Steps are timed with
 ``time.perf_counter`` after a few warm-up steps; the step count of a run is chosen from the
 warm-up so that a run lasts about ``--seconds``, bounded to 20-200 XPBD steps (at most 0.2 s of
 simulated time, so every run stays in contact) and 20-2000 reference steps, and the figure
@@ -64,6 +68,7 @@ from physics import (
     Model,
     NetParams,
     State,
+    ThreadSolver,
     build_model,
     initial_state,
     paper_scenario,
@@ -89,11 +94,22 @@ WARMUP_STEPS = 5
 MIN_STEPS = 20
 MAX_STEPS = {Integrator.XPBD: 200, Integrator.REFERENCE: 2000}
 """Most steps of a timed run: 200 XPBD steps keep it within 0.2 s of the contact state."""
+CASES: tuple[tuple[Integrator, ThreadSolver | None], ...] = (
+    (Integrator.XPBD, ThreadSolver.DIRECT),
+    (Integrator.XPBD, ThreadSolver.SWEEPS),
+    (Integrator.REFERENCE, None),
+)
+DIRECT_MAX_NODES = 32 * 32
+DIRECT_MAX_NODES_BATCHED = 16 * 16
+"""``ThreadSolver.DIRECT`` costs O(T n^2) per simulation (a banded factorisation): it is timed up
+to 32 x 32 at B = 1 and up to 16 x 16 at larger B (64 x 64 costs about 0.1 s a step at B = 1, and
+its pre-roll alone would take minutes)."""
 
 
 @dataclass
 class Row:
     integrator: str
+    threads: str | None
     B: int
     nodes: int
     net: str
@@ -104,12 +120,17 @@ class Row:
     finite: bool
 
     @property
+    def label(self) -> str:
+        return self.integrator if self.threads is None else f"{self.integrator}/{self.threads}"
+
+    @property
     def rtf(self) -> float:
         return self.dt / self.step_s
 
     def as_dict(self, linear: float | None) -> dict:
         return {
             "integrator": self.integrator,
+            "threads": self.threads,
             "B": self.B,
             "nodes": self.nodes,
             "rtf": self.rtf,
@@ -162,13 +183,17 @@ def command_line() -> str:
     return shlex.join(argv)
 
 
-def contact_state(model: Model) -> State:
-    """B = 1 state of ``SCENARIO`` with the debris in sustained contact (XPBD pre-roll)."""
+def contact_state(model: Model, threads: ThreadSolver = ThreadSolver.DIRECT) -> State:
+    """B = 1 state of ``SCENARIO`` with the debris in sustained contact (XPBD pre-roll).
+
+    The pre-roll uses the thread solver that will be timed: a net stretched by the sweeps
+    springs back under the direct solve and loses the contact.
+    """
     state = initial_state(model, [paper_scenario(SCENARIO)], [0])
     hold = round(PREROLL_HOLD_S / XPBD_DT)
     run = 0
     for k in range(1, round(PREROLL_MAX_S / XPBD_DT) + 1):
-        state, info = step(model, state, None, XPBD_DT, integrator=Integrator.XPBD)
+        state, info = step(model, state, None, XPBD_DT, threads=threads)
         in_contact = np.bincount(info.contacts.env, minlength=state.batch_size) > 0
         run = run + 1 if in_contact.all() else 0
         if run >= hold and k * XPBD_DT >= PREROLL_MIN_S - 1e-9:
@@ -179,14 +204,21 @@ def contact_state(model: Model) -> State:
 
 
 def time_steps(
-    model: Model, state: State, integrator: Integrator, dt: float, n: int
+    model: Model,
+    state: State,
+    integrator: Integrator,
+    threads: ThreadSolver | None,
+    dt: float,
+    n: int,
 ) -> tuple[float, float, bool]:
     """Wall time of n steps from ``state`` [s], mean contacts per simulation, all finite?"""
     s = state
     contacts = 0
     t0 = time.perf_counter()
     for _ in range(n):
-        s, info = step(model, s, None, dt, integrator=integrator)
+        s, info = step(
+            model, s, None, dt, integrator=integrator, threads=threads or ThreadSolver.DIRECT
+        )
         contacts += info.contacts.count
     wall = time.perf_counter() - t0
     return wall, contacts / (n * state.batch_size), bool(s.finite().all())
@@ -196,20 +228,22 @@ def measure(
     model: Model,
     state: State,
     integrator: Integrator,
+    threads: ThreadSolver | None,
     dt: float,
     seconds: float,
     repeat: int,
     net: str,
 ) -> Row:
-    warm, _, _ = time_steps(model, state, integrator, dt, WARMUP_STEPS)
+    warm, _, _ = time_steps(model, state, integrator, threads, dt, WARMUP_STEPS)
     n = int(np.clip(round(seconds / (warm / WARMUP_STEPS)), MIN_STEPS, MAX_STEPS[integrator]))
     walls, contacts, finite = [], 0.0, True
     for _ in range(repeat):
-        wall, c, ok = time_steps(model, state, integrator, dt, n)
+        wall, c, ok = time_steps(model, state, integrator, threads, dt, n)
         walls.append(wall)
         contacts, finite = c, finite and ok
     return Row(
         integrator=integrator.value,
+        threads=None if threads is None else threads.value,
         B=state.batch_size,
         nodes=model.num_nodes,
         net=net,
@@ -222,35 +256,42 @@ def measure(
 
 
 def run(seconds: float, repeat: int, batches: tuple[int, ...], progress: bool) -> list[Row]:
-    integrators = (Integrator.XPBD, Integrator.REFERENCE)
-    total = len(SIDES) * (1 + len(batches) * len(integrators))
+    total = len(SIDES) * (1 + len(batches) * len(CASES))
     rows: list[Row] = []
     with tqdm(total=total, desc="bench", unit="task", disable=not progress) as bar:
         for side in SIDES:
             net = f"{side}x{side}"
             bar.set_postfix_str(f"{net} pre-roll")
             model = build_model(random_debris(0), net=NetParams(side=(side - 1) * 0.04))
-            base = contact_state(model)
+            bases = {ThreadSolver.SWEEPS: contact_state(model, ThreadSolver.SWEEPS)}
+            if model.num_nodes <= DIRECT_MAX_NODES:
+                bases[ThreadSolver.DIRECT] = contact_state(model, ThreadSolver.DIRECT)
             bar.update()
             for b in batches:
-                state = State.concatenate([base] * b)
-                for integ in integrators:
+                for integ, threads in CASES:
+                    bar.update()
+                    limit = DIRECT_MAX_NODES if b == 1 else DIRECT_MAX_NODES_BATCHED
+                    if threads is ThreadSolver.DIRECT and model.num_nodes > limit:
+                        continue
+                    # Each starts from a pre-roll with its own thread solver; the reference from
+                    # the physical (direct) one where there is one.
+                    base = bases.get(threads or ThreadSolver.DIRECT, bases[ThreadSolver.SWEEPS])
+                    state = State.concatenate([base] * b)
                     bar.set_postfix_str(f"{net} B={b} {integ.value}")
                     dt = (
                         XPBD_DT
                         if integ is Integrator.XPBD
                         else (REFERENCE_SAFETY * model.reference_dt_max())
                     )
-                    rows.append(measure(model, state, integ, dt, seconds, repeat, net))
-                    bar.update()
+                    rows.append(measure(model, state, integ, threads, dt, seconds, repeat, net))
     return rows
 
 
 def linear_ratios(rows: list[Row]) -> list[float | None]:
-    ref = {(r.integrator, r.B): r.step_s / r.nodes for r in rows if r.nodes == DEFAULT_SIDE**2}
+    ref = {(r.label, r.B): r.step_s / r.nodes for r in rows if r.nodes == DEFAULT_SIDE**2}
     out: list[float | None] = []
     for r in rows:
-        base = ref.get((r.integrator, r.B))
+        base = ref.get((r.label, r.B))
         out.append(None if base is None else (r.step_s / r.nodes) / base)
     return out
 
@@ -280,20 +321,21 @@ def report(rows: list[Row], machine: dict, command: str, settings: dict) -> str:
         f"run:      {_fmt_load(machine)}",
         f"command:  {command}",
         f"settings: scenario {settings['scenario']}, random_debris(0), contact pre-roll with XPBD "
-        f"at 1e-3 s to t >= {PREROLL_MIN_S:g} s; median of {settings['repeat']} runs of up to "
+        f"at 1e-3 s to t >= {PREROLL_MIN_S:g} s (per thread solver); "
+        f"median of {settings['repeat']} runs of up to "
         f"~{settings['seconds']:g} s ({MIN_STEPS}-{MAX_STEPS[Integrator.XPBD]} XPBD, "
         f"{MIN_STEPS}-{MAX_STEPS[Integrator.REFERENCE]} reference steps)",
         "",
         f"Real-time factor, default net {DEFAULT_SIDE} x {DEFAULT_SIDE} ({DEFAULT_SIDE**2} nodes), "
         "debris in contact",
-        f"{'integrator':<10} {'dt [s]':>8} {'B':>4} {'steps':>6} {'step [ms]':>10} "
+        f"{'integrator':<16} {'dt [s]':>8} {'B':>4} {'steps':>6} {'step [ms]':>10} "
         f"{'RTF/sim':>10} {'B x RTF':>10} {'contacts/sim':>13}",
     ]
     for r in rows:
         if r.nodes != DEFAULT_SIDE**2:
             continue
         lines.append(
-            f"{r.integrator:<10} {r.dt:>8.2e} {r.B:>4d} {r.steps:>6d} {r.step_s * 1e3:>10.3f} "
+            f"{r.label:<16} {r.dt:>8.2e} {r.B:>4d} {r.steps:>6d} {r.step_s * 1e3:>10.3f} "
             f"{r.rtf:>10.4g} {r.B * r.rtf:>10.4g} {r.contacts_per_sim:>13.1f}"
             + ("" if r.finite else "  NON-FINITE")
         )
@@ -301,21 +343,23 @@ def report(rows: list[Row], machine: dict, command: str, settings: dict) -> str:
         "",
         "Cost of a step against the net size (debris in contact); linear? = time per node "
         f"relative to {DEFAULT_SIDE} x {DEFAULT_SIDE}",
-        f"{'integrator':<10} {'B':>4} {'net':>6} {'nodes':>6} {'step [ms]':>10} "
+        f"{'integrator':<16} {'B':>4} {'net':>6} {'nodes':>6} {'step [ms]':>10} "
         f"{'per node [us]':>14} {'linear?':>8} {'RTF/sim':>10}",
     ]
     pairs = zip(rows, linear_ratios(rows), strict=True)
-    order = sorted(pairs, key=lambda p: (p[0].integrator != "xpbd", p[0].B))
+    order = sorted(pairs, key=lambda p: (p[0].label, p[0].B))
     for r, lin in order:
         lines.append(
-            f"{r.integrator:<10} {r.B:>4d} {r.net:>6} {r.nodes:>6d} {r.step_s * 1e3:>10.3f} "
+            f"{r.label:<16} {r.B:>4d} {r.net:>6} {r.nodes:>6d} {r.step_s * 1e3:>10.3f} "
             f"{r.step_s / r.nodes * 1e6:>14.3f} {'' if lin is None else f'{lin:.2f}':>8} "
             f"{r.rtf:>10.4g}" + ("" if r.finite else "  NON-FINITE")
         )
     lines += [
         "",
         "RTF = simulated s per wall s (1 = real time); RTF/sim is each of the B simulations "
-        "stepped together, B x RTF their aggregate.",
+        "stepped together, B x RTF their aggregate. xpbd/direct is timed up to "
+        f"{DIRECT_MAX_NODES} nodes at B = 1 and {DIRECT_MAX_NODES_BATCHED} at larger B (its "
+        "banded factorisation costs O(T n^2)).",
     ]
     return "\n".join(lines)
 

@@ -14,6 +14,7 @@ actuators are the corners, counter-clockwise about +z seen from above:
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -22,7 +23,7 @@ import numpy as np
 from physics.debris import DebrisLibrary, DebrisShape
 from physics.params import ContactParams, HookParams, NetParams
 
-__all__ = ["Model", "State", "build_model"]
+__all__ = ["Model", "State", "ThreadBand", "build_model"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -56,18 +57,11 @@ class Model:
     """Contact damping ratio from the restitution (eq. 6): -ln e / sqrt(pi^2 + ln^2 e)."""
     sample_t: np.ndarray
     """Barycentric positions of the contact samples inside a thread, shape (S,), in (0, 1)."""
-    # Grid-shaped inverse masses of each thread's two ends, used by the Gauss-Seidel sweeps:
-    w_h: np.ndarray = field(repr=False)
-    """(w_left + w_right) of horizontal threads [1/kg], shape (n, n - 1)."""
-    w_v: np.ndarray = field(repr=False)
-    """(w_lower + w_upper) of vertical threads [1/kg], shape (n - 1, n)."""
-    w_grid: np.ndarray = field(repr=False)
-    """Inverse node masses as a grid [1/kg], shape (n, n, 1)."""
-    edge_pairs: np.ndarray = field(repr=False)
-    """Actuator pairs joined by a boundary edge, as indices into ``actuators``, shape (4, 2):
-    (0, 1), (2, 3), (1, 2), (3, 0), two colours of two pairs that share no actuator."""
     edge_threads: np.ndarray = field(repr=False)
-    """Thread indices along each boundary edge, shape (4, n - 1), in ``edge_pairs`` order."""
+    """Thread indices along each boundary edge, shape (4, n - 1): bottom (actuators 0-1), top
+    (3-2), right (1-2), left (0-3)."""
+    band: ThreadBand = field(repr=False)
+    """Sparsity of the threads' constraint matrix, for the XPBD direct solve."""
 
     @property
     def num_nodes(self) -> int:
@@ -156,7 +150,6 @@ def build_model(
     zeta_c = float(-ln_e / np.sqrt(np.pi**2 + ln_e**2))
     s = contact.samples_per_thread
     sample_t = np.arange(1, s + 1, dtype=float) / (s + 1)
-    w = inv_mass.reshape(n, n)
     return Model(
         net=net,
         contact=contact,
@@ -172,11 +165,80 @@ def build_model(
         omega_contact=float(omega_c),
         zeta_contact=zeta_c,
         sample_t=_readonly(sample_t),
-        w_h=_readonly(w[:, :-1] + w[:, 1:]),
-        w_v=_readonly(w[:-1, :] + w[1:, :]),
-        w_grid=_readonly(w[:, :, None].copy()),
-        edge_pairs=_readonly(np.array([[0, 1], [2, 3], [1, 2], [3, 0]])),
         edge_threads=_readonly(_edge_threads(n)),
+        band=_thread_band(n, edges, inv_mass),
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class ThreadBand:
+    """Banded layout of the threads' constraint matrix A = J M^-1 J^T (T x T), fixed by topology.
+
+    Entry (e, f) is nonzero only when threads e and f share a node. Ordered layer by layer (the
+    horizontal threads of row r, then the vertical threads from row r to r + 1), two threads
+    sharing a node are at most ``kd = 2 n - 1`` apart (a vertical thread and the next one up, a
+    layer of 2 n - 1 threads between them), so A is banded: a Cholesky factorisation costs
+    O(T kd^2) and its storage O(T kd), against O(T^3) dense. (A layered order cannot do better:
+    each layer holds 2 n - 1 threads.)
+
+    Storage: LAPACK's lower band form, transposed so that one simulation's (T, kd + 1) C-ordered
+    block is the Fortran (kd + 1, T) array that ``dpbsv`` takes without a copy.
+    """
+
+    kd: int
+    """Half-bandwidth."""
+    order: np.ndarray
+    """Band position of each thread (``model.edges`` order), shape (T,), a permutation."""
+    pair_e: np.ndarray
+    """First thread of each pair of threads sharing a node, shape (P,); later in band order."""
+    pair_f: np.ndarray
+    """Second thread of each pair, shape (P,)."""
+    pair_coef: np.ndarray
+    """sigma_e sigma_f / m of the shared node [1/kg], shape (P,): sigma is +1 at a thread's second
+    end and -1 at its first, so A_ef = pair_coef (u_e . u_f)."""
+    flat_pair: np.ndarray
+    """Index of A_ef in the flattened (T, kd + 1) band block, shape (P,)."""
+    flat_diag: np.ndarray
+    """Index of A_ee in the flattened band block, shape (T,), in ``model.edges`` order."""
+    diag: np.ndarray
+    """A_ee = 1 / m_a + 1 / m_b [1/kg], shape (T,), in ``model.edges`` order."""
+
+
+def _thread_band(n: int, edges: np.ndarray, inv_mass: np.ndarray) -> ThreadBand:
+    nh = n * (n - 1)
+    order = np.empty(len(edges), dtype=np.intp)
+    k = 0
+    for r in range(n):
+        order[r * (n - 1) : (r + 1) * (n - 1)] = np.arange(k, k + n - 1)
+        k += n - 1
+        if r < n - 1:
+            order[nh + r * n : nh + (r + 1) * n] = np.arange(k, k + n)
+            k += n
+    incident: list[list[tuple[int, float]]] = [[] for _ in range(n * n)]
+    for e, (a, b) in enumerate(edges):
+        incident[a].append((e, -1.0))
+        incident[b].append((e, 1.0))
+    pe, pf, coef = [], [], []
+    for node, threads in enumerate(incident):
+        for i, (e, se) in enumerate(threads):
+            for f, sf in threads[i + 1 :]:
+                first, second = (e, f) if order[e] > order[f] else (f, e)
+                pe.append(first)
+                pf.append(second)
+                coef.append(se * sf * inv_mass[node])
+    pair_e = np.array(pe, dtype=np.intp)
+    pair_f = np.array(pf, dtype=np.intp)
+    gap = order[pair_e] - order[pair_f]
+    kd = max(int(gap.max()) if len(gap) else 0, 1)
+    return ThreadBand(
+        kd=kd,
+        order=_readonly(order),
+        pair_e=_readonly(pair_e),
+        pair_f=_readonly(pair_f),
+        pair_coef=_readonly(np.array(coef)),
+        flat_pair=_readonly(order[pair_f] * (kd + 1) + gap),
+        flat_diag=_readonly(order * (kd + 1)),
+        diag=_readonly(inv_mass[edges[:, 0]] + inv_mass[edges[:, 1]]),
     )
 
 
@@ -213,6 +275,14 @@ class State:
     """Index of each simulation's debris in the model's library, shape (B,), int."""
     t: np.ndarray
     """Simulated time [s], shape (B,)."""
+    tension: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    """Thread tensions [N] of the step that led to this state, shape (B, T); zeros when not
+    given (a state at rest). XPBD reads them to choose how to linearise each thread."""
+
+    def __post_init__(self) -> None:
+        if self.tension.size == 0:
+            n = math.isqrt(self.x.shape[1])
+            self.tension = np.zeros((self.x.shape[0], 2 * n * (n - 1)))
 
     @property
     def batch_size(self) -> int:

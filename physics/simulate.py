@@ -18,7 +18,7 @@ from tqdm.auto import tqdm
 from physics import metrics
 from physics.model import Model, State
 from physics.rigid import quat_to_matrix
-from physics.solvers import Integrator, StepInfo, step
+from physics.solvers import Integrator, StepInfo, ThreadSolver, step
 
 __all__ = ["CaptureThresholds", "Controller", "Recording", "run"]
 
@@ -80,7 +80,8 @@ def run(
     record_period: float = 0.05,
     thresholds: CaptureThresholds | None = None,
     progress: bool = True,
-    iterations: int = 1,
+    threads: ThreadSolver = ThreadSolver.DIRECT,
+    iterations: int | None = None,
 ) -> Recording:
     """Simulate B captures for ``duration`` [s] and record them.
 
@@ -127,7 +128,13 @@ def run(
         if controller is not None and i % ctrl_every == 0:
             thrust = np.where(alive[:, None, None], controller(state, info, first_contact), 0.0)
         new_state, info = step(
-            model, state, thrust, dt, integrator=integrator, iterations=iterations
+            model,
+            state,
+            thrust,
+            dt,
+            integrator=integrator,
+            threads=threads,
+            iterations=iterations,
         )
         bad = alive & ~info.finite
         if bad.any():
@@ -203,6 +210,7 @@ def run(
                 "duration_s": float(state.t[b]),
                 "wall_s": wall,
                 "integrator": integrator.value,
+                "threads": threads.value if integrator is Integrator.XPBD else None,
                 "dt_s": dt,
                 "first_contact_s": _opt(first_contact[b]),
                 "enveloped_s": _opt(enveloped_at[b]),

@@ -9,32 +9,34 @@ regularised Coulomb friction (eq. 8), Newton-Euler debris (eq. 3). It is stable 
 al., "XPBD", 2016, and "Small Steps in Physics Simulation", 2019; Mueller et al., "Detailed Rigid
 Body Simulation with XPBD", 2020). Why XPBD rather than implicit Euler:
 
-* The threads are stiff strings (k dt^2 = 14 kg at dt = 1e-3 s against 3.6e-4 kg nodes): XPBD
-  treats each as a compliant distance constraint with compliance 1/k, unconditionally stable, and
-  tension-only by correcting a thread only while it is longer than l0. Implicit Euler needs a
-  linear solve per step whose conditioning is poor at this stiffness and mass ratio (10 kg corners
-  against 0.36 g nodes); batched CG needs many iterations, a direct banded solve costs O(N n^2).
-* One Gauss-Seidel sweep costs four vectorised slice operations on the grid (even and odd threads
-  of each direction share no node), with no gather or scatter: linear in the node count.
+* The threads are stiff strings (k dt^2 = 14 kg at dt = 1e-3 s against 2.7e-4 kg nodes): XPBD
+  treats each as a compliant distance constraint with compliance 1/k, stable at any step, and
+  tension-only by correcting a thread only while it is taut. Implicit Euler needs the same
+  linear solve per step, on the nodes (3N unknowns, half-bandwidth 3n) instead of the threads
+  (T unknowns, half-bandwidth 2n - 1), with the 4e4 stiffness-to-mass ratio in its matrix.
 * Contact with restitution and Coulomb friction at large steps is what MuJoCo's soft contact lost
   at 1 ms; XPBD's velocity pass sets the normal relative velocity to -e times its value before the
   step, so the paper's restitution 0.5 holds at any step, and static friction is enforced at the
   position level.
 
-One step of size dt is one XPBD substep with one iteration ("small steps"): predict, one contact
-pass (Jacobi over contacts, averaged per node, see ``physics.contact``), the long-range edge
-constraints between the actuators, four thread sweeps, update velocities, one velocity pass
-(restitution, dynamic friction).
+One step of size dt is one XPBD substep ("small steps"): predict, one contact pass (Jacobi over
+contacts, averaged per node, see ``physics.contact``), the threads, update velocities, one velocity
+pass (restitution, dynamic friction). The threads (``ThreadSolver``):
 
-What it leaves: each step rebuilds the thread tensions from zero, so a light node (0.27 g) carries
-a tension T only by stretching its threads by about T dt^2 / m: 5.7e-3 strain at 0.03 N in the
-passive paper-a run at 1 ms, falling with dt (warm-starting the tensions from the last step would
-remove it, but with one sweep it winds up and diverges; tried). Loads between actuators go
-through the edge constraints instead and leave 5e-5 at 14 N. Its error is first order in dt and
-it converges to the reference as dt shrinks (``tests/test_convergence.py``). The thread damping of
-eq. 1 enters XPBD as gamma = c / (k dt), below 0.4 % at dt >= 1e-3 s against a constraint that the
-step already makes rigid (the axial mode the damping acts on is far above 1/dt and not resolved),
-so it is omitted there; the reference integrates it.
+* ``DIRECT`` (default) solves all threads together to ``THREAD_TOLERANCE`` (1e-7 strain) with a
+  few Newton iterations on a banded Cholesky factorisation (``_solve_threads``): the strain left
+  is the threads' own T / EA, and a load between the 10 kg actuators crosses the net within the
+  step. Its cost is O(T n^2) per simulation (16 x 16: 0.15 ms per factorisation; two or three
+  iterations a step in contact, the later ones reusing the factorisation).
+* ``SWEEPS`` is one Gauss-Seidel pass (four slice colours) plus long-range constraints between the
+  actuators: linear in the node count and faster in large batches, but it rebuilds each tension
+  from zero every step, so a light node carries T only by stretching its threads by about
+  T dt^2 / m (5.7e-3 strain at 0.03 N in the passive paper-a run at 1 ms).
+
+Its error is first order in dt and it converges to the reference as dt shrinks
+(``tests/test_convergence.py``). The thread damping of eq. 1 enters XPBD as gamma = c / (k dt),
+below 0.4 % at dt >= 1e-3 s; it is omitted there (its damping ratio on the slowest mode it acts on,
+10 kg corners on an edge of 15 threads, is 8e-4); the reference integrates it.
 
 The debris rotates torque-free with the splitting of ``physics.rigid.free_rotate`` in both; contact
 torques are applied as impulses (reference: a kick before the free flight; XPBD: the positional
@@ -48,12 +50,35 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.linalg import lapack
 
+from physics import metrics
 from physics.contact import Contacts, body_to_world, detect, world_to_body
 from physics.model import Model, State
 from physics.rigid import free_rotate, quat_to_matrix, rotate_quat_world
 
-__all__ = ["Integrator", "StepInfo", "clip_thrust", "step"]
+__all__ = [
+    "THREAD_ITERATIONS",
+    "THREAD_TOLERANCE",
+    "Integrator",
+    "StepInfo",
+    "ThreadSolver",
+    "clip_thrust",
+    "shake_tension_limit",
+    "step",
+]
+
+THREAD_TOLERANCE = 1e-7
+"""Residual of the threads' constraints that ends the XPBD projection, as strain. The paper's
+tensions (below 1 N) strain a thread by T / EA of up to 1.8e-6; a tenth of the smallest strain
+of interest (the 0.1 N of a gently touched net, 1.8e-7) is left as error."""
+
+THREAD_ITERATIONS = 10
+"""Most Newton iterations of the XPBD thread projection per step (two or three are typical; more
+when contact makes many threads taut at once)."""
+
+_dpbsv = lapack.dpbsv
+_dpbtrs = lapack.dpbtrs
 
 
 class Integrator(enum.Enum):
@@ -63,6 +88,25 @@ class Integrator(enum.Enum):
     """Explicit symplectic Euler at the real stiffness (dt below 2.07e-6 s for the defaults)."""
     XPBD = "xpbd"
     """Small-step XPBD, stable at the real stiffness for dt of 1e-3 s and more."""
+
+
+class ThreadSolver(enum.Enum):
+    """How XPBD projects the threads each step."""
+
+    DIRECT = "direct"
+    """All threads together, Newton iterations with a banded Cholesky factorisation, to
+    ``THREAD_TOLERANCE``: the strain left is the threads' own T / EA. The default."""
+    SWEEPS = "sweeps"
+    """One Gauss-Seidel pass in four slice colours plus long-range constraints between the
+    actuators: about 3 times faster at B = 64 and linear in the node count, but each step rebuilds
+    the tensions from zero, so a light node carries T only by stretching its threads by about
+    T dt^2 / m (5.7e-3 strain at 0.03 N on paper-a at 1 ms). For throughput, where the threads'
+    strain does not matter."""
+
+
+_EDGE_PAIRS = np.array([[0, 1], [2, 3], [1, 2], [3, 0]])
+"""Actuator pairs joined by a boundary edge, as indices into ``model.actuators``, in
+``model.edge_threads`` order: two colours of two pairs that share no actuator."""
 
 
 @dataclass
@@ -83,6 +127,12 @@ class StepInfo:
     """The thrust applied after clipping [N], shape (B, 4, 3)."""
     finite: np.ndarray
     """Whether the new state is finite, shape (B,), bool."""
+    thread_iterations: np.ndarray | None = None
+    """XPBD: iterations of the thread projection, shape (B,), int; None for reference."""
+    thread_residual: np.ndarray | None = None
+    """XPBD: the largest thread constraint residual left by the projection, as strain, shape
+    (B,): below ``THREAD_TOLERANCE`` with ``ThreadSolver.DIRECT`` unless ``thread_iterations``
+    reached its limit; the largest thread strain with ``ThreadSolver.SWEEPS``."""
 
 
 def clip_thrust(model: Model, thrust: np.ndarray, batch: int) -> np.ndarray:
@@ -103,7 +153,8 @@ def step(
     dt: float,
     *,
     integrator: Integrator = Integrator.XPBD,
-    iterations: int = 1,
+    threads: ThreadSolver = ThreadSolver.DIRECT,
+    iterations: int | None = None,
 ) -> tuple[State, StepInfo]:
     """Advance B simulations by dt [s]; the input state is not modified.
 
@@ -113,9 +164,11 @@ def step(
         thrust: actuator thrust [N], shape (B, 4, 3), clipped at +-F_max per axis; None for zero.
         dt: step [s].
         integrator: which integrator.
-        iterations: XPBD only: Gauss-Seidel passes over the threads per step. More passes cost
-            about 40 us each at B = 1 and reduce the residual strain slowly (1 -> 8 passes:
-            6e-3 -> 1.9e-3 on paper-a); a smaller dt reduces it faster.
+        threads: XPBD only: how the threads are projected (``ThreadSolver``).
+        iterations: XPBD only: with ``ThreadSolver.DIRECT`` the most Newton iterations per step
+            (default ``THREAD_ITERATIONS``; it stops earlier once within ``THREAD_TOLERANCE``, and
+            ``info.thread_residual`` says what is left); with ``ThreadSolver.SWEEPS`` the
+            Gauss-Seidel passes (default 1).
 
     Returns:
         The state at t + dt and what the step measured. A simulation whose state went non-finite
@@ -126,9 +179,15 @@ def step(
         raise ValueError(f"dt: must be a finite step > 0 s, got {dt!r}")
     f = np.zeros((bsz, 4, 3)) if thrust is None else clip_thrust(model, thrust, bsz)
     if integrator is Integrator.XPBD:
+        if not isinstance(threads, ThreadSolver):
+            raise ValueError(
+                f"threads: must be one of {[t.value for t in ThreadSolver]}, got {threads!r}"
+            )
+        if iterations is None:
+            iterations = THREAD_ITERATIONS if threads is ThreadSolver.DIRECT else 1
         if not isinstance(iterations, int | np.integer) or iterations < 1:
             raise ValueError(f"iterations: must be an integer >= 1, got {iterations!r}")
-        return _xpbd_step(model, state, f, float(dt), int(iterations))
+        return _xpbd_step(model, state, f, float(dt), threads, int(iterations))
     if integrator is Integrator.REFERENCE:
         dt_max = model.reference_dt_max()
         if dt > dt_max:
@@ -170,6 +229,247 @@ def _external_acceleration(model: Model, state: State) -> tuple[np.ndarray, np.n
     return a_nodes, a_debris[:, 0]
 
 
+def _thread_vectors(grid: np.ndarray) -> np.ndarray:
+    """End-to-end vectors x_b - x_a of all threads [m], (B, T, 3), from node grids (B, n, n, 3)."""
+    bsz = grid.shape[0]
+    dh = grid[:, :, 1:] - grid[:, :, :-1]
+    dv = grid[:, 1:] - grid[:, :-1]
+    return np.concatenate([dh.reshape(bsz, -1, 3), dv.reshape(bsz, -1, 3)], axis=1)
+
+
+def shake_tension_limit(model: Model, dt: float) -> float:
+    """Tension [N] up to which XPBD corrects a thread along its start-of-step direction.
+
+    Along the old direction (SHAKE) a thread's turning within the step is explicit, like
+    symplectic Euler on the transverse vibration of the threads. The fastest one, nodes of mass m
+    alternating about a net whose four threads pull with T, has omega^2 = 8 T / (m l0); explicit
+    is stable for omega dt < 2, i.e. T < m l0 / (2 dt^2). Half of that is kept as margin:
+    m_min l0 / (4 dt^2), 2.7 N for the default net at 1 ms, above the paper's tensions (below
+    1 N). A thread that pulled harder in the last step is corrected along its current direction
+    instead, an implicit treatment of its turning that is stable at any tension (the projection
+    of Goldenthal et al., "Efficient Simulation of Inextensible Cloth", 2007); it conserves
+    angular momentum only to O(dt) of its moment, where SHAKE conserves it to round-off.
+    """
+    return float(model.mass.min()) * model.rest_length / (4.0 * dt * dt)
+
+
+def _solve_threads(
+    model: Model,
+    x: np.ndarray,
+    x_start: np.ndarray,
+    tension_start: np.ndarray,
+    dt: float,
+    max_iterations: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Project the threads onto their compliant constraints (in place on x), solved to tolerance.
+
+    Why a direct solve: the threads are 4e4 times stiffer than their nodes can follow in a step
+    (k dt^2 = 14 kg against 0.27 g), so each step must find the tensions that hold every light
+    node, a coupled problem over the whole net. Gauss-Seidel sweeps converge too slowly for this
+    (one sweep left 5.7e-3 strain at 0.03 N on paper-a, eight 1.9e-3; warm-starting them wound
+    up and diverged), and the strain they leave grows as T dt^2 / m. Here each iteration is a
+    Newton step of all the threads together: (A + alpha I) dmu = C - alpha mu, with
+    A = J M^-1 J^T, C the stretch of each thread and alpha = 1 / (k dt^2) its compliance (XPBD),
+    factorised with LAPACK's banded Cholesky (``dpbsv``, half-bandwidth 2 n - 1, see
+    ``physics.model.ThreadBand``); an iteration that has the same taut threads as the last
+    factorisation reuses it (``dpbtrs``). Its conditioning is that of a chain of n light nodes
+    between the 10 kg actuators, about n^2 (97 for 16 x 16 measured), so the solve is accurate to
+    round-off, and an actuator's load crosses the net within the step.
+
+    Tension only: a thread takes part in an iteration while it is taut (within the tolerance) or
+    holds tension; a multiplier that would turn negative is clamped at zero and the thread is
+    left slack for the rest of the step unless it is stretched again. Threads at their rest
+    length and those taut in the last step enter the first iteration: a straight chain pulled at
+    one end otherwise becomes taut one thread per iteration. Iterations stop, per simulation,
+    when every taut thread satisfies C = alpha mu and every slack one C <= 0 within
+    ``THREAD_TOLERANCE`` (as strain; l0 times it in length). At convergence the strain is the
+    thread's own T / EA.
+
+    Directions: a thread is corrected along its start-of-step direction (SHAKE, Ryckaert et al.
+    1977) while its tension at the start of the step is below ``shake_tension_limit``; a force
+    along the segment between the old positions has no moment about them, so the free net
+    conserves angular momentum to round-off. A thread that pulls harder is corrected along its
+    current direction, which is stable at any tension (see ``shake_tension_limit``).
+
+    Each simulation's factorisation is its own LAPACK call: its result depends on nothing else
+    in the batch (bit for bit), and one block-diagonal call was slower (11.6 against 9.6 ms at
+    B = 64).
+
+    Returns:
+        Tension of each thread [N], shape (B, T); Newton iterations taken, shape (B,), int; the
+        largest constraint residual left, as strain, shape (B,).
+    """
+    band = model.band
+    bsz = x.shape[0]
+    n = model.n
+    nt = model.num_threads
+    nh = n * (n - 1)
+    kd1 = band.kd + 1
+    l0 = model.rest_length
+    alpha = 1.0 / (model.stiffness * dt * dt)
+    tol = THREAD_TOLERANCE * l0
+    w = model.inv_mass.reshape(n, n, 1)
+    grid = x.reshape(bsz, n, n, 3)
+    d0 = _thread_vectors(x_start.reshape(bsz, n, n, 3))
+    u0 = d0 / np.sqrt(np.einsum("...i,...i->...", d0, d0))[..., None]
+    implicit = tension_start > shake_tension_limit(model, dt)
+    # The threads taut in the last step start in the taut set: most stay taut, and the set
+    # would otherwise grow by a few threads per iteration.
+    was_taut = tension_start > 0.0
+    sim_implicit = implicit.any(axis=1)
+    any_implicit = bool(sim_implicit.any())
+    coupling0 = band.pair_coef * np.einsum("bpi,bpi->bp", u0[:, band.pair_e], u0[:, band.pair_f])
+    mu = np.zeros((bsz, nt))
+    released = np.zeros((bsz, nt), dtype=bool)
+    todo = np.ones(bsz, dtype=bool)
+    taken = np.zeros(bsz, dtype=np.int64)
+    block = np.empty((bsz, nt * kd1))
+    rhs = np.empty((bsz, nt))
+    sol = np.zeros((bsz, nt))
+    factors: list[np.ndarray | None] = [None] * bsz
+    factored = np.zeros((bsz, nt), dtype=bool)
+    for it in range(max_iterations + 1):
+        d = _thread_vectors(grid)
+        length = np.sqrt(np.einsum("...i,...i->...", d, d))
+        stretch = length - l0
+        active = (((stretch > -tol) | was_taut) & ~released) | (stretch > tol) | (mu > 0.0)
+        target = stretch - alpha * mu
+        residual = np.where(active, np.abs(target), np.maximum(stretch, 0.0)).max(axis=1)
+        todo &= residual > tol
+        if it == max_iterations or not todo.any():
+            break
+        taken += todo
+        # A thread that has turned by more than ~11 degrees since the start of the step (an
+        # actuator sweeping past a light node) is corrected along its current direction too: a
+        # correction along the old one would barely shorten it, and the Newton step diverges.
+        turned = np.einsum("...i,...i->...", d, u0) < _SHAKE_MIN_COS * length
+        if turned.any():
+            implicit |= turned
+            sim_implicit = implicit.any(axis=1)
+            any_implicit = True
+        if any_implicit:
+            dirs = np.where(implicit[..., None], d / length[..., None], u0)
+            coupling = band.pair_coef * np.einsum(
+                "bpi,bpi->bp", dirs[:, band.pair_e], dirs[:, band.pair_f]
+            )
+        else:
+            dirs, coupling = u0, coupling0
+        for b in np.flatnonzero(sim_implicit):  # their directions change: refactorise
+            factors[b] = None
+        block.fill(0.0)
+        block[:, band.flat_pair] = coupling * (active[:, band.pair_e] & active[:, band.pair_f])
+        # J M^-1 J^T with unit rows along dirs, plus alpha: positive definite. (The exact Newton
+        # matrix has u.dirs in place of dirs.dirs on one side, 1 - O(1e-6) for a thread that
+        # turns by milliradians in a step; the next iteration takes up the difference.) Slack
+        # threads keep their diagonal and a zero right-hand side: their step is zero.
+        block[:, band.flat_diag] = band.diag + alpha
+        rhs[:, band.order] = np.where(active, target, 0.0)
+        same = ~(active != factored).any(axis=1)
+        for b in np.flatnonzero(todo):
+            act = active[b]
+            for attempt in range(_RELEASE_ROUNDS + 1):
+                if factors[b] is not None and same[b] and attempt == 0:
+                    # The same taut threads as the last factorisation: reuse it (25 us
+                    # against 150 us); the directions it was built with are the same (SHAKE).
+                    sol[b], info = _dpbtrs(factors[b], rhs[b], lower=1)
+                else:
+                    ab = block[b].reshape(nt, kd1).T
+                    factors[b], sol[b], info = _dpbsv(ab, rhs[b], lower=1)
+                    factored[b] = act
+                if info != 0:  # not positive definite: only a non-finite state gets here,
+                    sol[b] = 0.0  # and it stays non-finite (``StepInfo.finite``)
+                # Threads that hold no tension yet and would have to push are slack: solve again
+                # without them before moving anything. (Clamping them after the solve leaves
+                # the others holding what those were to push against: a flat net, all of it at
+                # its rest length, pulled at one node went from 3.6e-2 to 5e2 strain that way.)
+                push = act & (mu[b] == 0.0) & (sol[b, band.order] < 0.0)
+                if attempt == _RELEASE_ROUNDS or not push.any():
+                    break
+                act = act & ~push
+                released[b] |= push
+                active[b] = act
+                block[b].fill(0.0)
+                block[b, band.flat_pair] = coupling[b] * (act[band.pair_e] & act[band.pair_f])
+                block[b, band.flat_diag] = band.diag + alpha
+                rhs[b, band.order] = np.where(act, target[b], 0.0)
+        dmu = np.where(todo[:, None], sol[:, band.order], 0.0)
+        released |= mu + dmu < 0.0
+        new_mu = np.maximum(mu + dmu, 0.0)
+        corr = dirs * (new_mu - mu)[..., None]
+        mu = new_mu
+        ch = corr[:, :nh].reshape(bsz, n, n - 1, 3)
+        cv = corr[:, nh:].reshape(bsz, n - 1, n, 3)
+        grid[:, :, :-1] += w[:, :-1] * ch
+        grid[:, :, 1:] -= w[:, 1:] * ch
+        grid[:, :-1] += w[:-1] * cv
+        grid[:, 1:] -= w[1:] * cv
+    if todo.any():
+        # Not converged: the active set cycles (a thread clamped slack in one iteration is
+        # stretched again in the next; seen where the net folds near an actuator). Projected
+        # Gauss-Seidel sweeps, which treat each thread's inequality on its own, settle it.
+        stuck = todo[:, None, None]
+        for _ in range(_CLEANUP_SWEEPS):
+            _project_sweeps(model, grid, mu, dirs, alpha, stuck)
+        d = _thread_vectors(grid)
+        stretch = np.sqrt(np.einsum("...i,...i->...", d, d)) - l0
+        left = np.where(mu > 0.0, np.abs(stretch - alpha * mu), np.maximum(stretch, 0.0))
+        residual = np.where(todo, left.max(axis=1), residual)
+    return mu / (dt * dt), taken, residual / l0
+
+
+_CLEANUP_SWEEPS = 4
+_RELEASE_ROUNDS = 4
+_SHAKE_MIN_COS = 0.98
+
+
+def _project_sweeps(
+    model: Model,
+    grid: np.ndarray,
+    mu: np.ndarray,
+    dirs: np.ndarray,
+    alpha: float,
+    where: np.ndarray,
+) -> None:
+    """Four projected Gauss-Seidel sweeps over the threads, in place on grid and mu.
+
+    Even and odd horizontal threads, then even and odd vertical ones: threads of one sweep share
+    no node, so each is one vectorised slice update. Each thread's multiplier moves by
+    (C - alpha mu) / (w_a + w_b + alpha) and stays >= 0. ``where`` (B, 1, 1) selects the
+    simulations that take part.
+    """
+    bsz = grid.shape[0]
+    n = model.n
+    nh = n * (n - 1)
+    l0 = model.rest_length
+    w = model.inv_mass.reshape(n, n, 1)
+    blocks = (
+        (mu[:, :nh].reshape(bsz, n, n - 1), dirs[:, :nh].reshape(bsz, n, n - 1, 3), 2),
+        (mu[:, nh:].reshape(bsz, n - 1, n), dirs[:, nh:].reshape(bsz, n - 1, n, 3), 1),
+    )
+    for mu_g, dir_g, axis in blocks:
+        for first in (0, 1):
+            ia: tuple[slice, ...]
+            ib: tuple[slice, ...]
+            if axis == 2:
+                ia = (slice(None), slice(None), slice(first, n - 1, 2))
+                ib = (slice(None), slice(None), slice(first + 1, n, 2))
+            else:
+                ia = (slice(None), slice(first, n - 1, 2))
+                ib = (slice(None), slice(first + 1, n, 2))
+            a, b = grid[ia], grid[ib]
+            wa, wb = w[ia[1:]], w[ib[1:]]
+            u = dir_g[ia]
+            d = b - a
+            stretch = np.sqrt(np.einsum("...i,...i->...", d, d)) - l0
+            m = mu_g[ia]
+            dmu = (stretch - alpha * m) / (wa[..., 0] + wb[..., 0] + alpha)
+            dmu = np.where(where, np.maximum(dmu, -m), 0.0)
+            m += dmu
+            corr = u * dmu[..., None]
+            a += wa * corr
+            b -= wb * corr
+
+
 def _solve_edges(model: Model, x: np.ndarray, x_start: np.ndarray, dt: float) -> np.ndarray:
     """Long-range constraints between actuators joined by a boundary edge (in place on x).
 
@@ -185,17 +485,18 @@ def _solve_edges(model: Model, x: np.ndarray, x_start: np.ndarray, dt: float) ->
     is carried by the edge threads and is added to theirs.
 
     Returns:
-        Tension of each edge [N], shape (B, 4), in ``model.edge_pairs`` order.
+        Tension of each edge [N], shape (B, 4), in ``_EDGE_PAIRS`` order.
     """
     act = model.actuators
+    pairs = _EDGE_PAIRS
     rest = (model.n - 1) * model.rest_length
     alpha = (model.n - 1) / (model.stiffness * dt * dt)
     w = model.inv_mass[act]
     out = np.zeros((x.shape[0], 4))
     for colour in (slice(0, 2), slice(2, 4)):
-        ia = act[model.edge_pairs[colour, 0]]
-        ib = act[model.edge_pairs[colour, 1]]
-        wsum = w[model.edge_pairs[colour, 0]] + w[model.edge_pairs[colour, 1]]
+        ia = act[pairs[colour, 0]]
+        ib = act[pairs[colour, 1]]
+        wsum = w[pairs[colour, 0]] + w[pairs[colour, 1]]
         d0 = x_start[:, ib] - x_start[:, ia]
         u0 = d0 / np.sqrt(np.einsum("...i,...i->...", d0, d0))[..., None]
         d = x[:, ib] - x[:, ia]
@@ -209,10 +510,10 @@ def _solve_edges(model: Model, x: np.ndarray, x_start: np.ndarray, dt: float) ->
     return out
 
 
-def _solve_threads(
+def _sweep_threads(
     model: Model, x: np.ndarray, x_start: np.ndarray, dt: float, iterations: int = 1
 ) -> np.ndarray:
-    """Project the threads (in place on x); returns their tensions lambda / dt^2 [N] (B, T).
+    """``ThreadSolver.SWEEPS``: project the threads (in place on x); tensions lambda / dt^2 [N].
 
     Four Gauss-Seidel sweeps: even and odd horizontal threads, even and odd vertical threads.
     Threads of one sweep share no node, so each sweep is one vectorised slice update, with no
@@ -231,7 +532,7 @@ def _solve_threads(
     n = model.n
     grid = x.reshape(bsz, n, n, 3)
     g0 = x_start.reshape(bsz, n, n, 3)
-    wg = model.w_grid
+    wg = model.inv_mass.reshape(n, n, 1)
     l0 = model.rest_length
     h2 = dt * dt
     alpha = 1.0 / (model.stiffness * h2)
@@ -242,8 +543,8 @@ def _solve_threads(
     lam_h = np.zeros((bsz, n, n - 1))
     lam_v = np.zeros((bsz, n - 1, n))
     sweeps = (
-        (lam_h, u0h, model.w_h + alpha, (slice(None), slice(None))),
-        (lam_v, u0v, model.w_v + alpha, (slice(None),)),
+        (lam_h, u0h, wg[:, :-1, 0] + wg[:, 1:, 0] + alpha, (slice(None), slice(None))),
+        (lam_v, u0v, wg[:-1, :, 0] + wg[1:, :, 0] + alpha, (slice(None),)),
     )
     for lam_all, u0_all, denom_all, lead in sweeps * iterations:
         for first in (0, 1):
@@ -265,7 +566,12 @@ def _solve_threads(
 
 
 def _xpbd_step(
-    model: Model, state: State, thrust: np.ndarray, dt: float, iterations: int
+    model: Model,
+    state: State,
+    thrust: np.ndarray,
+    dt: float,
+    threads: ThreadSolver,
+    iterations: int,
 ) -> tuple[State, StepInfo]:
     bsz = state.batch_size
     act = model.actuators
@@ -287,11 +593,20 @@ def _xpbd_step(
     dpos = state.debris_pos + dt * dvel
     quat, omega_b = free_rotate(state.debris_quat, state.debris_omega, inertia, dt)
 
+    solver: dict[str, np.ndarray] = {}
+
     def solve_net() -> np.ndarray:
-        """Edges, then threads, in place on x: their tensions [N] (B, T)."""
-        edge_tension = _solve_edges(model, x, state.x, dt)
-        tension = _solve_threads(model, x, state.x, dt, iterations)
-        tension[:, model.edge_threads.ravel()] += np.repeat(edge_tension, model.n - 1, axis=1)
+        """The threads, in place on x: their tensions [N] (B, T)."""
+        if threads is ThreadSolver.SWEEPS:
+            edge_tension = _solve_edges(model, x, state.x, dt)
+            tension = _sweep_threads(model, x, state.x, dt, iterations)
+            tension[:, model.edge_threads.ravel()] += np.repeat(edge_tension, model.n - 1, axis=1)
+            solver["iterations"] = np.full(bsz, iterations)
+            solver["residual"] = metrics.thread_strain(model, x).max(axis=1)
+            return tension
+        tension, solver["iterations"], solver["residual"] = _solve_threads(
+            model, x, state.x, state.tension, dt, iterations
+        )
         return tension
 
     # Contacts before the net: a thread (k = 1.4e7 N/m) is stiffer than the soft-sphere contact
@@ -333,6 +648,7 @@ def _xpbd_step(
         debris_omega=omega_b,
         shape_id=state.shape_id,
         t=state.t + dt,
+        tension=tension,
     )
     info = StepInfo(
         tension=tension,
@@ -342,6 +658,8 @@ def _xpbd_step(
         debris_torque=debris_torque,
         thrust=thrust,
         finite=out.finite(),
+        thread_iterations=solver["iterations"],
+        thread_residual=solver["residual"],
     )
     return out, info
 
@@ -573,6 +891,7 @@ def _reference_step(
         debris_quat=quat,
         debris_omega=omega_b,
         t=state.t + dt,
+        tension=tension,
     )
     info = StepInfo(
         tension=tension,

@@ -7,7 +7,7 @@ design speed v_max (eq. 5: the largest impact speed) is 0.1 m/s here, as the rel
 below 0.06 m/s; the paper's 0.5 m/s would make the contact five times stiffer than this impact
 needs and the reference's own contact error (below) five times larger. The reference runs
 explicit symplectic Euler at 95 % of its stability limit (about 2e-6 s, 250 000 steps); XPBD runs
-at 1, 0.5 and 0.25 ms.
+at 8, 4, 1 and 0.5 ms.
 
 Tolerance, derived before running, from two parts:
 * XPBD is first order in dt: a contact event is resolved within one step, and a body whose
@@ -86,16 +86,19 @@ def test_xpbd_converges_to_the_reference_as_its_step_shrinks(reference):
     e = model.contact.restitution
     ref_err = (1 + 2 * model.zeta_contact) * model.omega_contact * dt_ref * APPROACH * DURATION
     errors = {}
-    for dt in (1e-3, 5e-4, 2.5e-4):
+    steps = (8e-3, 4e-3, 1e-3, 5e-4)
+    for dt in steps:
         out, _ = _run(model, state, Integrator.XPBD, dt)
         errors[dt] = _errors(model, out, ref)
         tol = 2 * (1 + e) * APPROACH * dt + ref_err
         for key, err in errors[dt].items():
             assert err < tol, f"{key} differs by {err:.2e} m at dt = {dt:g} s (tolerance {tol:.2e})"
-    # The actuators, which the net's threads drive, converge with XPBD's first-order error
-    # (measured: 6.7e-5, 4.8e-5, 3.3e-5 m). The debris and the centroid sit from 1 ms down at
-    # the floor of the two contact models' difference (2-5e-5 m: a rebound that differs by
-    # 0.2 %, from how the penalty forces and the restitution pass share an impact among the
+    # The actuators, which the net's threads drive, converge with XPBD's first-order error while
+    # it is above the floor of the two contact models' difference: halving 8 ms must at least
+    # halve it (measured: 1.6e-4 -> 2.7e-5 m). From 4 ms down every integrator error sits at that
+    # floor (2.3-2.7e-5 m for the actuators, 2.5-4.5e-5 m for the debris: a rebound that differs
+    # by 0.2 %, from how the penalty forces and the restitution pass share an impact among the
     # contact points of a node), inside the tolerance but no longer shrinking.
-    seq = [errors[dt]["actuators"] for dt in (1e-3, 5e-4, 2.5e-4)]
-    assert seq[1] < seq[0] and seq[2] < 0.75 * seq[0], f"actuators do not converge: {seq}"
+    seq = [errors[dt]["actuators"] for dt in steps]
+    assert seq[1] < 0.5 * seq[0], f"actuators do not converge: {seq}"
+    assert max(seq[1:]) < 0.5 * seq[0], f"actuators do not stay converged: {seq}"

@@ -89,6 +89,8 @@ def test_config_validation_and_kwargs():
         NetCaptureConfig(scenario="paper-z")
     with pytest.raises(ValueError, match="obs_mode"):
         NetCaptureConfig(obs_mode="image")
+    with pytest.raises(ValueError, match="thread_solver"):
+        NetCaptureConfig(thread_solver="cg")
     with pytest.raises(TypeError, match="unknown argument"):
         NetCaptureEnv(not_a_field=1)
     cfg = NetCaptureConfig.paper("paper-d", control_period=0.1)

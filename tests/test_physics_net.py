@@ -6,7 +6,15 @@ import numpy as np
 import pytest
 from physics_helpers import four_node_model, net_energy, state_for
 
-from physics import ContactParams, Integrator, NetParams, build_model, random_debris, step
+from physics import (
+    ContactParams,
+    Integrator,
+    NetParams,
+    ThreadSolver,
+    build_model,
+    random_debris,
+    step,
+)
 from physics.model import Model
 
 INTEGRATORS = [Integrator.XPBD, Integrator.REFERENCE]
@@ -93,15 +101,22 @@ def _momenta(model: Model, state) -> tuple[np.ndarray, np.ndarray]:
     return p, ang
 
 
-@pytest.mark.parametrize("integrator", INTEGRATORS)
-def test_free_net_conserves_linear_and_angular_momentum(integrator):
+@pytest.mark.parametrize(
+    ("integrator", "threads"),
+    [
+        (Integrator.XPBD, ThreadSolver.DIRECT),
+        (Integrator.XPBD, ThreadSolver.SWEEPS),
+        (Integrator.REFERENCE, ThreadSolver.DIRECT),
+    ],
+)
+def test_free_net_conserves_linear_and_angular_momentum(integrator, threads):
     model, state = _free_net(1)
     p0, l0 = _momenta(model, state)
     dt = 1e-3 if integrator is Integrator.XPBD else 0.9 * model.reference_dt_max()
     n_steps = 300 if integrator is Integrator.XPBD else 3000
     taut = 0
     for _ in range(n_steps):
-        state, info = step(model, state, None, dt, integrator=integrator)
+        state, info = step(model, state, None, dt, integrator=integrator, threads=threads)
         taut += int((info.tension > 0).sum())
     assert taut > 0, "the test must load the threads"
     p1, l1 = _momenta(model, state)
@@ -204,6 +219,14 @@ def test_bad_thrust_raises(thrust, match):
     model, state = _free_net(5)
     with pytest.raises(ValueError, match=match):
         step(model, state, thrust, 1e-3)
+
+
+def test_bad_thread_options_raise():
+    model, state = _free_net(5)
+    with pytest.raises(ValueError, match="threads: must be one of"):
+        step(model, state, None, 1e-3, threads="cg")
+    with pytest.raises(ValueError, match="iterations: must be an integer >= 1"):
+        step(model, state, None, 1e-3, iterations=0)
 
 
 def test_thrust_is_clipped_per_axis():

@@ -1,49 +1,71 @@
-"""Thread strain left by the fast integrator: the open part of the physics issue.
+"""Thread strain left by the fast integrator: physical (the tension's own T / EA).
 
-The paper's tensions stay below 1 N, i.e. a physical strain of about 1e-6 (T / EA). XPBD at the
-default 1 ms step rebuilds each tension from zero every step and leaves T dt^2 / m_node of
-stretch per thread instead (see ``physics.solvers``). These tests pin both facts: the strain
-that loads between actuators leave (carried by the edge constraints: physical), and the strain
-the passive paper-a approach leaves (not yet physical, marked as an expected failure so that a
-solver that fixes it turns this suite red until the mark is removed).
+The paper's tensions stay below 1 N, a physical strain of about 1e-6 (T / EA with
+EA = k l0 = 5.7e5 N). XPBD projects all the threads together each step, to ``THREAD_TOLERANCE``
+(1e-7 strain), so the strain left is T / EA plus at most that.
 """
 
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from physics import build_model, initial_state, metrics, paper_scenario, random_debris, step
+from physics.solvers import THREAD_TOLERANCE
 
 
-def test_actuator_loads_leave_physical_strain_through_the_edge_constraints():
+def test_actuator_loads_cross_the_net_and_leave_physical_strain():
     model = build_model(random_debris(0))
     state = initial_state(model, [paper_scenario("paper-a")], [0])
     state.debris_pos[:] = 10.0  # out of the way
     corners = model.rest_positions[model.actuators]
-    thrust = 20.0 * (corners / np.linalg.norm(corners, axis=1, keepdims=True))[None]
-    for _ in range(200):
-        state, info = step(model, state, thrust, 1e-3)
+    outward = (corners / np.linalg.norm(corners, axis=1, keepdims=True))[None]
+    force, dt, ramp, hold = 20.0, 1e-3, 0.2, 0.1
+    # The corners and the edges between them (10 kg on 15 threads in series) ring at
+    # omega = sqrt(2 k / (15 M)) = 434 rad/s, with almost no damping (zeta ~ 1e-3). A
+    # raised-cosine ramp over tau leaves an oscillation of about pi^2 / (omega tau)^2 = 1.3e-3 of
+    # the load, and averaging over the hold's 7 periods takes it below 1e-3.
+    ea = model.stiffness * model.rest_length
+    edge_tension, edge_strain, excess, residual = [], 0.0, 0.0, 0.0
+    for i in range(round((ramp + hold) / dt)):
+        t = i * dt
+        scale = 0.5 * (1.0 - np.cos(np.pi * min(t / ramp, 1.0)))
+        state, info = step(model, state, force * scale * outward, dt)
+        if t >= ramp:
+            edge_tension.append(info.tension[0, model.edge_threads[0]])
+            strain = metrics.thread_strain(model, state.x)[0]
+            edge = model.edge_threads
+            edge_strain = max(edge_strain, float(np.abs(strain - info.tension[0] / ea)[edge].max()))
+            excess = max(excess, float((strain - info.tension[0] / ea).max()))
+            residual = max(residual, float(info.thread_residual[0]))
     area, _ = metrics.opening_area(model, state.x)
-    # Statics of a corner pulled along its diagonal by F between two edges at 90 degrees:
-    # each edge carries F / sqrt(2). The net cannot open beyond its 3600 cm^2.
-    edge = info.tension[0, model.edge_threads[0]]
-    np.testing.assert_allclose(edge, 20.0 / np.sqrt(2.0), rtol=1e-3)
+    # Statics of a corner pulled along its diagonal by F between two edges at 90 degrees: each
+    # edge carries F / sqrt(2), every thread of it alike. The net cannot open beyond 3600 cm^2.
+    np.testing.assert_allclose(np.mean(edge_tension, axis=0), force / np.sqrt(2.0), rtol=1e-3)
     assert area[0] <= 0.36 * (1 + 1e-3)
-    # Strain: the threads' own T / EA (2.5e-5 at 14 N) plus XPBD's residual on the light
-    # nodes, which these loads do not reach: within a few times T / EA.
-    assert metrics.thread_strain(model, state.x).max() < 5 * 14.2 / (model.stiffness * 0.04)
+    # Strain of the loaded threads: their own T / EA (2.5e-5 at 14.1 N) within the tolerance.
+    assert edge_strain < THREAD_TOLERANCE
+    # Elsewhere the interior is slack and flutters; what any thread has beyond its T / EA is
+    # what the solver reports having left (it ends at its iteration limit in this flutter).
+    assert excess <= max(residual, THREAD_TOLERANCE) * (1 + 1e-6)
 
 
-@pytest.mark.xfail(strict=True, reason="XPBD at 1 ms leaves ~5.7e-3 strain at 0.03 N (issue 2)")
 def test_the_passive_approach_leaves_physical_strain():
     model = build_model(random_debris(0))
     state = initial_state(model, [paper_scenario("paper-a")], [0])
-    worst = 0.0
-    for i in range(3000):
+    ea = model.stiffness * model.rest_length
+    worst_excess = 0.0
+    residual = 0.0
+    for i in range(3000):  # 1 s of approach, then 2 s of contact and wrapping
         state, info = step(model, state, None, 1e-3)
-        if i % 25 == 0:
-            worst = max(worst, float(metrics.thread_strain(model, state.x).max()))
-    # Physical: the tension's own T / EA, with a factor 10 of margin (tensions here ~0.03 N).
-    t_max = float(info.tension.max())
-    assert worst < 10 * max(t_max, 0.1) / (model.stiffness * model.rest_length)
+        residual = max(residual, float(info.thread_residual.max()))
+        if i % 5 == 0:
+            # Each thread's strain beyond what its own tension explains.
+            strain = metrics.thread_strain(model, state.x)[0]
+            excess = strain - np.maximum(info.tension[0], 0.0) / ea
+            worst_excess = max(worst_excess, float(excess.max()))
+    assert info.contacts.count > 0, "the run must reach contact"
+    # Converged steps leave at most the tolerance; a step that ends at the iteration limit
+    # (about 1 in 200 here) reports what it left, and that stays at the 1e-6 of the paper's
+    # tensions.
+    assert worst_excess <= max(residual, THREAD_TOLERANCE) * (1 + 1e-6)
+    assert residual < 2e-6

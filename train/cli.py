@@ -104,7 +104,7 @@ def _controller(policy: str, model, scenario, *, seed: int = 0):  # type: ignore
 
 # --- simulate ------------------------------------------------------------------------------------
 def _simulate(args: argparse.Namespace) -> int:
-    from physics import Integrator
+    from physics import Integrator, ThreadSolver
     from physics.simulate import run
 
     scenario, model, state = _setup(args)
@@ -123,6 +123,7 @@ def _simulate(args: argparse.Namespace) -> int:
         duration=duration,
         dt=dt,
         integrator=integrator,
+        threads=ThreadSolver(args.threads),
         controller=controller,
         progress=not args.no_progress,
     )
@@ -578,6 +579,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--out", type=Path, required=True, help="output folder for summary.json and timeseries.npz"
     )
     s.add_argument("--integrator", choices=["xpbd", "reference"], default="xpbd")
+    s.add_argument(
+        "--threads",
+        choices=["direct", "sweeps"],
+        default="direct",
+        help="xpbd: how the threads are projected (direct: physical strain; sweeps: faster, "
+        "strain T dt^2 / m_node)",
+    )
     s.add_argument(
         "--dt",
         type=_positive("dt"),
