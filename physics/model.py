@@ -190,7 +190,8 @@ class ThreadBand:
     order: np.ndarray
     """Band position of each thread (``model.edges`` order), shape (T,), a permutation."""
     pair_e: np.ndarray
-    """First thread of each pair of threads sharing a node, shape (P,); later in band order."""
+    """First thread of each pair of threads sharing a node, shape (P,); later in band order.
+    Pairs are ordered as ``physics.solvers._pair_dots`` computes them."""
     pair_f: np.ndarray
     """Second thread of each pair, shape (P,)."""
     pair_coef: np.ndarray
@@ -214,18 +215,34 @@ def _thread_band(n: int, edges: np.ndarray, inv_mass: np.ndarray) -> ThreadBand:
         if r < n - 1:
             order[nh + r * n : nh + (r + 1) * n] = np.arange(k, k + n)
             k += n
-    incident: list[list[tuple[int, float]]] = [[] for _ in range(n * n)]
-    for e, (a, b) in enumerate(edges):
-        incident[a].append((e, -1.0))
-        incident[b].append((e, 1.0))
+
+    # Pairs of threads sharing a node, in the order of the six slice products of
+    # ``physics.solvers._pair_dots`` (each block row-major over its slice): left-right
+    # horizontal, down-up vertical, then (left, down), (left, up), (right, down), (right, up).
+    # sigma is +1 at a thread's second end (the node is its b end) and -1 at its first.
+    def h(r: int, c: int) -> int:
+        return r * (n - 1) + c
+
+    def v(r: int, c: int) -> int:
+        return nh + r * n + c
+
+    blocks = (
+        ((range(n), range(1, n - 1)), lambda r, c: (h(r, c - 1), h(r, c)), -1.0),
+        ((range(1, n - 1), range(n)), lambda r, c: (v(r - 1, c), v(r, c)), -1.0),
+        ((range(1, n), range(1, n)), lambda r, c: (h(r, c - 1), v(r - 1, c)), 1.0),
+        ((range(n - 1), range(1, n)), lambda r, c: (h(r, c - 1), v(r, c)), -1.0),
+        ((range(1, n), range(n - 1)), lambda r, c: (h(r, c), v(r - 1, c)), -1.0),
+        ((range(n - 1), range(n - 1)), lambda r, c: (h(r, c), v(r, c)), 1.0),
+    )
     pe, pf, coef = [], [], []
-    for node, threads in enumerate(incident):
-        for i, (e, se) in enumerate(threads):
-            for f, sf in threads[i + 1 :]:
+    for (rows, cols), threads, sign in blocks:
+        for r in rows:
+            for c in cols:
+                e, f = threads(r, c)
                 first, second = (e, f) if order[e] > order[f] else (f, e)
                 pe.append(first)
                 pf.append(second)
-                coef.append(se * sf * inv_mass[node])
+                coef.append(sign * inv_mass[r * n + c])
     pair_e = np.array(pe, dtype=np.intp)
     pair_f = np.array(pf, dtype=np.intp)
     gap = order[pair_e] - order[pair_f]

@@ -229,6 +229,29 @@ def _external_acceleration(model: Model, state: State) -> tuple[np.ndarray, np.n
     return a_nodes, a_debris[:, 0]
 
 
+def _pair_dots(u: np.ndarray, n: int) -> np.ndarray:
+    """u_e . u_f of every pair of threads sharing a node, (B, P), in ``ThreadBand`` pair order.
+
+    Six slice products over the grid (no gather): at node (r, c) the threads to its left and
+    right, below and above. ``u`` is (B, T, 3) in ``model.edges`` order.
+    """
+    bsz = u.shape[0]
+    nh = n * (n - 1)
+    uh = u[:, :nh].reshape(bsz, n, n - 1, 3)
+    uv = u[:, nh:].reshape(bsz, n - 1, n, 3)
+    dots = (
+        (uh[:, :, :-1], uh[:, :, 1:]),
+        (uv[:, :-1], uv[:, 1:]),
+        (uh[:, 1:], uv[:, :, 1:]),
+        (uh[:, :-1], uv[:, :, 1:]),
+        (uh[:, 1:], uv[:, :, :-1]),
+        (uh[:, :-1], uv[:, :, :-1]),
+    )
+    return np.concatenate(
+        [np.einsum("...i,...i->...", a, b).reshape(bsz, -1) for a, b in dots], axis=1
+    )
+
+
 def _thread_vectors(grid: np.ndarray) -> np.ndarray:
     """End-to-end vectors x_b - x_a of all threads [m], (B, T, 3), from node grids (B, n, n, 3)."""
     bsz = grid.shape[0]
@@ -318,12 +341,15 @@ def _solve_threads(
     was_taut = tension_start > 0.0
     sim_implicit = implicit.any(axis=1)
     any_implicit = bool(sim_implicit.any())
-    coupling0 = band.pair_coef * np.einsum("bpi,bpi->bp", u0[:, band.pair_e], u0[:, band.pair_f])
+    coupling0: np.ndarray | None = None
+    diag = band.diag + alpha
     mu = np.zeros((bsz, nt))
     released = np.zeros((bsz, nt), dtype=bool)
     todo = np.ones(bsz, dtype=bool)
     taken = np.zeros(bsz, dtype=np.int64)
-    block = np.empty((bsz, nt * kd1))
+    # Band entries that no pair of threads reaches stay zero; the others are all rewritten
+    # before each factorisation.
+    block = np.zeros((bsz, nt * kd1))
     rhs = np.empty((bsz, nt))
     sol = np.zeros((bsz, nt))
     factors: list[np.ndarray | None] = [None] * bsz
@@ -349,48 +375,46 @@ def _solve_threads(
             any_implicit = True
         if any_implicit:
             dirs = np.where(implicit[..., None], d / length[..., None], u0)
-            coupling = band.pair_coef * np.einsum(
-                "bpi,bpi->bp", dirs[:, band.pair_e], dirs[:, band.pair_f]
-            )
+            coupling = band.pair_coef * _pair_dots(dirs, n)
         else:
+            if coupling0 is None:
+                coupling0 = band.pair_coef * _pair_dots(u0, n)
             dirs, coupling = u0, coupling0
         for b in np.flatnonzero(sim_implicit):  # their directions change: refactorise
             factors[b] = None
-        block.fill(0.0)
-        block[:, band.flat_pair] = coupling * (active[:, band.pair_e] & active[:, band.pair_f])
-        # J M^-1 J^T with unit rows along dirs, plus alpha: positive definite. (The exact Newton
-        # matrix has u.dirs in place of dirs.dirs on one side, 1 - O(1e-6) for a thread that
-        # turns by milliradians in a step; the next iteration takes up the difference.) Slack
-        # threads keep their diagonal and a zero right-hand side: their step is zero.
-        block[:, band.flat_diag] = band.diag + alpha
-        rhs[:, band.order] = np.where(active, target, 0.0)
         same = ~(active != factored).any(axis=1)
         for b in np.flatnonzero(todo):
             act = active[b]
+            rhs[b, band.order] = np.where(act, target[b], 0.0)
             for attempt in range(_RELEASE_ROUNDS + 1):
                 if factors[b] is not None and same[b] and attempt == 0:
                     # The same taut threads as the last factorisation: reuse it (25 us
                     # against 150 us); the directions it was built with are the same (SHAKE).
                     sol[b], info = _dpbtrs(factors[b], rhs[b], lower=1)
                 else:
-                    ab = block[b].reshape(nt, kd1).T
-                    factors[b], sol[b], info = _dpbsv(ab, rhs[b], lower=1)
+                    # J M^-1 J^T with unit rows along dirs, plus alpha: positive definite. (The
+                    # exact Newton matrix has u.dirs in place of dirs.dirs on one side,
+                    # 1 - O(1e-6) for a thread that turns by milliradians in a step; the next
+                    # iteration takes up the difference.) Slack threads keep their diagonal and
+                    # a zero right-hand side: their step is zero.
+                    blk = block[b]
+                    blk[band.flat_pair] = coupling[b] * (act[band.pair_e] & act[band.pair_f])
+                    blk[band.flat_diag] = diag
+                    factors[b], sol[b], info = _dpbsv(blk.reshape(nt, kd1).T, rhs[b], lower=1)
                     factored[b] = act
                 if info != 0:  # not positive definite: only a non-finite state gets here,
                     sol[b] = 0.0  # and it stays non-finite (``StepInfo.finite``)
-                # Threads that hold no tension yet and would have to push are slack: solve again
-                # without them before moving anything. (Clamping them after the solve leaves
-                # the others holding what those were to push against: a flat net, all of it at
-                # its rest length, pulled at one node went from 3.6e-2 to 5e2 strain that way.)
+                # Threads that hold no tension yet and would have to push are slack. A few are
+                # clamped after the solve, and the next iteration corrects the others; many are
+                # taken out and the solve repeated before anything moves: clamping them leaves
+                # the others holding what those were to push against (a flat net, all of it at
+                # its rest length, pulled at one node went from 3.6e-2 to 5e2 strain that way).
                 push = act & (mu[b] == 0.0) & (sol[b, band.order] < 0.0)
-                if attempt == _RELEASE_ROUNDS or not push.any():
+                if attempt == _RELEASE_ROUNDS or push.sum() <= _CLAMP_MAX:
                     break
                 act = act & ~push
                 released[b] |= push
                 active[b] = act
-                block[b].fill(0.0)
-                block[b, band.flat_pair] = coupling[b] * (act[band.pair_e] & act[band.pair_f])
-                block[b, band.flat_diag] = band.diag + alpha
                 rhs[b, band.order] = np.where(act, target[b], 0.0)
         dmu = np.where(todo[:, None], sol[:, band.order], 0.0)
         released |= mu + dmu < 0.0
@@ -419,6 +443,7 @@ def _solve_threads(
 
 _CLEANUP_SWEEPS = 4
 _RELEASE_ROUNDS = 4
+_CLAMP_MAX = 4
 _SHAKE_MIN_COS = 0.98
 
 

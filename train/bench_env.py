@@ -38,7 +38,11 @@ QUICK = (1, 16)
 
 
 def _env_kwargs(args: argparse.Namespace) -> dict[str, Any]:
-    return {"scenario": args.scenario, "n_shapes": args.n_shapes}
+    return {
+        "scenario": args.scenario,
+        "n_shapes": args.n_shapes,
+        "thread_solver": args.thread_solver,
+    }
 
 
 def _measure(
@@ -207,6 +211,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--scenario", default="random", help="NetCapture-v0 scenario (default random)")
     p.add_argument("--n-shapes", type=int, default=8, help="debris shape library size (default 8)")
+    p.add_argument(
+        "--thread-solver",
+        choices=["direct", "sweeps"],
+        default="direct",
+        help="XPBD thread solver of the env (physics.ThreadSolver; default direct)",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="print JSON instead of the table")
     p.add_argument("--no-progress", action="store_true")
