@@ -59,10 +59,14 @@ class NetCaptureConfig:
     integrator: str = "xpbd"
     """Physics integrator (``physics.Integrator`` value); ``"xpbd"`` is the only practical one at
     millisecond steps."""
-    thread_solver: str = "direct"
-    """How XPBD projects the threads (``physics.ThreadSolver`` value): ``"direct"`` solves them
-    to a physical strain; ``"sweeps"`` is about 3 times faster in large batches but leaves a
-    strain of T dt^2 / m_node (see ``physics.ThreadSolver``)."""
+    thread_solver: str = "sweeps"
+    """How XPBD projects the threads (``physics.ThreadSolver`` value). ``"sweeps"`` (the env's
+    default, for throughput): one Gauss-Seidel pass, threads stretchy by T dt^2 / m_node and
+    impact tensions soft. ``"direct"`` (the physics core's default): threads solved to their
+    physical strain T / EA, but slower: measured with ``python -m train.bench_env`` under random
+    actions, 12.5 against 41.8 env steps/s at B = 1 and 9.3 against 282 at B = 64 (2-core VM),
+    because random 100 N thrusts keep threads at hundreds of newtons, where each step takes up
+    to ten refactorised Newton iterations."""
     iterations: int | None = None
     """XPBD thread iterations per physics step; ``None``: the solver's default (``"direct"``: at
     most ``physics.solvers.THREAD_ITERATIONS`` Newton iterations; ``"sweeps"``: one pass)."""

@@ -440,3 +440,23 @@ def test_async_vector_env_with_spawn():
         assert np.array_equal(single.reset(seed=1)[0], obs[1])
     finally:
         venv.close()
+
+
+def test_thread_solver_option_reaches_the_physics():
+    """``thread_solver="direct"`` leaves the threads at their physical strain; the default
+    sweeps stretch them by about T dt^2 / m_node (see ``physics.ThreadSolver``)."""
+    from physics import metrics
+
+    strain = {}
+    for solver in ("direct", "sweeps"):
+        env = gym.make("NetCapture-v0", scenario="paper-a", thread_solver=solver)
+        env.reset(seed=0)
+        for _ in range(24):  # 1.2 s: first contact of paper-a comes at 1.0 s
+            _, _, term, trunc, _ = env.step(np.zeros(12, np.float32))
+            assert not (term or trunc)
+        core = env.unwrapped.core
+        strain[solver] = float(metrics.thread_strain(core.model, core.state.x).max())
+    # Direct: each thread's T / EA (tensions here are below 1 N: below 1.8e-6) within the
+    # solver's tolerance of 1e-7.
+    assert strain["direct"] < 1.8e-6 + 1e-7
+    assert strain["sweeps"] > 10 * strain["direct"]

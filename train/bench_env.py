@@ -214,8 +214,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--thread-solver",
         choices=["direct", "sweeps"],
-        default="direct",
-        help="XPBD thread solver of the env (physics.ThreadSolver; default direct)",
+        default="sweeps",
+        help="XPBD thread solver of the env (physics.ThreadSolver; default: the env's, sweeps)",
     )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="print JSON instead of the table")
