@@ -98,10 +98,10 @@ class ThreadSolver(enum.Enum):
     ``THREAD_TOLERANCE``: the strain left is the threads' own T / EA. The default."""
     SWEEPS = "sweeps"
     """One Gauss-Seidel pass in four slice colours plus long-range constraints between the
-    actuators: about 3 times faster at B = 64 and linear in the node count, but each step rebuilds
-    the tensions from zero, so a light node carries T only by stretching its threads by about
-    T dt^2 / m (5.7e-3 strain at 0.03 N on paper-a at 1 ms). For throughput, where the threads'
-    strain does not matter."""
+    actuators: 5.4 times faster at B = 64 in contact (as fast at B = 1) and linear in the node
+    count (``python -m physics.bench``), but each step rebuilds the tensions from zero, so a
+    light node carries T only by stretching its threads by about T dt^2 / m (5.7e-3 strain at
+    0.03 N on paper-a at 1 ms). For throughput, where the threads' strain does not matter."""
 
 
 _EDGE_PAIRS = np.array([[0, 1], [2, 3], [1, 2], [3, 0]])

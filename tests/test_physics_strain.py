@@ -69,3 +69,24 @@ def test_the_passive_approach_leaves_physical_strain():
     # tensions.
     assert worst_excess <= max(residual, THREAD_TOLERANCE) * (1 + 1e-6)
     assert residual < 2e-6
+
+
+def test_corners_driven_inward_at_full_thrust_stay_converged():
+    """Regression: full thrust drives the corners inward across a flat net whose threads are all
+    at their rest length, so that most of them must go slack rather than push when a corner
+    sweeps past its light neighbours. Clamping the would-be pushers after the solve, instead of
+    solving again without them, made the Newton iterations diverge (5e2 strain in one step)."""
+    model = build_model(random_debris(0))
+    state = initial_state(model, [paper_scenario("paper-a")], [0])
+    state.debris_pos[:] = 10.0  # out of the way
+    corners = model.rest_positions[model.actuators]
+    thrust = -model.net.max_thrust * np.sign(corners)[None]
+    thrust[..., 2] = 0.0
+    ea = model.stiffness * model.rest_length
+    for _ in range(250):  # until the corners are 3 cm apart
+        state, info = step(model, state, thrust, 1e-3)
+        assert info.finite.all()
+        assert info.thread_residual[0] <= THREAD_TOLERANCE
+        excess = metrics.thread_strain(model, state.x)[0] - info.tension[0] / ea
+        assert excess.max() <= THREAD_TOLERANCE
+    assert metrics.actuator_min_distance(model, state.x)[0] < 0.05
