@@ -64,9 +64,9 @@ class NetCaptureConfig:
     default, for throughput): one Gauss-Seidel pass, threads stretchy by T dt^2 / m_node and
     impact tensions soft. ``"direct"`` (the physics core's default): threads solved to their
     physical strain T / EA, but slower: measured with ``python -m train.bench_env`` under random
-    actions, 12.5 against 41.8 env steps/s at B = 1 and 9.3 against 282 at B = 64 (2-core VM),
-    because random 100 N thrusts keep threads at hundreds of newtons, where each step takes up
-    to ten refactorised Newton iterations."""
+    actions, 11.8 against 44.0 env steps/s at B = 1 and 10.8 against 256 at B = 64 (2-core VM),
+    because random 100 N thrusts keep threads at hundreds of newtons, where a step takes
+    several refactorised Newton iterations or falls back to the sweeps."""
     iterations: int | None = None
     """XPBD thread iterations per physics step; ``None``: the solver's default (``"direct"``: at
     most ``physics.solvers.THREAD_ITERATIONS`` Newton iterations; ``"sweeps"``: one pass)."""

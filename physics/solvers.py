@@ -314,6 +314,12 @@ def _solve_threads(
     conserves angular momentum to round-off. A thread that pulls harder is corrected along its
     current direction, which is stable at any tension (see ``shake_tension_limit``).
 
+    Fallback: a simulation still above ``_FALLBACK_STRAIN`` after the last iteration and the
+    clean-up sweeps takes the step with ``ThreadSolver.SWEEPS``
+    from the same start instead (random 100 N thrusts whip light nodes a quarter of a thread per
+    step, beyond what the linearisation follows; a failed solve fed into the next steps went
+    non-finite). ``thread_residual`` then reports the sweeps' strain.
+
     Each simulation's factorisation is its own LAPACK call: its result depends on nothing else
     in the batch (bit for bit), and one block-diagonal call was slower (11.6 against 9.6 ms at
     B = 64).
@@ -333,6 +339,7 @@ def _solve_threads(
     tol = THREAD_TOLERANCE * l0
     w = model.inv_mass.reshape(n, n, 1)
     grid = x.reshape(bsz, n, n, 3)
+    x_hat = grid.copy()  # where the threads' projection starts (for the fallback below)
     d0 = _thread_vectors(x_start.reshape(bsz, n, n, 3))
     u0 = d0 / np.sqrt(np.einsum("...i,...i->...", d0, d0))[..., None]
     implicit = tension_start > shake_tension_limit(model, dt)
@@ -346,6 +353,7 @@ def _solve_threads(
     mu = np.zeros((bsz, nt))
     released = np.zeros((bsz, nt), dtype=bool)
     todo = np.ones(bsz, dtype=bool)
+    given_up = np.zeros(bsz, dtype=bool)
     taken = np.zeros(bsz, dtype=np.int64)
     # Band entries that no pair of threads reaches stay zero; the others are all rewritten
     # before each factorisation.
@@ -428,9 +436,10 @@ def _solve_threads(
         grid[:, :-1] += w[:-1] * cv
         grid[:, 1:] -= w[1:] * cv
     if todo.any():
-        # Not converged: the active set cycles (a thread clamped slack in one iteration is
-        # stretched again in the next; seen where the net folds near an actuator). Projected
-        # Gauss-Seidel sweeps, which treat each thread's inequality on its own, settle it.
+        # Not converged (but close): the active set cycles (a thread clamped slack in one
+        # iteration is stretched again in the next; seen where the net folds near an actuator).
+        # Projected Gauss-Seidel sweeps, which treat each thread's inequality on its own, settle
+        # it.
         stuck = todo[:, None, None]
         for _ in range(_CLEANUP_SWEEPS):
             _project_sweeps(model, grid, mu, dirs, alpha, stuck)
@@ -438,10 +447,29 @@ def _solve_threads(
         stretch = np.sqrt(np.einsum("...i,...i->...", d, d)) - l0
         left = np.where(mu > 0.0, np.abs(stretch - alpha * mu), np.maximum(stretch, 0.0))
         residual = np.where(todo, left.max(axis=1), residual)
+        given_up |= todo & (residual > _FALLBACK_STRAIN * l0)
+    failed = np.flatnonzero(given_up)
+    if failed.size:
+        # The Newton iterations failed: nodes whipped at metres per second (random 100 N
+        # thrusts) move a quarter of a thread per step, beyond what a linearisation of the
+        # threads follows, and a failed solve fed into the next steps diverged. These
+        # simulations take the step with ThreadSolver.SWEEPS from the same start instead:
+        # stable, with the stretch that it leaves reported as the residual.
+        xs = x_hat[failed].reshape(failed.size, n * n, 3)
+        x0 = x_start[failed]
+        edge = _solve_edges(model, xs, x0, dt)
+        tension = _sweep_threads(model, xs, x0, dt, 1)
+        tension[:, model.edge_threads.ravel()] += np.repeat(edge, n - 1, axis=1)
+        grid[failed] = xs.reshape(failed.size, n, n, 3)
+        mu[failed] = tension * (dt * dt)
+        residual[failed] = metrics.thread_strain(model, xs).max(axis=1) * l0
     return mu / (dt * dt), taken, residual / l0
 
 
 _CLEANUP_SWEEPS = 4
+_FALLBACK_STRAIN = 1e-4
+"""A direct solve that ends with more residual than this (as strain: 1000 times the tolerance,
+4 um) is not trusted; its simulation takes the step with the sweeps instead."""
 _RELEASE_ROUNDS = 4
 _CLAMP_MAX = 4
 _SHAKE_MIN_COS = 0.98

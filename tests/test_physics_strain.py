@@ -90,3 +90,27 @@ def test_corners_driven_inward_at_full_thrust_stay_converged():
         excess = metrics.thread_strain(model, state.x)[0] - info.tension[0] / ea
         assert excess.max() <= THREAD_TOLERANCE
     assert metrics.actuator_min_distance(model, state.x)[0] < 0.05
+
+
+def test_violent_random_thrust_stays_finite():
+    """Random full-scale thrusts (100 N per axis, redrawn every 50 ms) whip the light nodes at
+    metres per second, a quarter of a thread per step, where the Newton iterations fail; those
+    steps fall back to the sweeps (without that fallback this run went non-finite at 0.65 s).
+    The state stays finite and each step reports the strain it left."""
+    from physics import random_scenario
+
+    sc = random_scenario(7)
+    model = build_model(sc.debris())
+    state = initial_state(model, [sc], [0])
+    rng = np.random.default_rng(0)
+    ea = model.stiffness * model.rest_length
+    fell_back = 0
+    for i in range(800):
+        if i % 50 == 0:
+            thrust = rng.uniform(-100.0, 100.0, size=(1, 4, 3))
+        state, info = step(model, state, thrust, 1e-3)
+        assert info.finite.all(), f"non-finite at step {i}"
+        excess = metrics.thread_strain(model, state.x)[0] - info.tension[0] / ea
+        assert excess.max() <= max(info.thread_residual[0], THREAD_TOLERANCE) * (1 + 1e-6)
+        fell_back += int(info.thread_residual[0] > 1e-4)
+    assert fell_back > 0, "the run must exercise the fallback"
