@@ -353,7 +353,6 @@ def _solve_threads(
     mu = np.zeros((bsz, nt))
     released = np.zeros((bsz, nt), dtype=bool)
     todo = np.ones(bsz, dtype=bool)
-    given_up = np.zeros(bsz, dtype=bool)
     taken = np.zeros(bsz, dtype=np.int64)
     # Band entries that no pair of threads reaches stay zero; the others are all rewritten
     # before each factorisation.
@@ -447,8 +446,7 @@ def _solve_threads(
         stretch = np.sqrt(np.einsum("...i,...i->...", d, d)) - l0
         left = np.where(mu > 0.0, np.abs(stretch - alpha * mu), np.maximum(stretch, 0.0))
         residual = np.where(todo, left.max(axis=1), residual)
-        given_up |= todo & (residual > _FALLBACK_STRAIN * l0)
-    failed = np.flatnonzero(given_up)
+    failed = np.flatnonzero(todo & (residual > _FALLBACK_STRAIN * l0))
     if failed.size:
         # The Newton iterations failed: nodes whipped at metres per second (random 100 N
         # thrusts) move a quarter of a thread per step, beyond what a linearisation of the
@@ -456,13 +454,10 @@ def _solve_threads(
         # simulations take the step with ThreadSolver.SWEEPS from the same start instead:
         # stable, with the stretch that it leaves reported as the residual.
         xs = x_hat[failed].reshape(failed.size, n * n, 3)
-        x0 = x_start[failed]
-        edge = _solve_edges(model, xs, x0, dt)
-        tension = _sweep_threads(model, xs, x0, dt, 1)
-        tension[:, model.edge_threads.ravel()] += np.repeat(edge, n - 1, axis=1)
+        tension, strain = _sweep_threads(model, xs, x_start[failed], dt, 1)
         grid[failed] = xs.reshape(failed.size, n, n, 3)
         mu[failed] = tension * (dt * dt)
-        residual[failed] = metrics.thread_strain(model, xs).max(axis=1) * l0
+        residual[failed] = strain * l0
     return mu / (dt * dt), taken, residual / l0
 
 
@@ -481,14 +476,14 @@ def _project_sweeps(
     mu: np.ndarray,
     dirs: np.ndarray,
     alpha: float,
-    where: np.ndarray,
+    where: np.ndarray | None,
 ) -> None:
     """Four projected Gauss-Seidel sweeps over the threads, in place on grid and mu.
 
     Even and odd horizontal threads, then even and odd vertical ones: threads of one sweep share
     no node, so each is one vectorised slice update. Each thread's multiplier moves by
     (C - alpha mu) / (w_a + w_b + alpha) and stays >= 0. ``where`` (B, 1, 1) selects the
-    simulations that take part.
+    simulations that take part (None: all).
     """
     bsz = grid.shape[0]
     n = model.n
@@ -516,7 +511,9 @@ def _project_sweeps(
             stretch = np.sqrt(np.einsum("...i,...i->...", d, d)) - l0
             m = mu_g[ia]
             dmu = (stretch - alpha * m) / (wa[..., 0] + wb[..., 0] + alpha)
-            dmu = np.where(where, np.maximum(dmu, -m), 0.0)
+            dmu = np.maximum(dmu, -m)
+            if where is not None:
+                dmu = np.where(where, dmu, 0.0)
             m += dmu
             corr = u * dmu[..., None]
             a += wa * corr
@@ -564,58 +561,36 @@ def _solve_edges(model: Model, x: np.ndarray, x_start: np.ndarray, dt: float) ->
 
 
 def _sweep_threads(
-    model: Model, x: np.ndarray, x_start: np.ndarray, dt: float, iterations: int = 1
-) -> np.ndarray:
-    """``ThreadSolver.SWEEPS``: project the threads (in place on x); tensions lambda / dt^2 [N].
-
-    Four Gauss-Seidel sweeps: even and odd horizontal threads, even and odd vertical threads.
-    Threads of one sweep share no node, so each sweep is one vectorised slice update, with no
-    gather or scatter. Tension-only: a thread is corrected only while it is longer than l0.
+    model: Model, x: np.ndarray, x_start: np.ndarray, dt: float, passes: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """``ThreadSolver.SWEEPS``: the edge constraints, then ``passes`` projected Gauss-Seidel
+    passes over the threads (``_project_sweeps``) from zero tension, in place on x.
 
     Corrections act along each thread's direction at the start of the step (SHAKE, Ryckaert et
-    al. 1977), with the Newton denominator of the current direction: a force along the segment
-    between the old positions has no moment about the old positions, which makes the free net
-    conserve angular momentum exactly (to round-off), not only linear momentum.
+    al. 1977): a force along the segment between the old positions has no moment about them,
+    which makes the free net conserve angular momentum exactly (to round-off), not only linear
+    momentum.
 
     No warm start from the last step's tensions: with light nodes between 10 kg actuators a
     warm-started single sweep acts as an integrator on the chain's tension and winds up (it was
     tried: round-off grew to 1 N in 0.3 s of free flight).
+
+    Returns:
+        Tension of each thread [N], shape (B, T), the edge constraints' included; the largest
+        thread strain left, shape (B,).
     """
     bsz = x.shape[0]
     n = model.n
-    grid = x.reshape(bsz, n, n, 3)
-    g0 = x_start.reshape(bsz, n, n, 3)
-    wg = model.inv_mass.reshape(n, n, 1)
-    l0 = model.rest_length
-    h2 = dt * dt
-    alpha = 1.0 / (model.stiffness * h2)
-    d0h = g0[:, :, 1:] - g0[:, :, :-1]
-    d0v = g0[:, 1:] - g0[:, :-1]
-    u0h = d0h / np.sqrt(np.einsum("...i,...i->...", d0h, d0h))[..., None]
-    u0v = d0v / np.sqrt(np.einsum("...i,...i->...", d0v, d0v))[..., None]
-    lam_h = np.zeros((bsz, n, n - 1))
-    lam_v = np.zeros((bsz, n - 1, n))
-    sweeps = (
-        (lam_h, u0h, wg[:, :-1, 0] + wg[:, 1:, 0] + alpha, (slice(None), slice(None))),
-        (lam_v, u0v, wg[:-1, :, 0] + wg[1:, :, 0] + alpha, (slice(None),)),
-    )
-    for lam_all, u0_all, denom_all, lead in sweeps * iterations:
-        for first in (0, 1):
-            sl_a = (*lead, slice(first, n - 1, 2))
-            sl_b = (*lead, slice(first + 1, n, 2))
-            a = grid[sl_a]
-            b = grid[sl_b]
-            u0 = u0_all[sl_a]
-            d = b - a
-            length = np.sqrt(np.einsum("...i,...i->...", d, d))
-            # The exact Newton step along u0 would divide by (w_a + w_b) u.u0; a thread turns
-            # by milliradians in a step, so u.u0 = 1 - O(1e-6) and is left out (three calls).
-            dlam = np.maximum(length - l0, 0.0) / denom_all[sl_a[1:]]
-            corr = u0 * dlam[..., None]
-            a += wg[sl_a[1:]] * corr
-            b -= wg[sl_b[1:]] * corr
-            lam_all[sl_a] += dlam
-    return np.concatenate([lam_h.reshape(bsz, -1), lam_v.reshape(bsz, -1)], axis=1) / h2
+    d0 = _thread_vectors(x_start.reshape(bsz, n, n, 3))
+    u0 = d0 / np.sqrt(np.einsum("...i,...i->...", d0, d0))[..., None]
+    edge = _solve_edges(model, x, x_start, dt)
+    mu = np.zeros((bsz, model.num_threads))
+    alpha = 1.0 / (model.stiffness * dt * dt)
+    for _ in range(passes):
+        _project_sweeps(model, x.reshape(bsz, n, n, 3), mu, u0, alpha, None)
+    tension = mu / (dt * dt)
+    tension[:, model.edge_threads.ravel()] += np.repeat(edge, n - 1, axis=1)
+    return tension, metrics.thread_strain(model, x).max(axis=1)
 
 
 def _xpbd_step(
@@ -651,11 +626,8 @@ def _xpbd_step(
     def solve_net() -> np.ndarray:
         """The threads, in place on x: their tensions [N] (B, T)."""
         if threads is ThreadSolver.SWEEPS:
-            edge_tension = _solve_edges(model, x, state.x, dt)
-            tension = _sweep_threads(model, x, state.x, dt, iterations)
-            tension[:, model.edge_threads.ravel()] += np.repeat(edge_tension, model.n - 1, axis=1)
+            tension, solver["residual"] = _sweep_threads(model, x, state.x, dt, iterations)
             solver["iterations"] = np.full(bsz, iterations)
-            solver["residual"] = metrics.thread_strain(model, x).max(axis=1)
             return tension
         tension, solver["iterations"], solver["residual"] = _solve_threads(
             model, x, state.x, state.tension, dt, iterations

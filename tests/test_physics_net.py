@@ -244,3 +244,34 @@ def test_reference_stability_limit_matches_the_thread_formula():
     undamped = 2 / np.sqrt(4 * model.stiffness / m + model.omega_contact**2)
     assert 3.5e-6 < undamped < 5.5e-6
     assert model.reference_dt_max() < undamped
+
+
+@pytest.mark.parametrize("side", [0.04, 0.12, 0.6])
+def test_thread_band_assembles_j_minv_jt(side):
+    """The banded matrix the direct solve factorises is J M^-1 J^T, exactly (signs, masses and
+    band positions), with the pair products computed by grid slices."""
+    from physics.solvers import _pair_dots
+
+    model = build_model(random_debris(0), net=NetParams(side=side))
+    band, nt = model.band, model.num_threads
+    u = np.random.default_rng(0).normal(size=(1, nt, 3))
+    u /= np.linalg.norm(u, axis=2, keepdims=True)
+    # Dense: row e of J is -u_e at the thread's first node and +u_e at its second.
+    jac = np.zeros((nt, 3 * model.num_nodes))
+    for e, (a, b) in enumerate(model.edges):
+        jac[e, 3 * a : 3 * a + 3] = -u[0, e]
+        jac[e, 3 * b : 3 * b + 3] = u[0, e]
+    dense = jac @ np.diag(np.repeat(model.inv_mass, 3)) @ jac.T
+    # Banded, as ``_solve_threads`` writes it, then unpacked into band order.
+    block = np.zeros(nt * (band.kd + 1))
+    block[band.flat_pair] = band.pair_coef * _pair_dots(u, model.n)[0]
+    block[band.flat_diag] = band.diag
+    ab = block.reshape(nt, band.kd + 1)
+    banded = np.zeros((nt, nt))
+    for j in range(nt):
+        for k in range(min(band.kd + 1, nt - j)):
+            banded[j + k, j] = banded[j, j + k] = ab[j, k]
+    # Each entry is a sum of at most two products of unit-vector dots and inverse masses.
+    inv = np.argsort(band.order)
+    tol = 8 * np.finfo(float).eps * model.inv_mass.max()
+    np.testing.assert_allclose(banded, dense[np.ix_(inv, inv)], rtol=0, atol=tol)

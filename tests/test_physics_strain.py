@@ -65,10 +65,10 @@ def test_the_passive_approach_leaves_physical_strain():
             worst_excess = max(worst_excess, float(excess.max()))
     assert info.contacts.count > 0, "the run must reach contact"
     # Converged steps leave at most the tolerance; a step that ends at the iteration limit
-    # (about 1 in 200 here) reports what it left, and that stays at the 1e-6 of the paper's
-    # tensions.
+    # (about 1 in 200 here) reports what it left, and that stays below the strain of the paper's
+    # largest tensions (below 1 N: 1 N / EA = 1.8e-6).
     assert worst_excess <= max(residual, THREAD_TOLERANCE) * (1 + 1e-6)
-    assert residual < 2e-6
+    assert residual < 1.0 / ea
 
 
 def test_corners_driven_inward_at_full_thrust_stay_converged():
