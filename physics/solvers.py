@@ -98,7 +98,7 @@ class ThreadSolver(enum.Enum):
     ``THREAD_TOLERANCE``: the strain left is the threads' own T / EA. The default."""
     SWEEPS = "sweeps"
     """One Gauss-Seidel pass in four slice colours plus long-range constraints between the
-    actuators: 5.4 times faster at B = 64 in contact (as fast at B = 1) and linear in the node
+    actuators: 4.4 times faster at B = 64 in contact (1.5 times at B = 1) and linear in the node
     count (``python -m physics.bench``), but each step rebuilds the tensions from zero, so a
     light node carries T only by stretching its threads by about T dt^2 / m (5.7e-3 strain at
     0.03 N on paper-a at 1 ms). For throughput, where the threads' strain does not matter."""
