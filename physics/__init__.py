@@ -25,9 +25,19 @@ from physics.scenarios import (
     paper_scenario,
     random_scenario,
 )
-from physics.solvers import Integrator, StepInfo, ThreadSolver, clip_thrust, step
+from physics.solvers import (
+    BASELINE_DT,
+    DEFAULT_DT,
+    Integrator,
+    StepInfo,
+    ThreadSolver,
+    clip_thrust,
+    step,
+)
 
 __all__ = [
+    "BASELINE_DT",
+    "DEFAULT_DT",
     "PAPER_SCENARIOS",
     "PAPER_TARGETS",
     "ContactParams",

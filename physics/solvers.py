@@ -58,6 +58,8 @@ from physics.model import Model, State
 from physics.rigid import free_rotate, quat_to_matrix, rotate_quat_world
 
 __all__ = [
+    "BASELINE_DT",
+    "DEFAULT_DT",
     "THREAD_ITERATIONS",
     "THREAD_TOLERANCE",
     "Integrator",
@@ -67,6 +69,14 @@ __all__ = [
     "shake_tension_limit",
     "step",
 ]
+
+DEFAULT_DT = 0.025
+"""The XPBD step [s] that ``netcapture simulate``, the env and the benchmarks use by default
+(two steps per 50 ms control period of the env)."""
+
+BASELINE_DT = 1e-3
+"""The step [s] of the baseline configuration (``ThreadSolver.DIRECT`` at 1 ms) that the
+benchmarks and the step-independence tests compare the default against."""
 
 THREAD_TOLERANCE = 1e-7
 """Residual of the threads' constraints that ends the XPBD projection, as strain. The paper's
