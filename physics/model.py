@@ -189,6 +189,8 @@ class ThreadBand:
     """Half-bandwidth."""
     order: np.ndarray
     """Band position of each thread (``model.edges`` order), shape (T,), a permutation."""
+    inverse: np.ndarray
+    """The thread at each band position, shape (T,): the inverse permutation of ``order``."""
     pair_e: np.ndarray
     """First thread of each pair of threads sharing a node, shape (P,); later in band order.
     Pairs are ordered as ``physics.solvers._pair_dots`` computes them."""
@@ -250,6 +252,7 @@ def _thread_band(n: int, edges: np.ndarray, inv_mass: np.ndarray) -> ThreadBand:
     return ThreadBand(
         kd=kd,
         order=_readonly(order),
+        inverse=_readonly(np.argsort(order)),
         pair_e=_readonly(pair_e),
         pair_f=_readonly(pair_f),
         pair_coef=_readonly(np.array(coef)),

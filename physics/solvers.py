@@ -54,12 +54,14 @@ from scipy.linalg import lapack
 
 from physics import metrics
 from physics.contact import Contacts, body_to_world, detect, world_to_body
-from physics.model import Model, State
+from physics.model import Model, State, ThreadBand
 from physics.rigid import free_rotate, quat_to_matrix, rotate_quat_world
 
 __all__ = [
     "BASELINE_DT",
     "DEFAULT_DT",
+    "SPLIT_DEPTH",
+    "SPLIT_STRAIN",
     "THREAD_ITERATIONS",
     "THREAD_TOLERANCE",
     "Integrator",
@@ -142,7 +144,11 @@ class StepInfo:
     thread_residual: np.ndarray | None = None
     """XPBD: the largest thread constraint residual left by the projection, as strain, shape
     (B,): below ``THREAD_TOLERANCE`` with ``ThreadSolver.DIRECT`` unless ``thread_iterations``
-    reached its limit; the largest thread strain with ``ThreadSolver.SWEEPS``."""
+    reached its limit (and below ``SPLIT_STRAIN`` unless even the smallest sub-step failed);
+    the largest thread strain with ``ThreadSolver.SWEEPS``."""
+    substeps: np.ndarray | None = None
+    """XPBD: how many steps the step was taken in, shape (B,), int: 1, or more where a failed
+    direct thread solve made it redo the step in halves (see ``SPLIT_STRAIN``)."""
 
 
 def clip_thrust(model: Model, thrust: np.ndarray, batch: int) -> np.ndarray:
@@ -197,7 +203,7 @@ def step(
             iterations = THREAD_ITERATIONS if threads is ThreadSolver.DIRECT else 1
         if not isinstance(iterations, int | np.integer) or iterations < 1:
             raise ValueError(f"iterations: must be an integer >= 1, got {iterations!r}")
-        return _xpbd_step(model, state, f, float(dt), threads, int(iterations))
+        return _xpbd_adaptive(model, state, f, float(dt), threads, int(iterations), 0)
     if integrator is Integrator.REFERENCE:
         dt_max = model.reference_dt_max()
         if dt > dt_max:
@@ -293,6 +299,7 @@ def _solve_threads(
     tension_start: np.ndarray,
     dt: float,
     max_iterations: int,
+    fallback: bool = True,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Project the threads onto their compliant constraints (in place on x), solved to tolerance.
 
@@ -343,7 +350,6 @@ def _solve_threads(
     n = model.n
     nt = model.num_threads
     nh = n * (n - 1)
-    kd1 = band.kd + 1
     l0 = model.rest_length
     alpha = 1.0 / (model.stiffness * dt * dt)
     tol = THREAD_TOLERANCE * l0
@@ -364,13 +370,14 @@ def _solve_threads(
     released = np.zeros((bsz, nt), dtype=bool)
     todo = np.ones(bsz, dtype=bool)
     taken = np.zeros(bsz, dtype=np.int64)
-    # Band entries that no pair of threads reaches stay zero; the others are all rewritten
-    # before each factorisation.
-    block = np.zeros((bsz, nt * kd1))
-    rhs = np.empty((bsz, nt))
     sol = np.zeros((bsz, nt))
-    factors: list[np.ndarray | None] = [None] * bsz
+    # Per simulation: the factorisation of its taut threads' system, and those threads (in
+    # band order) as the factorisation's rows.
+    factors: list[tuple[np.ndarray, np.ndarray] | None] = [None] * bsz
     factored = np.zeros((bsz, nt), dtype=bool)
+    chord = np.zeros(bsz, dtype=bool)
+    last_residual = np.full(bsz, np.inf)
+    dirs = u0
     for it in range(max_iterations + 1):
         d = _thread_vectors(grid)
         length = np.sqrt(np.einsum("...i,...i->...", d, d))
@@ -397,43 +404,47 @@ def _solve_threads(
             if coupling0 is None:
                 coupling0 = band.pair_coef * _pair_dots(u0, n)
             dirs, coupling = u0, coupling0
-        for b in np.flatnonzero(sim_implicit):  # their directions change: refactorise
-            factors[b] = None
-        same = ~(active != factored).any(axis=1)
-        for b in np.flatnonzero(todo):
-            act = active[b]
-            rhs[b, band.order] = np.where(act, target[b], 0.0)
-            for attempt in range(_RELEASE_ROUNDS + 1):
-                if factors[b] is not None and same[b] and attempt == 0:
-                    # The same taut threads as the last factorisation: reuse it (25 us
-                    # against 150 us); the directions it was built with are the same (SHAKE).
-                    sol[b], info = _dpbtrs(factors[b], rhs[b], lower=1)
+        # Reuse the last factorisation while the taut set is the one it was built with: with
+        # SHAKE directions it is then exact. Threads corrected along their current directions
+        # turn a little from one iteration to the next, which makes the old factorisation a
+        # chord (simplified Newton) iteration; it is kept while it converges fast.
+        slow = chord & (residual > _CHORD_RATE * last_residual)
+        reuse = ~(active != factored).any(axis=1) & ~slow
+        chord = sim_implicit.copy()
+        last_residual = residual
+        pending = todo.copy()
+        for attempt in range(_RELEASE_ROUNDS + 1):
+            for b in np.flatnonzero(pending):
+                f = factors[b]
+                if attempt == 0 and reuse[b] and f is not None:
+                    # 25 us against 150 us for a factorisation.
+                    x_c, info = _dpbtrs(f[0], target[b, f[1]], lower=1)
+                    rows = f[1]
                 else:
-                    # J M^-1 J^T with unit rows along dirs, plus alpha: positive definite. (The
-                    # exact Newton matrix has u.dirs in place of dirs.dirs on one side,
-                    # 1 - O(1e-6) for a thread that turns by milliradians in a step; the next
-                    # iteration takes up the difference.) Slack threads keep their diagonal and
-                    # a zero right-hand side: their step is zero.
-                    blk = block[b]
-                    blk[band.flat_pair] = coupling[b] * (act[band.pair_e] & act[band.pair_f])
-                    blk[band.flat_diag] = diag
-                    factors[b], sol[b], info = _dpbsv(blk.reshape(nt, kd1).T, rhs[b], lower=1)
-                    factored[b] = act
-                if info != 0:  # not positive definite: only a non-finite state gets here,
-                    sol[b] = 0.0  # and it stays non-finite (``StepInfo.finite``)
-                # Threads that hold no tension yet and would have to push are slack. A few are
-                # clamped after the solve, and the next iteration corrects the others; many are
-                # taken out and the solve repeated before anything moves: clamping them leaves
-                # the others holding what those were to push against (a flat net, all of it at
-                # its rest length, pulled at one node went from 3.6e-2 to 5e2 strain that way).
-                push = act & (mu[b] == 0.0) & (sol[b, band.order] < 0.0)
-                if attempt == _RELEASE_ROUNDS or push.sum() <= _CLAMP_MAX:
-                    break
-                act = act & ~push
-                released[b] |= push
-                active[b] = act
-                rhs[b, band.order] = np.where(act, target[b], 0.0)
-        dmu = np.where(todo[:, None], sol[:, band.order], 0.0)
+                    factors[b], x_c, info = _factor_taut(
+                        band, active[b], coupling[b], diag, target[b]
+                    )
+                    rows = factors[b][1]
+                    factored[b] = active[b]
+                    chord[b] = False
+                sol[b] = 0.0
+                if info == 0:  # else not positive definite: only a non-finite state gets
+                    sol[b, rows] = x_c  # here, and it stays non-finite (``StepInfo.finite``)
+                else:
+                    factors[b] = None
+            # Threads that hold no tension yet and would have to push are slack. A few are
+            # clamped after the solve, and the next iteration corrects the others; many are
+            # taken out and the solve repeated before anything moves: clamping them leaves the
+            # others holding what those were to push against (a flat net, all of it at its rest
+            # length, pulled at one node went from 3.6e-2 to 5e2 strain that way).
+            push = pending[:, None] & active & (mu == 0.0) & (sol < 0.0)
+            pending = push.sum(axis=1) > _CLAMP_MAX
+            if attempt == _RELEASE_ROUNDS or not pending.any():
+                break
+            push &= pending[:, None]
+            active &= ~push
+            released |= push
+        dmu = np.where(todo[:, None], sol, 0.0)
         released |= mu + dmu < 0.0
         new_mu = np.maximum(mu + dmu, 0.0)
         corr = dirs * (new_mu - mu)[..., None]
@@ -457,7 +468,7 @@ def _solve_threads(
         left = np.where(mu > 0.0, np.abs(stretch - alpha * mu), np.maximum(stretch, 0.0))
         residual = np.where(todo, left.max(axis=1), residual)
     failed = np.flatnonzero(todo & (residual > _FALLBACK_STRAIN * l0))
-    if failed.size:
+    if fallback and failed.size:
         # The Newton iterations failed: nodes whipped at metres per second (random 100 N
         # thrusts) move a quarter of a thread per step, beyond what a linearisation of the
         # threads follows, and a failed solve fed into the next steps diverged. These
@@ -471,7 +482,49 @@ def _solve_threads(
     return mu / (dt * dt), taken, residual / l0
 
 
+def _factor_taut(
+    band: ThreadBand,
+    active: np.ndarray,
+    coupling: np.ndarray,
+    diag: np.ndarray,
+    target: np.ndarray,
+) -> tuple[tuple[np.ndarray, np.ndarray], np.ndarray, int]:
+    """Factorise one simulation's system over its taut threads and solve it for ``target``.
+
+    Only the taut threads' rows enter (slack ones have no coupling and a zero step): taking the
+    others out of a band matrix keeps it banded, with the half-bandwidth of the taut threads
+    alone, so the factorisation costs (taut threads) x (their half-bandwidth)^2, about half of
+    the full band's on a capture (paper-a and paper-d at 25 ms: 0.57 and 0.41 of it).
+
+    Args:
+        band: the model's thread band layout.
+        active: taut threads, shape (T,), bool, ``model.edges`` order.
+        coupling: A_ef of every thread pair (``ThreadBand`` pair order) [1/kg], shape (P,).
+        diag: A_ee + alpha [1/kg], shape (T,).
+        target: right-hand side [m], shape (T,).
+
+    Returns:
+        (the LAPACK factor, the threads it solves for, in band order), the solution for those
+        threads [kg m], and LAPACK's info (nonzero: not positive definite).
+    """
+    act_band = active[band.inverse]
+    rows = band.inverse[act_band]  # taut threads, in band order
+    rank = np.cumsum(act_band)[band.order] - 1  # each taut thread's row
+    both = active[band.pair_e] & active[band.pair_f]
+    first = rank[band.pair_f[both]]
+    gap = rank[band.pair_e[both]] - first
+    kd = int(gap.max()) if gap.size else 0
+    ab = np.zeros((rows.size, kd + 1))
+    ab[:, 0] = diag[rows]
+    ab.ravel()[first * (kd + 1) + gap] = coupling[both]
+    factor, x_c, info = _dpbsv(ab.T, target[rows], lower=1)
+    return (factor, rows), x_c, int(info)
+
+
 _CLEANUP_SWEEPS = 4
+_MIN_SCALE = 1.0 / 16.0
+_CHORD_RATE = 0.25
+_CLAMP_SHARE = 0.1
 _FALLBACK_STRAIN = 1e-4
 """A direct solve that ends with more residual than this (as strain: 1000 times the tolerance,
 4 um) is not trusted; its simulation takes the step with the sweeps instead."""
@@ -603,6 +656,99 @@ def _sweep_threads(
     return tension, metrics.thread_strain(model, x).max(axis=1)
 
 
+SPLIT_STRAIN = 1e-5
+"""A direct thread solve that ends with more residual than this (as strain: 100 times
+``THREAD_TOLERANCE``, a tenth of the 1e-4 that the issue allows) redoes its simulation's step as
+two half steps."""
+SPLIT_DEPTH = 5
+"""Most halvings of a step (25 ms down to 0.8 ms); below that the sweeps finish the step."""
+
+
+def _xpbd_adaptive(
+    model: Model,
+    state: State,
+    thrust: np.ndarray,
+    dt: float,
+    threads: ThreadSolver,
+    iterations: int,
+    depth: int,
+) -> tuple[State, StepInfo]:
+    """One XPBD step, with the simulations whose thread solve failed redone as two half steps.
+
+    Why: at large steps a few configurations defeat the Newton iterations (a cell of the net
+    folded flat makes the threads' matrix near-singular, and the active set cycles; about one
+    step in 300 at 25 ms on paper-a with the SMC). Halving the step halves how far the nodes
+    move before the projection, which is what the linearisation has to follow; at 1 ms these
+    steps converge. Each simulation decides alone, so a batch still equals single runs bit for
+    bit. The half steps' impulses are summed: the tensions and forces that ``StepInfo`` reports
+    for the full step are their averages over it, and its contacts are those of the second half;
+    the new state's ``tension`` is the second half's.
+    """
+    split = threads is ThreadSolver.DIRECT and depth < SPLIT_DEPTH
+    out, info = _xpbd_step(model, state, thrust, dt, threads, iterations, fallback=not split)
+    if not split or info.thread_residual is None:
+        return out, info
+    redo = np.flatnonzero(info.thread_residual > SPLIT_STRAIN)
+    if redo.size == 0:
+        return out, info
+    sub = state.select(redo)
+    f_sub = thrust[redo]
+    mid, info1 = _xpbd_adaptive(model, sub, f_sub, 0.5 * dt, threads, iterations, depth + 1)
+    end, info2 = _xpbd_adaptive(model, mid, f_sub, 0.5 * dt, threads, iterations, depth + 1)
+    out.assign(redo, end)  # its tension: the second half's, which its geometry satisfies
+    return out, _merge_info(info, redo, info1, info2)
+
+
+def _merge_info(info: StepInfo, redo: np.ndarray, first: StepInfo, second: StepInfo) -> StepInfo:
+    """``info`` with the simulations ``redo`` replaced by the two half steps ``first`` and
+    ``second`` (over sub-batches in ``redo`` order): averages over the full step for the
+    tensions and the debris' force and torque, the second half's contacts."""
+    tension = info.tension.copy()
+    tension[redo] = 0.5 * (first.tension + second.tension)
+    debris_force = info.debris_force.copy()
+    debris_force[redo] = 0.5 * (first.debris_force + second.debris_force)
+    debris_torque = info.debris_torque.copy()
+    debris_torque[redo] = 0.5 * (first.debris_torque + second.debris_torque)
+    finite = info.finite.copy()
+    finite[redo] = second.finite
+    assert info.thread_iterations is not None and info.thread_residual is not None
+    assert first.thread_iterations is not None and second.thread_iterations is not None
+    assert first.thread_residual is not None and second.thread_residual is not None
+    iters = info.thread_iterations.copy()
+    iters[redo] += first.thread_iterations + second.thread_iterations
+    residual = info.thread_residual.copy()
+    residual[redo] = np.maximum(first.thread_residual, second.thread_residual)
+    assert info.substeps is not None and first.substeps is not None
+    assert second.substeps is not None
+    substeps = info.substeps.copy()
+    substeps[redo] = first.substeps + second.substeps
+    # Contacts: drop the redone simulations' own, add the second half's, and restore the order
+    # of ``detect`` (node points before thread points, each by simulation).
+    con, con2 = info.contacts, second.contacts
+    keep = ~np.isin(con.env, redo)
+    merged = {}
+    for name in con.__dataclass_fields__:
+        a, b = getattr(con, name), getattr(con2, name)
+        if name == "env":
+            b = redo[b]
+        merged[name] = np.concatenate([a[keep], b])
+    force = np.concatenate([info.contact_force[keep], second.contact_force])
+    order = np.lexsort((merged["env"], ~merged["is_node"]))
+    contacts = Contacts(**{k: v[order] for k, v in merged.items()})
+    return StepInfo(
+        tension=tension,
+        contacts=contacts,
+        contact_force=force[order],
+        debris_force=debris_force,
+        debris_torque=debris_torque,
+        thrust=info.thrust,
+        finite=finite,
+        thread_iterations=iters,
+        thread_residual=residual,
+        substeps=substeps,
+    )
+
+
 def _xpbd_step(
     model: Model,
     state: State,
@@ -610,6 +756,8 @@ def _xpbd_step(
     dt: float,
     threads: ThreadSolver,
     iterations: int,
+    *,
+    fallback: bool = True,
 ) -> tuple[State, StepInfo]:
     bsz = state.batch_size
     act = model.actuators
@@ -640,7 +788,7 @@ def _xpbd_step(
             solver["iterations"] = np.full(bsz, iterations)
             return tension
         tension, solver["iterations"], solver["residual"] = _solve_threads(
-            model, x, state.x, state.tension, dt, iterations
+            model, x, state.x, state.tension, dt, iterations, fallback
         )
         return tension
 
@@ -695,6 +843,7 @@ def _xpbd_step(
         finite=out.finite(),
         thread_iterations=solver["iterations"],
         thread_residual=solver["residual"],
+        substeps=np.ones(bsz, dtype=np.int64),
     )
     return out, info
 
