@@ -1,0 +1,333 @@
+"""Resolved peak forces against the reference: ``python -m physics.bench_peaks [--json]``.
+
+Each case starts one simulation (B = 1) an instant before a thread snaps taut or a node strikes
+the debris, and runs it twice from that same state:
+
+* ``Integrator.REFERENCE`` at 0.95 * ``model.reference_dt_max()`` (about 2e-6 s) for the case's
+  window, which holds the event (each pulse lasts 16-60 us): its resolved peak is the largest
+  thread tension (``kind="thread"``) or contact-point normal force (``kind="contact"``) of any
+  step of the window;
+* ``Integrator.XPBD`` at 1, 5 and 25 ms for as many steps as cover the window (one at 5 and
+  25 ms): the largest step average (``info.tension``, ``info.contact_force`` along the normal)
+  and the largest estimate of ``physics.peaks`` over those steps.
+
+The table prints, per case, the reference peak, and for each dt the step average, the estimate and
+the ratio estimate / reference. ``--json`` prints a list of rows instead, each
+``{"case", "kind", "reference_n", "dt", "average_n", "estimate_n", "ratio"}`` plus the machine
+and the command.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from physics import (
+    ContactParams,
+    Integrator,
+    NetParams,
+    State,
+    box_debris,
+    build_model,
+    step,
+)
+from physics.bench import command_line, machine_info
+from physics.model import Model
+from physics.peaks import contact_peak_force, thread_peak_tension
+
+__all__ = ["CASES", "DTS", "Case", "CaseResult", "main", "run_case"]
+
+DTS = (1e-3, 5e-3, 25e-3)
+"""XPBD steps compared [s]: the baseline, an intermediate one and ``physics.DEFAULT_DT``."""
+REFERENCE_SAFETY = 0.95
+"""The reference runs at this fraction of ``model.reference_dt_max()``."""
+FAR = np.array([10.0, 10.0, 10.0])
+"""A debris position that no node reaches [m]."""
+KAPPA = 1e-3
+"""Thread radius of the default net [m]."""
+
+
+@dataclass(frozen=True)
+class Case:
+    """One event: a model, a start state, a constant thrust and the window that holds it."""
+
+    name: str
+    kind: str
+    """``"thread"``: compare thread tensions; ``"contact"``: contact-point normal forces."""
+    build: Callable[[], tuple[Model, State, np.ndarray]]
+    """Returns the model, the start state (B = 1) and the thrust [N] (1, 4, 3)."""
+    window: float
+    """Simulated time of the reference run [s]: past the arrival (20 us or less) and the pulse
+    (a snap's peak comes at arrival, a contact's 10 us after it, see ``physics.peaks``)."""
+    description: str
+    refine: int = 1
+    """The reference runs at ``REFERENCE_SAFETY * reference_dt_max() / refine``. Why: where the
+    peak is the damper's jump at the instant of arrival (zeta >= 1/2), the first step that
+    sees the thread taut has a stretch anywhere in [0, v0 h], which adds up to k v0 h to the
+    sampled peak: k h / c = 0.53 of it at h = 1.9e-6 s. ``refine = 10`` brings that to 5 %; for
+    the contact (peak at omega_c t = 0.5, sampled error up to omega_c h / G = 0.12) 4 gives 3 %."""
+
+
+@dataclass
+class CaseResult:
+    name: str
+    kind: str
+    reference: float
+    """Resolved peak of the reference over the window [N]."""
+    average: dict[float, float]
+    """Largest XPBD step average per dt [N]."""
+    estimate: dict[float, float]
+    """Largest ``physics.peaks`` estimate per dt [N]."""
+
+    def ratio(self, dt: float) -> float:
+        return self.estimate[dt] / self.reference
+
+
+def _state(model: Model, x: np.ndarray, v: np.ndarray, **debris: np.ndarray) -> State:
+    nn = model.num_nodes
+    return State(
+        x=np.asarray(x, float).reshape(1, nn, 3).copy(),
+        v=np.asarray(v, float).reshape(1, nn, 3).copy(),
+        debris_pos=np.reshape(debris.get("pos", FAR), (1, 3)).astype(float),
+        debris_vel=np.reshape(debris.get("vel", np.zeros(3)), (1, 3)).astype(float),
+        debris_quat=np.array([[1.0, 0.0, 0.0, 0.0]]),
+        debris_omega=np.zeros((1, 3)),
+        shape_id=np.zeros(1, dtype=np.intp),
+        t=np.zeros(1),
+    )
+
+
+def _far_box() -> object:
+    return box_debris((0.2, 0.2, 0.2), mass=100.0)
+
+
+def _light_snap() -> tuple[Model, State, np.ndarray]:
+    """A 2 x 2 net of four 3.6e-4 kg nodes (an interior node's mass): thread 0-1 is 1 um slack
+    and node 1 leaves node 0 along it at 0.05 m/s; the other threads are slack by 1-2 cm.
+    m_eff = 1.8e-4 kg, zeta = 0.50: the analytic peak is c v = 2.53 N."""
+    net = NetParams(side=0.04, actuator_mass=3.6e-4)
+    model = build_model(_far_box(), net=net)  # type: ignore[arg-type]
+    l0 = model.rest_length
+    x = np.array([[0.0, 0, 0], [l0 - 1e-6, 0, 0], [0.0, 0.5 * l0, 0], [0.3 * l0, 0.5 * l0, 0]])
+    v = np.zeros((4, 3))
+    v[1, 0] = 0.05
+    return model, _state(model, x, v), np.zeros((1, 4, 3))
+
+
+def _tiny_net(compress: float) -> tuple[Model, np.ndarray]:
+    """A 3 x 3 net (10 kg corners, light edge and centre nodes), its rest layout scaled by
+    ``compress`` (every thread slack by (1 - compress) l0)."""
+    model = build_model(_far_box(), net=NetParams(side=0.08))  # type: ignore[arg-type]
+    return model, model.rest_positions * compress
+
+
+def _actuator_snap(v0: float, thrust: float, gap: float) -> Callable[[], tuple]:
+    def build() -> tuple[Model, State, np.ndarray]:
+        model, x = _tiny_net(0.7)
+        l0 = model.rest_length
+        # Actuator 0 (node 0) a gap short of l0 from the edge node 1, moving away from it along
+        # -x; node 1's other threads and actuator 0's other thread are slack by >= 1 cm.
+        x[0] = x[1] - np.array([l0 - gap, 0.0, 0.0])
+        v = np.zeros_like(x)
+        v[0, 0] = -v0
+        f = np.zeros((1, 4, 3))
+        f[0, 0, 0] = -thrust
+        return model, _state(model, x, v), f
+
+    return build
+
+
+def _node_strike(mass: float, v: float, offset: tuple[float, float]) -> Callable[[], tuple]:
+    """Node 0 of a 2 x 2 net of 3.6e-4 kg nodes 1 um above the top face of a 2 cm box of
+    ``mass`` [kg] at ``offset`` [m] from the face's centre, approaching at v [m/s]; the other
+    nodes 3 cm higher (their threads slack and off the box)."""
+
+    def build() -> tuple[Model, State, np.ndarray]:
+        shape = box_debris((0.02, 0.02, 0.02), mass=mass, sdf_spacing=0.001)
+        net = NetParams(side=0.04, actuator_mass=3.6e-4)
+        model = build_model(shape, net=net, contact=ContactParams())
+        top = 0.01
+        ox, oy = offset
+        x = np.array(
+            [
+                [ox, oy, top + KAPPA + 1e-6],
+                [ox + 0.018, oy, top + 0.03],
+                [ox + 0.018, oy + 0.01, top + 0.03],
+                [ox + 0.028, oy + 0.01, top + 0.03],
+            ]
+        )
+        vel = np.zeros((4, 3))
+        vel[0, 2] = -v
+        return model, _state(model, x, vel, pos=np.zeros(3)), np.zeros((1, 4, 3))
+
+    return build
+
+
+def _corners_pull() -> tuple[Model, State, np.ndarray]:
+    """The 3 x 3 net, every thread 4 um slack (layout scaled by 1 - 1e-4), its four 10 kg
+    corners leaving the centre diagonally at 0.05 m/s: the boundary threads snap first, their
+    light nodes are flung inward and outward, and the threads to the centre follow."""
+    model, x = _tiny_net(1.0 - 1e-4)
+    v = np.zeros_like(x)
+    act = model.actuators
+    v[act] = 0.05 * x[act] / np.linalg.norm(x[act], axis=1, keepdims=True)
+    return model, _state(model, x, v), np.zeros((1, 4, 3))
+
+
+CASES: tuple[Case, ...] = (
+    Case(
+        "light-snap",
+        "thread",
+        _light_snap,
+        6e-5,
+        "a thread between two 0.36 g nodes snaps taut at 0.05 m/s",
+        refine=10,
+    ),
+    Case(
+        "actuator-snap",
+        "thread",
+        _actuator_snap(0.05, 0.0, 1e-6),
+        6e-5,
+        "a 10 kg corner snaps its edge thread to a 0.27 g node at 0.05 m/s",
+        refine=10,
+    ),
+    Case(
+        "actuator-thrust",
+        "thread",
+        _actuator_snap(0.02, 50.0, 1.29e-5),
+        1e-3,
+        "the corner at 0.02 m/s under 50 N thrust snaps it 0.6 ms later (at 0.023 m/s)",
+        refine=10,
+    ),
+    Case(
+        "node-face",
+        "contact",
+        _node_strike(100.0, 0.1, (0.0, 0.0)),
+        6e-5,
+        "a 0.36 g node strikes the face of a 100 kg box at 0.1 m/s",
+        refine=4,
+    ),
+    Case(
+        "node-light-box",
+        "contact",
+        _node_strike(2e-3, 0.1, (0.007, 0.005)),
+        6e-5,
+        "the node strikes a 2 g, 2 cm box off centre at 0.1 m/s (the box's mass matters)",
+        refine=4,
+    ),
+    Case(
+        "corners-pull",
+        "thread",
+        _corners_pull,
+        3e-3,
+        "a 3 x 3 net, slack by 4 um, pulled by its corners at 0.05 m/s (a cascade of snaps)",
+    ),
+)
+
+
+def _event_force(
+    kind: str, model: Model, state: State, new: State, info, dt: float
+) -> tuple[float, float]:
+    """(step average, estimate) of one XPBD step, the largest over threads or contact points."""
+    if kind == "thread":
+        avg = float(info.tension.max())
+        est = float(thread_peak_tension(model, state, new, info, dt).max())
+        return avg, est
+    if info.contacts.count == 0:
+        return 0.0, 0.0
+    avg = float(np.einsum("ci,ci->c", info.contact_force, info.contacts.normal).max())
+    est = float(contact_peak_force(model, state, info, dt).max())
+    return avg, est
+
+
+def _reference_peak(case: Case, model: Model, state: State, thrust: np.ndarray) -> float:
+    dt = REFERENCE_SAFETY * model.reference_dt_max() / case.refine
+    peak = 0.0
+    for _ in range(math.ceil(case.window / dt)):
+        state, info = step(model, state, thrust, dt, integrator=Integrator.REFERENCE)
+        if case.kind == "thread":
+            peak = max(peak, float(info.tension.max()))
+        elif info.contacts.count:
+            fn = np.einsum("ci,ci->c", info.contact_force, info.contacts.normal)
+            peak = max(peak, float(fn.max()))
+    return peak
+
+
+def run_case(case: Case, dts: tuple[float, ...] = DTS) -> CaseResult:
+    """The reference peak and, per XPBD step dt [s], the largest step average and estimate."""
+    model, start, thrust = case.build()
+    reference = _reference_peak(case, model, start, thrust)
+    average: dict[float, float] = {}
+    estimate: dict[float, float] = {}
+    for dt in dts:
+        state = start
+        avg = est = 0.0
+        for _ in range(max(1, math.ceil(case.window / dt - 1e-9))):
+            new, info = step(model, state, thrust, dt, integrator=Integrator.XPBD)
+            a, e = _event_force(case.kind, model, state, new, info, dt)
+            avg, est = max(avg, a), max(est, e)
+            state = new
+        average[dt], estimate[dt] = avg, est
+    return CaseResult(case.name, case.kind, reference, average, estimate)
+
+
+def report(results: list[CaseResult], machine: dict, command: str) -> str:
+    lines = [
+        "Resolved peak forces: physics.peaks estimate from XPBD steps vs the reference",
+        f"command: {command}",
+        f"machine: {machine['cpu']} ({machine['cores_usable']} of {machine['cores']} cores), "
+        f"{machine['platform']}, python {machine['python']}, numpy {machine['numpy']}",
+        "",
+    ]
+    head = f"{'case':<16} {'kind':<8} {'ref [N]':>9}"
+    for dt in DTS:
+        ms = f"{dt * 1e3:g}ms"
+        head += f" | {'avg ' + ms:>10} {'est ' + ms:>10} {'ratio':>6}"
+    lines += [head, "-" * len(head)]
+    for r in results:
+        row = f"{r.name:<16} {r.kind:<8} {r.reference:9.4f}"
+        for dt in DTS:
+            row += f" | {r.average[dt]:10.4g} {r.estimate[dt]:10.4f} {r.ratio(dt):6.3f}"
+        lines.append(row)
+    lines.append("")
+    lines += [f"{c.name}: {c.description}" for c in CASES]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m physics.bench_peaks", description=__doc__)
+    parser.add_argument("--json", action="store_true", help="print JSON rows instead of a table")
+    args = parser.parse_args(argv)
+    machine, command = machine_info(), command_line()
+    results = [run_case(c) for c in tqdm(CASES, desc="bench_peaks", unit="case")]
+    if args.json:
+        rows = [
+            {
+                "case": r.name,
+                "kind": r.kind,
+                "reference_n": r.reference,
+                "dt": dt,
+                "average_n": r.average[dt],
+                "estimate_n": r.estimate[dt],
+                "ratio": r.ratio(dt),
+                "machine": machine,
+                "command": command,
+            }
+            for r in results
+            for dt in DTS
+        ]
+        print(json.dumps(rows, indent=2))
+    else:
+        print(report(results, machine, command))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,190 @@
+"""Resolved peak forces (``physics.peaks``) against the ODE, the reference and steady loads."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from physics_helpers import four_node_model, state_for
+from scipy.integrate import solve_ivp
+
+from physics import Integrator, box_debris, step
+from physics.bench_peaks import CASES, DTS, REFERENCE_SAFETY, Case, run_case
+from physics.peaks import (
+    contact_peak_force,
+    contact_pulse_coefficient,
+    pulse_peak_factor,
+    thread_peak_tension,
+    thread_pulse_coefficient,
+    thread_restitution,
+)
+
+
+def _ode_pulse(zeta: float) -> tuple[float, float]:
+    """Peak of f = y + 2 zeta y' and the rebound -y' where f returns to zero, by integrating
+    y'' + 2 zeta y' + y = 0 from y = 0, y' = 1 (independent of the closed forms)."""
+
+    def rhs(_t, s):
+        return [s[1], -2.0 * zeta * s[1] - s[0]]
+
+    def force(_t, s):
+        return s[0] + 2.0 * zeta * s[1]
+
+    force.terminal = True
+    force.direction = -1
+    sol = solve_ivp(
+        rhs, (0.0, 20.0), [0.0, 1.0], events=force, rtol=1e-11, atol=1e-13, dense_output=True
+    )
+    t_end = sol.t_events[0][0] if sol.t_events[0].size else sol.t[-1]
+    t = np.linspace(0.0, t_end, 200001)
+    y, yp = sol.sol(t)
+    return float(np.max(y + 2.0 * zeta * yp)), float(-yp[-1])
+
+
+@pytest.mark.parametrize("zeta", [0.0, 0.1, 0.215, 0.409, 0.5, 0.58, 0.9, 1.5])
+def test_pulse_peak_factor_and_restitution_match_the_damped_oscillator(zeta):
+    peak, rebound = _ode_pulse(zeta)
+    # The grid of 2e5 points over tau < 20 samples the peak to (d tau)^2 ~ 1e-8.
+    assert pulse_peak_factor(zeta) == pytest.approx(peak, rel=1e-6)
+    if zeta < 1.0:
+        assert thread_restitution(zeta) == pytest.approx(rebound, rel=1e-6)
+
+
+def test_default_threads_between_light_nodes_peak_at_the_damper_force():
+    # m_eff <= rho A l0 gives zeta >= 1/2: P is c itself.
+    from physics import build_model
+
+    model = build_model(box_debris((0.1, 0.1, 0.1), mass=1.0))
+    light = ~np.isin(model.edges, model.actuators).any(axis=1)
+    np.testing.assert_allclose(thread_pulse_coefficient(model)[light], model.damping, rtol=1e-12)
+
+
+def _tolerance(case: Case, model) -> float:
+    """What the comparison neglects, derived per case (see ``physics.bench_peaks.Case.refine``).
+
+    The reference samples the pulse every h: a thread's first taut step has a stretch up to
+    v0 h, which adds up to k v0 h to a peak P v0 (k h / P); the contact's peak, at omega t of
+    order 1, is off by up to K v0 h (omega h / G of it, omega the point's contact frequency).
+    The estimate itself is exact for an isolated spring-damper arrest; 1 % is left for the rest
+    (the start-of-step direction, the other threads' and the debris' motion during the pulse).
+    """
+    h = REFERENCE_SAFETY * model.reference_dt_max() / case.refine
+    if case.kind == "thread":
+        return model.stiffness * h / float(thread_pulse_coefficient(model).min()) + 0.01
+    # Light box: omega = omega_c sqrt(m_pt / m_rel) < 1.2 omega_c (m_rel from the case) and G
+    # > 0.81 for any zeta (its minimum, near zeta = 0.3).
+    return 1.2 * model.omega_contact * h / 0.81 + 0.01
+
+
+SLOW = {"actuator-thrust", "corners-pull"}
+
+
+@pytest.mark.parametrize(
+    "case",
+    [pytest.param(c, marks=pytest.mark.slow) if c.name in SLOW else c for c in CASES],
+    ids=lambda c: c.name,
+)
+def test_peak_estimate_matches_the_resolved_reference_peak_at_every_step(case):
+    model, _, _ = case.build()
+    result = run_case(case)
+    # The step average is no estimate: it falls as 1 / dt (it is 1 % of the peak at best).
+    for dt in DTS:
+        assert result.average[dt] < 0.5 * result.reference or case.name == "corners-pull"
+    tol = _tolerance(case, model)
+    if case.name == "corners-pull":
+        # Two 10 kg corners arrested through the light node between them: the estimate is the
+        # exact undamped chain (zeta = 5e-3: G = 1 - 0.8 % ) by the symmetry that holds the
+        # edge node still; 25 % is the aim for a cascade, where XPBD's arrest loses the
+        # rebound 1 / (1 + e) (e = 0.30, -23 %) of the light nodes' later snaps.
+        tol = 0.25
+    for dt in DTS:
+        assert result.ratio(dt) == pytest.approx(1.0, abs=tol), f"dt = {dt}"
+
+
+def test_light_snap_is_the_damper_force_c_v():
+    # zeta = 0.50 for m_eff = 1.8e-4 kg: the peak is c v0 at the instant of arrival.
+    model, state, thrust = CASES[0].build()
+    dt = 1e-3
+    new, info = step(model, state, thrust, dt)
+    est = thread_peak_tension(model, state, new, info, dt)
+    assert est.max() == pytest.approx(model.damping * 0.05, rel=2e-3)
+    assert est[0, 0] == est.max()  # thread 0-1, and nothing on the slack ones
+    np.testing.assert_array_equal(est[0, 1:], 0.0)
+
+
+@pytest.mark.parametrize("dt", DTS)
+@pytest.mark.parametrize("pull", ["opposed", "dragged"])
+def test_a_steady_load_gives_back_its_step_average(dt, pull):
+    # Two pairs of 10 kg corners, each on a taut thread (0-1 and 2-3; the threads between the
+    # pairs half slack): held apart by opposed 20 N thrusts (T = 20 N at rest), or the first of
+    # each pair dragging the second (T = 10 N, both pairs accelerating alike).
+    model = four_node_model(node_mass=10.0)
+    l0 = model.rest_length
+    x = np.array([[0.0, 0, 0], [l0, 0, 0], [0.0, 0.5 * l0, 0], [l0, 0.5 * l0, 0]])
+    state = state_for(model, x)
+    thrust = np.zeros((1, 4, 3))
+    thrust[0, [1, 2], 0] = 20.0  # actuators 1 and 2 are nodes 1 and 3
+    if pull == "opposed":
+        thrust[0, [0, 3], 0] = -20.0  # nodes 0 and 2
+    # Switched on at once, the load rings the pair at sqrt(k / 5 kg) = 1681 rad/s, which XPBD's
+    # implicit steps damp (omega dt >= 1.7); once that has died out the thread is steady.
+    for i in range(40):
+        new, info = step(model, state, thrust, dt)
+        est = thread_peak_tension(model, state, new, info, dt)
+        if i >= 30:
+            # Steady: no arrival speed along the thread, no impulsive part: the average back.
+            np.testing.assert_allclose(est, info.tension, rtol=1e-6, atol=1e-9)
+        state = new
+    taut = [0, 1]  # threads 0-1 and 2-3
+    np.testing.assert_allclose(
+        info.tension[0, taut], 20.0 if pull == "opposed" else 10.0, rtol=1e-3
+    )
+    np.testing.assert_array_equal(info.tension[0, 2:], 0.0)
+
+
+def test_a_node_pressed_on_the_debris_gives_back_its_load():
+    model = four_node_model(node_mass=1.0, debris=box_debris((0.2, 0.2, 0.2), mass=1e6))
+    x = np.array([[0.0, 0, 0.1 + 1e-3], [0.018, 0, 0.13], [0.018, 0.01, 0.13], [0.028, 0.01, 0.13]])
+    state = state_for(model, x, debris_pos=np.zeros(3))
+    thrust = np.zeros((1, 4, 3))
+    thrust[0, 0, 2] = -10.0
+    for i in range(20):
+        new, info = step(model, state, thrust, 1e-3)
+        if i >= 10:
+            fn = np.einsum("ci,ci->c", info.contact_force, info.contacts.normal)
+            assert fn.sum() == pytest.approx(10.0, rel=1e-3)
+            np.testing.assert_allclose(contact_peak_force(model, state, info, 1e-3), fn, rtol=1e-9)
+        state = new
+
+
+def test_contact_pulse_uses_the_debris_generalised_mass():
+    # Off centre on a 2 g box the point's relative mass is 1 / (w + 1/M + (r x n)^2 / I): the
+    # pulse coefficient differs from the anvil's G(zeta_c) omega_c m_pt.
+    light, heavy = CASES[4], CASES[3]
+    p = []
+    for case in (heavy, light):
+        model, state, thrust = case.build()
+        _, info = step(model, state, thrust, 1e-3)
+        p.append(float(contact_pulse_coefficient(model, state, info)[0]))
+    m_pt = 3.6e-4
+    assert p[0] == pytest.approx(
+        float(pulse_peak_factor(model.zeta_contact)) * model.omega_contact * m_pt, rel=1e-4
+    )
+    assert p[1] < 0.95 * p[0]
+
+
+def test_reference_is_the_resolved_force_the_estimate_is_compared_with():
+    # The reference's own peak converges as its step shrinks (what ``refine`` relies on): the
+    # light snap at h and h / 10 differ by the sampling term k v0 h, the estimate is the limit.
+    case = CASES[0]
+    model, state, thrust = case.build()
+    h = REFERENCE_SAFETY * model.reference_dt_max()
+    peaks = []
+    for hh in (h, h / 10):
+        s, peak = state, 0.0
+        for _ in range(int(5e-5 / hh)):
+            s, info = step(model, s, thrust, hh, integrator=Integrator.REFERENCE)
+            peak = max(peak, float(info.tension.max()))
+        peaks.append(peak)
+    cv = model.damping * 0.05
+    assert cv < peaks[1] < peaks[0] <= cv + model.stiffness * 0.05 * h * 1.01
+    assert peaks[1] - cv < model.stiffness * 0.05 * h / 10 * 1.01
