@@ -1,36 +1,54 @@
 """Throughput of the physics core: ``python -m physics.bench [--quick] [--repeat N] [--json]``.
 
-What is measured. The wall time of ``physics.step`` (everything a step does: threads, contact
-detection against the debris SDF, contact response, debris rotation, the ``StepInfo``), for both
-integrators, with the debris *in contact* with the net, since contact is the expensive part and
-the part a capture spends its time in:
+What it answers. How much faster per simulated second the *default* physics configuration is
+than the *baseline* (the old one), measured in the same run, with the debris in contact:
 
-* ``Integrator.XPBD`` at dt = 1e-3 s (the workhorse), with each ``ThreadSolver``: ``direct`` (the
-  default: threads solved to a physical strain) and ``sweeps`` (one Gauss-Seidel pass);
-* ``Integrator.REFERENCE`` at dt = 0.95 * ``model.reference_dt_max()`` (about 2e-6 s, the
-  largest step it is stable at).
+* ``baseline``: ``Integrator.XPBD``, ``ThreadSolver.DIRECT``, dt = ``physics.BASELINE_DT`` (1 ms);
+* ``default``: ``Integrator.XPBD``, ``ThreadSolver.DIRECT``, dt = ``physics.DEFAULT_DT`` (25 ms);
+* context: ``sweeps`` (``ThreadSolver.SWEEPS`` at 1 ms, the env's old fast and stretchy option)
+  and ``reference`` (``Integrator.REFERENCE`` at dt = 0.95 * ``model.reference_dt_max()``, about
+  2e-6 s, the largest step it is stable at), at the default net only.
 
-The contact state is made once per net size and thread solver: scenario ``paper-a`` on
-``random_debris(0)``, stepped with XPBD (that thread solver) at 1e-3 s from t = 0 for at least 2 s
-of simulated time (first contact comes at about 1 s and is intermittent until about 1.8 s) and
-until the debris has touched the net without a break for 0.1 s, at B = 1, then replicated B times
-with ``State.concatenate``. Every timed run of a solver starts from that same state; the
-reference starts from the direct solver's.
-``xpbd/direct`` is timed up to 32 x 32 nodes at B = 1 and 16 x 16 at B = 64 (its banded
-factorisation costs O(T n^2) per simulation). Steps are timed with
-``time.perf_counter`` after a few warm-up steps; the step count of a run is chosen from the
-warm-up so that a run lasts about ``--seconds``, bounded to 20-200 XPBD steps (at most 0.2 s of
-simulated time, so every run stays in contact) and 20-2000 reference steps, and the figure
-reported is the median over ``--repeat`` runs.
+What is timed. The wall time of ``physics.step`` (everything a step does: threads, contact
+detection against the debris SDF, contact response, debris rotation, the ``StepInfo``), with the
+debris *in contact* with the net, since contact is the expensive part and the part a capture
+spends its time in.
 
-Two tables:
+The contact state. One per net size: scenario ``paper-a`` on ``random_debris(0)``, stepped with
+the baseline (direct threads at 1 ms) from t = 0 for at least 2 s of simulated time (first
+contact comes at about 1 s and is intermittent until about 1.8 s) and until the debris has
+touched the net without a break for 0.1 s, at B = 1, then replicated B times with
+``State.concatenate``. *Every* configuration is timed from that same physical state, so the rows
+of one net differ only in how they step. Nets too large for the baseline to pre-roll in
+reasonable time (above 32 x 32 nodes) are pre-rolled with the default instead (column
+"pre-roll"); the baseline is not timed on them.
 
-1. Real-time factor of the default net (16 x 16 nodes) at B = 1 and B = 64.
-2. Cost of one step against the net size, 8 x 8 to 64 x 64 nodes (``NetParams(side=(n - 1) *
-   0.04)``, thread length unchanged), at the same B values: the step time, the time per node, and
-   "linear?", the time per node relative to the 16 x 16 net (1.00: cost linear in the node
-   count; below 1: a fixed per-step overhead is being spread over more nodes; above 1: worse
-   than linear).
+Timed windows. Every timed run starts again from the contact state; the figure reported is the
+median over ``--repeat`` runs. Steps are timed with ``time.perf_counter`` after a few warm-up
+steps; the step count of a run is chosen from the warm-up so that a run lasts about
+``--seconds``, bounded per configuration (column "steps"): the baseline and the sweeps 20-200
+steps (at most 0.2 s of simulated time), the default 5-20 steps (at most 0.5 s: at 25 ms a
+longer window would drift out of the contact state), the reference 20-2000 steps; a row whose
+run is over 4x ``--seconds`` gets 3 runs. Column "in contact" is the fraction of timed steps in
+which every simulation touched the debris. A row is skipped, and listed as such with the reason,
+when its step would take over 4 s (predicted from its B = 1 row times B, or measured by its first
+warm-up step), and a whole net when its pre-roll takes over 30 s of wall time: their runs would
+take minutes (64 x 64 at B = 64 may be one of them, depending on the solver).
+
+What it prints.
+
+1. At the default net (16 x 16 nodes), B = 1 and B = 64: the step time and real-time factor of
+   each configuration, and "speed-up", its RTF over the baseline's at the same B. The line
+   under the table is the answer: the default's speed-up against the baseline per simulated
+   second (the project's target is 20x).
+2. The size sweep, 8 x 8 to 64 x 64 nodes (``NetParams(side=(n - 1) * 0.04)``, thread length
+   unchanged), for the default at B = 1 and B = 64 and for the baseline where it is affordable
+   (up to 32 x 32 at B = 1, 16 x 16 at B = 64: its banded factorisation costs O(T n^2)): the
+   step time, the time per node, "linear?" (the time per node relative to the 16 x 16 net: 1.00
+   is cost linear in the node count, below 1 a fixed per-step overhead spread over more nodes,
+   above 1 worse than linear) and the speed-up where the baseline was timed. The line under it
+   checks the target "cost per node at 32 x 32 no more than 1.5x that at 16 x 16" for the
+   default.
 
 How to read RTF. The real-time factor is simulated seconds per wall-clock second, dt / (wall time
 of one step): RTF 1 is real time, RTF 10 simulates 10 s in 1 s, RTF 0.01 needs 100 s of wall
@@ -39,13 +57,23 @@ advances at "RTF/sim"; the aggregate "B x RTF" is the simulated seconds of all B
 together per wall second (the figure that matters for collecting experience for training).
 "contacts/sim" is the mean number of active contact points per simulation over the timed steps.
 
+How to read the figures. Absolute times depend on the machine and on what else runs on it, and
+vary from run to run; compare *ratios within one run* (the speed-up, "linear?"), never a figure
+of one run with a figure of another. The header prints the machine, the command, the CPU time /
+wall time of the run (flagged below 0.9, when other work took the CPU from it) and the load
+average before and after. numpy's BLAS threads play little part (the step is elementwise).
+
+``--quick`` (a smoke test, not a measurement): nets 8 x 8 and 16 x 16, B = 1 and 4, a handful
+of steps per run, one run per row.
+
 ``--json`` prints the same as a JSON list of rows instead, each
-``{"integrator", "B", "nodes", "rtf", "step_s", ...}`` (plus ``net``, ``dt``, ``rtf_aggregate``,
-``step_s_per_node``, ``linear``, ``steps``, ``contacts_per_sim``, and the ``machine``,
-``command`` and ``settings`` of the run). The numbers depend on the machine and on what else
-runs on it (the header prints the CPU time / wall time of the run, flagged below 0.9 when other
-work took the CPU from it, and the load average before and after); numpy's BLAS threads play
-little part (the step is elementwise).
+``{"config", "integrator", "threads", "B", "nodes", "rtf", "step_s", "speedup", ...}`` (plus
+``net``, ``dt``, ``preroll``, ``rtf_aggregate``, ``step_s_per_node``, ``linear``, ``steps``,
+``runs``, ``contacts_per_sim``, ``in_contact``, ``finite``, and the ``machine``, ``command``
+and ``settings`` of the run). ``speedup`` is the row's RTF over the baseline's at the same net
+and B (1.0 for the baseline itself; null where the baseline was not timed). Skipped rows have
+``config`` ("all" with ``B`` null: the whole net), ``B``, ``nodes``, ``net`` and ``skipped``,
+the reason, instead of figures.
 """
 
 from __future__ import annotations
@@ -64,6 +92,8 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from physics import (
+    BASELINE_DT,
+    DEFAULT_DT,
     Integrator,
     Model,
     NetParams,
@@ -76,47 +106,89 @@ from physics import (
     step,
 )
 
-XPBD_DT = 1e-3
-"""Step of the XPBD integrator [s]."""
+SPEEDUP_TARGET = 20.0
+"""The project's target: the default simulates this many times faster than the baseline."""
+LINEAR_TARGET = 1.5
+"""Target: the default's cost per node at 32 x 32 at most this times that at 16 x 16."""
 REFERENCE_SAFETY = 0.95
 """The reference integrator runs at this fraction of ``model.reference_dt_max()``."""
+
+
+@dataclass(frozen=True)
+class Config:
+    """A way of stepping the physics, and the bounds of its timed runs."""
+
+    name: str
+    integrator: Integrator
+    threads: ThreadSolver | None
+    dt: float | None
+    """Step [s]; None: ``REFERENCE_SAFETY * model.reference_dt_max()``."""
+    min_steps: int
+    max_steps: int
+    """Most steps of a timed run: keeps the run near the contact state it starts from."""
+    quick_steps: int
+    """Steps of a run with ``--quick``."""
+
+    def step_of(self, model: Model) -> float:
+        return self.dt if self.dt is not None else REFERENCE_SAFETY * model.reference_dt_max()
+
+    @property
+    def label(self) -> str:
+        threads = "" if self.threads is None else f"/{self.threads.value}"
+        return f"{self.integrator.value}{threads}"
+
+
+BASELINE = Config("baseline", Integrator.XPBD, ThreadSolver.DIRECT, BASELINE_DT, 20, 200, 5)
+DEFAULT = Config("default", Integrator.XPBD, ThreadSolver.DIRECT, DEFAULT_DT, 5, 20, 3)
+SWEEPS = Config("sweeps", Integrator.XPBD, ThreadSolver.SWEEPS, BASELINE_DT, 20, 200, 5)
+REFERENCE = Config("reference", Integrator.REFERENCE, None, None, 20, 2000, 5)
+CONFIGS = (BASELINE, DEFAULT, SWEEPS, REFERENCE)
+CONTEXT = (SWEEPS, REFERENCE)
+"""Timed at the default net only."""
+
 SIDES = (8, 16, 32, 64)
 """Nodes per side of the nets of the size sweep."""
+QUICK_SIDES = (8, 16)
 DEFAULT_SIDE = 16
 BATCHES = (1, 64)
+QUICK_BATCHES = (1, 4)
 SCENARIO = "paper-a"
 PREROLL_MIN_S = 2.0
 """Pre-roll at least this long [s]: first contact of paper-a is at ~1 s, sustained from ~1.8 s."""
 PREROLL_HOLD_S = 0.1
 """Pre-roll until every simulation has been in contact without a break for this long [s]."""
 PREROLL_MAX_S = 6.0
-WARMUP_STEPS = 5
-MIN_STEPS = 20
-MAX_STEPS = {Integrator.XPBD: 200, Integrator.REFERENCE: 2000}
-"""Most steps of a timed run: 200 XPBD steps keep it within 0.2 s of the contact state."""
-CASES: tuple[tuple[Integrator, ThreadSolver | None], ...] = (
-    (Integrator.XPBD, ThreadSolver.DIRECT),
-    (Integrator.XPBD, ThreadSolver.SWEEPS),
-    (Integrator.REFERENCE, None),
-)
-DIRECT_MAX_NODES = 32 * 32
-DIRECT_MAX_NODES_BATCHED = 16 * 16
-"""``ThreadSolver.DIRECT`` costs O(T n^2) per simulation (a banded factorisation): it is timed up
-to 32 x 32 at B = 1 and up to 16 x 16 at larger B (64 x 64 costs about 0.1 s a step at B = 1, and
-its pre-roll alone would take minutes)."""
+WARMUP_STEPS = 3
+STEP_BUDGET_S = 4.0
+"""A row whose step would take longer than this [s] is skipped (predicted from B = 1, at most
+linear in B, or measured by the first warm-up step): its timed runs would take minutes."""
+PREROLL_BUDGET_S = 30.0
+"""A net whose pre-roll takes longer than this [s] of wall time is skipped."""
+SLOW_REPEAT = 3
+"""Runs of a row whose run is over 4x ``--seconds`` (the median of 3)."""
+BASELINE_MAX_NODES = 32 * 32
+BASELINE_MAX_NODES_BATCHED = 16 * 16
+"""The baseline (``ThreadSolver.DIRECT`` at 1 ms) costs O(T n^2) per simulation (a banded
+factorisation) for 40x the steps of the default: it is timed up to 32 x 32 at B = 1 and up to
+16 x 16 at larger B; nets above 32 x 32 are pre-rolled with the default (a baseline pre-roll of
+64 x 64 would take minutes)."""
 
 
 @dataclass
 class Row:
+    config: str
     integrator: str
     threads: str | None
     B: int
     nodes: int
     net: str
+    preroll: str
     dt: float
     steps: int
+    runs: int
     step_s: float
     contacts_per_sim: float
+    in_contact: float
     finite: bool
 
     @property
@@ -127,21 +199,26 @@ class Row:
     def rtf(self) -> float:
         return self.dt / self.step_s
 
-    def as_dict(self, linear: float | None) -> dict:
+    def as_dict(self, linear: float | None, speedup: float | None) -> dict:
         return {
+            "config": self.config,
             "integrator": self.integrator,
             "threads": self.threads,
             "B": self.B,
             "nodes": self.nodes,
             "rtf": self.rtf,
             "step_s": self.step_s,
+            "speedup": speedup,
             "net": self.net,
+            "preroll": self.preroll,
             "dt": self.dt,
             "rtf_aggregate": self.B * self.rtf,
             "step_s_per_node": self.step_s / self.nodes,
             "linear": linear,
             "steps": self.steps,
+            "runs": self.runs,
             "contacts_per_sim": self.contacts_per_sim,
+            "in_contact": self.in_contact,
             "finite": self.finite,
         }
 
@@ -183,116 +260,203 @@ def command_line() -> str:
     return shlex.join(argv)
 
 
-def contact_state(model: Model, threads: ThreadSolver = ThreadSolver.DIRECT) -> State:
-    """B = 1 state of ``SCENARIO`` with the debris in sustained contact (XPBD pre-roll).
+def preroll_config(model: Model) -> Config:
+    """The configuration that brings a net of this size into contact: the baseline where it is
+    affordable, else the default."""
+    return BASELINE if model.num_nodes <= BASELINE_MAX_NODES else DEFAULT
 
-    The pre-roll uses the thread solver that will be timed: a net stretched by the sweeps
-    springs back under the direct solve and loses the contact.
-    """
+
+class Unaffordable(Exception):
+    """A pre-roll or a timed run would take longer than its budget."""
+
+
+def contact_state(model: Model, cfg: Config = BASELINE, budget_s: float | None = None) -> State:
+    """B = 1 state of ``SCENARIO`` with the debris in sustained contact, stepped with ``cfg``;
+    ``Unaffordable`` when that takes more than ``budget_s`` of wall time."""
+    dt = cfg.step_of(model)
     state = initial_state(model, [paper_scenario(SCENARIO)], [0])
-    hold = round(PREROLL_HOLD_S / XPBD_DT)
+    hold = max(1, round(PREROLL_HOLD_S / dt))
     run = 0
-    for k in range(1, round(PREROLL_MAX_S / XPBD_DT) + 1):
-        state, info = step(model, state, None, XPBD_DT, threads=threads)
+    t0 = time.perf_counter()
+    for k in range(1, round(PREROLL_MAX_S / dt) + 1):
+        state, info = step(
+            model,
+            state,
+            None,
+            dt,
+            integrator=cfg.integrator,
+            threads=cfg.threads or ThreadSolver.DIRECT,
+        )
         in_contact = np.bincount(info.contacts.env, minlength=state.batch_size) > 0
         run = run + 1 if in_contact.all() else 0
-        if run >= hold and k * XPBD_DT >= PREROLL_MIN_S - 1e-9:
+        if run >= hold and k * dt >= PREROLL_MIN_S - 1e-9:
             return state
+        if budget_s is not None and time.perf_counter() - t0 > budget_s:
+            raise Unaffordable(
+                f"pre-roll with the {cfg.name} over its {budget_s:g} s budget at t = {k * dt:.2f} s"
+            )
     raise RuntimeError(
-        f"pre-roll: no sustained contact within {PREROLL_MAX_S} s ({model.num_nodes} nodes)"
+        f"pre-roll ({cfg.name}): no sustained contact within {PREROLL_MAX_S} s "
+        f"({model.num_nodes} nodes)"
     )
 
 
-def time_steps(
-    model: Model,
-    state: State,
-    integrator: Integrator,
-    threads: ThreadSolver | None,
-    dt: float,
-    n: int,
-) -> tuple[float, float, bool]:
-    """Wall time of n steps from ``state`` [s], mean contacts per simulation, all finite?"""
+def time_steps(model: Model, state: State, cfg: Config, n: int) -> tuple[float, float, float, bool]:
+    """Wall time of n steps of ``cfg`` from ``state`` [s], mean contacts per simulation, the
+    fraction of steps in which every simulation was in contact, and whether all stayed finite."""
+    dt = cfg.step_of(model)
+    threads = cfg.threads or ThreadSolver.DIRECT
     s = state
     contacts = 0
+    touching = 0
     t0 = time.perf_counter()
     for _ in range(n):
-        s, info = step(
-            model, s, None, dt, integrator=integrator, threads=threads or ThreadSolver.DIRECT
-        )
+        s, info = step(model, s, None, dt, integrator=cfg.integrator, threads=threads)
         contacts += info.contacts.count
+        touching += bool((np.bincount(info.contacts.env, minlength=s.batch_size) > 0).all())
     wall = time.perf_counter() - t0
-    return wall, contacts / (n * state.batch_size), bool(s.finite().all())
+    return wall, contacts / (n * state.batch_size), touching / n, bool(s.finite().all())
 
 
 def measure(
     model: Model,
     state: State,
-    integrator: Integrator,
-    threads: ThreadSolver | None,
-    dt: float,
+    cfg: Config,
     seconds: float,
     repeat: int,
     net: str,
+    preroll: str,
+    quick: bool,
 ) -> Row:
-    warm, _, _ = time_steps(model, state, integrator, threads, dt, WARMUP_STEPS)
-    n = int(np.clip(round(seconds / (warm / WARMUP_STEPS)), MIN_STEPS, MAX_STEPS[integrator]))
-    walls, contacts, finite = [], 0.0, True
+    first, _, _, _ = time_steps(model, state, cfg, 1)  # warm-up
+    if first > STEP_BUDGET_S:
+        raise Unaffordable(f"{first:.3g} s a step (budget {STEP_BUDGET_S:g} s)")
+    if quick:
+        n = cfg.quick_steps
+    else:
+        warm, _, _, _ = time_steps(model, state, cfg, WARMUP_STEPS)
+        per_step = warm / WARMUP_STEPS
+        n = int(np.clip(round(seconds / per_step), cfg.min_steps, cfg.max_steps))
+        if n * per_step > 4 * seconds:
+            repeat = min(repeat, SLOW_REPEAT)  # a slow row: a median of 3 still, not of 7
+    walls, contacts, touching, finite = [], 0.0, 0.0, True
     for _ in range(repeat):
-        wall, c, ok = time_steps(model, state, integrator, threads, dt, n)
+        wall, c, t, ok = time_steps(model, state, cfg, n)
         walls.append(wall)
-        contacts, finite = c, finite and ok
+        contacts, touching, finite = c, t, finite and ok
     return Row(
-        integrator=integrator.value,
-        threads=None if threads is None else threads.value,
+        config=cfg.name,
+        integrator=cfg.integrator.value,
+        threads=None if cfg.threads is None else cfg.threads.value,
         B=state.batch_size,
         nodes=model.num_nodes,
         net=net,
-        dt=dt,
+        preroll=preroll,
+        dt=cfg.step_of(model),
         steps=n,
+        runs=repeat,
         step_s=statistics.median(walls) / n,
         contacts_per_sim=contacts,
+        in_contact=touching,
         finite=finite,
     )
 
 
-def run(seconds: float, repeat: int, batches: tuple[int, ...], progress: bool) -> list[Row]:
-    total = len(SIDES) * (1 + len(batches) * len(CASES))
+def planned(side: int, b: int) -> list[Config]:
+    """The configurations timed on a ``side`` x ``side`` net at batch size b."""
+    nodes = side * side
+    limit = BASELINE_MAX_NODES if b == 1 else BASELINE_MAX_NODES_BATCHED
+    cfgs = [BASELINE] if nodes <= limit else []
+    cfgs.append(DEFAULT)
+    if side == DEFAULT_SIDE:
+        cfgs += CONTEXT
+    return cfgs
+
+
+@dataclass
+class Skipped:
+    config: str
+    B: int | None
+    """None: every B (the net's pre-roll was skipped)."""
+    nodes: int
+    net: str
+    reason: str
+
+    def as_dict(self) -> dict:
+        return {
+            "config": self.config,
+            "B": self.B,
+            "nodes": self.nodes,
+            "net": self.net,
+            "skipped": self.reason,
+        }
+
+
+def run(
+    sides: tuple[int, ...],
+    batches: tuple[int, ...],
+    seconds: float,
+    repeat: int,
+    quick: bool,
+    progress: bool,
+) -> tuple[list[Row], list[Skipped]]:
+    total = sum(1 + sum(len(planned(s, b)) for b in batches) for s in sides)
     rows: list[Row] = []
+    skipped: list[Skipped] = []
     with tqdm(total=total, desc="bench", unit="task", disable=not progress) as bar:
-        for side in SIDES:
+        for side in sides:
             net = f"{side}x{side}"
-            bar.set_postfix_str(f"{net} pre-roll")
             model = build_model(random_debris(0), net=NetParams(side=(side - 1) * 0.04))
-            bases = {ThreadSolver.SWEEPS: contact_state(model, ThreadSolver.SWEEPS)}
-            if model.num_nodes <= DIRECT_MAX_NODES:
-                bases[ThreadSolver.DIRECT] = contact_state(model, ThreadSolver.DIRECT)
+            pre = preroll_config(model)
+            bar.set_postfix_str(f"{net} pre-roll ({pre.name})")
+            try:
+                base = contact_state(model, pre, PREROLL_BUDGET_S)
+            except Unaffordable as e:
+                skipped.append(Skipped("all", None, model.num_nodes, net, str(e)))
+                bar.update(1 + sum(len(planned(side, b)) for b in batches))
+                continue
             bar.update()
+            single: dict[str, float] = {}
             for b in batches:
-                for integ, threads in CASES:
+                state = State.concatenate([base] * b)
+                for cfg in planned(side, b):
+                    bar.set_postfix_str(f"{net} B={b} {cfg.name}")
+                    # Predict from B = 1 (at most linear in B) before paying for a step.
+                    guess = single.get(cfg.name, 0.0) * b
+                    try:
+                        if guess > STEP_BUDGET_S:
+                            raise Unaffordable(
+                                f"about {guess:.3g} s a step from B = 1 x {b} "
+                                f"(budget {STEP_BUDGET_S:g} s)"
+                            )
+                        row = measure(model, state, cfg, seconds, repeat, net, pre.name, quick)
+                    except Unaffordable as e:
+                        skipped.append(Skipped(cfg.name, b, model.num_nodes, net, str(e)))
+                    else:
+                        rows.append(row)
+                        if b == 1:
+                            single[cfg.name] = row.step_s
                     bar.update()
-                    limit = DIRECT_MAX_NODES if b == 1 else DIRECT_MAX_NODES_BATCHED
-                    if threads is ThreadSolver.DIRECT and model.num_nodes > limit:
-                        continue
-                    # Each starts from a pre-roll with its own thread solver; the reference from
-                    # the physical (direct) one where there is one.
-                    base = bases.get(threads or ThreadSolver.DIRECT, bases[ThreadSolver.SWEEPS])
-                    state = State.concatenate([base] * b)
-                    bar.set_postfix_str(f"{net} B={b} {integ.value}")
-                    dt = (
-                        XPBD_DT
-                        if integ is Integrator.XPBD
-                        else (REFERENCE_SAFETY * model.reference_dt_max())
-                    )
-                    rows.append(measure(model, state, integ, threads, dt, seconds, repeat, net))
-    return rows
+    return rows, skipped
 
 
 def linear_ratios(rows: list[Row]) -> list[float | None]:
-    ref = {(r.label, r.B): r.step_s / r.nodes for r in rows if r.nodes == DEFAULT_SIDE**2}
+    """Time per node of each row relative to the same configuration and B at 16 x 16."""
+    ref = {(r.config, r.B): r.step_s / r.nodes for r in rows if r.nodes == DEFAULT_SIDE**2}
     out: list[float | None] = []
     for r in rows:
-        base = ref.get((r.label, r.B))
+        base = ref.get((r.config, r.B))
         out.append(None if base is None else (r.step_s / r.nodes) / base)
+    return out
+
+
+def speedups(rows: list[Row]) -> list[float | None]:
+    """RTF of each row over the baseline's at the same net and B (None: baseline not timed)."""
+    ref = {(r.nodes, r.B): r.rtf for r in rows if r.config == BASELINE.name}
+    out: list[float | None] = []
+    for r in rows:
+        base = ref.get((r.nodes, r.B))
+        out.append(None if base is None else r.rtf / base)
     return out
 
 
@@ -308,7 +472,50 @@ def _fmt_load(machine: dict) -> str:
     return text
 
 
-def report(rows: list[Row], machine: dict, command: str, settings: dict) -> str:
+def _x(v: float | None) -> str:
+    if v is None:
+        return ""
+    return f"{v:.1f}x" if v >= 10 else (f"{v:.2f}x" if v >= 0.1 else f"{v:.2g}x")
+
+
+def speedup_summary(rows: list[Row]) -> list[str]:
+    """The default's speed-up against the baseline per simulated second, per net and B."""
+    ups = speedups(rows)
+    lines = []
+    for r, up in zip(rows, ups, strict=True):
+        if r.config == DEFAULT.name and r.nodes == DEFAULT_SIDE**2 and up is not None:
+            lines.append(
+                f"  B = {r.B:>3d}: default RTF {r.rtf:.4g} / baseline RTF {r.rtf / up:.4g} "
+                f"= {up:.3g}x"
+            )
+    return lines
+
+
+def linear_summary(rows: list[Row]) -> list[str]:
+    """The default's cost per node at 32 x 32 against 16 x 16, per B, against the target."""
+    lines = []
+    for r, lin in zip(rows, linear_ratios(rows), strict=True):
+        if r.config == DEFAULT.name and r.nodes == 32 * 32 and lin is not None:
+            verdict = "meets" if lin <= LINEAR_TARGET else "misses"
+            lines.append(
+                f"  B = {r.B:>3d}: cost per node at 32 x 32 = {lin:.2f} x that at 16 x 16 "
+                f"({verdict} the target <= {LINEAR_TARGET:g}x)"
+            )
+    return lines
+
+
+def report(
+    rows: list[Row], skipped: list[Skipped], machine: dict, command: str, settings: dict
+) -> str:
+    runs = (
+        f"{settings['repeat']} run(s) of a few steps each (--quick: a smoke test, not a "
+        "measurement)"
+        if settings["quick"]
+        else f"median of {settings['repeat']} runs of ~{settings['seconds']:g} s "
+        f"(baseline and sweeps {BASELINE.min_steps}-{BASELINE.max_steps} steps, default "
+        f"{DEFAULT.min_steps}-{DEFAULT.max_steps}, reference "
+        f"{REFERENCE.min_steps}-{REFERENCE.max_steps})"
+    )
     lines = [
         "physics.bench: throughput of physics.step with the debris in contact",
         f"machine:  {machine['platform']}; Python {machine['python']}; numpy {machine['numpy']}",
@@ -320,46 +527,70 @@ def report(rows: list[Row], machine: dict, command: str, settings: dict) -> str:
         ),
         f"run:      {_fmt_load(machine)}",
         f"command:  {command}",
-        f"settings: scenario {settings['scenario']}, random_debris(0), contact pre-roll with XPBD "
-        f"at 1e-3 s to t >= {PREROLL_MIN_S:g} s (per thread solver); "
-        f"median of {settings['repeat']} runs of up to "
-        f"~{settings['seconds']:g} s ({MIN_STEPS}-{MAX_STEPS[Integrator.XPBD]} XPBD, "
-        f"{MIN_STEPS}-{MAX_STEPS[Integrator.REFERENCE]} reference steps)",
+        f"settings: scenario {settings['scenario']}, random_debris(0); one contact state per net "
+        f"(pre-roll to t >= {PREROLL_MIN_S:g} s and {PREROLL_HOLD_S:g} s of unbroken contact), "
+        f"every configuration timed from it; {runs}",
+        "configs:  baseline = xpbd/direct at BASELINE_DT "
+        f"{BASELINE_DT:g} s; default = xpbd/direct at DEFAULT_DT {DEFAULT_DT:g} s; "
+        f"context: sweeps = xpbd/sweeps at {SWEEPS.dt:g} s, reference at "
+        f"{REFERENCE_SAFETY} * reference_dt_max",
         "",
         f"Real-time factor, default net {DEFAULT_SIDE} x {DEFAULT_SIDE} ({DEFAULT_SIDE**2} nodes), "
-        "debris in contact",
-        f"{'integrator':<16} {'dt [s]':>8} {'B':>4} {'steps':>6} {'step [ms]':>10} "
-        f"{'RTF/sim':>10} {'B x RTF':>10} {'contacts/sim':>13}",
+        "debris in contact; speed-up = RTF / baseline RTF at the same B",
+        f"{'config':<10} {'integrator':<13} {'dt [s]':>8} {'B':>4} {'steps':>6} "
+        f"{'step [ms]':>10} {'RTF/sim':>10} {'B x RTF':>10} {'contacts/sim':>13} "
+        f"{'in contact':>10} {'speed-up':>9}",
     ]
-    for r in rows:
+    ups = speedups(rows)
+    for r, up in zip(rows, ups, strict=True):
         if r.nodes != DEFAULT_SIDE**2:
             continue
         lines.append(
-            f"{r.label:<16} {r.dt:>8.2e} {r.B:>4d} {r.steps:>6d} {r.step_s * 1e3:>10.3f} "
-            f"{r.rtf:>10.4g} {r.B * r.rtf:>10.4g} {r.contacts_per_sim:>13.1f}"
+            f"{r.config:<10} {r.label:<13} {r.dt:>8.2e} {r.B:>4d} {r.steps:>6d} "
+            f"{r.step_s * 1e3:>10.3f} {r.rtf:>10.4g} {r.B * r.rtf:>10.4g} "
+            f"{r.contacts_per_sim:>13.1f} {r.in_contact:>10.2f} {_x(up):>9}"
             + ("" if r.finite else "  NON-FINITE")
         )
     lines += [
         "",
+        "Speed-up of the default against the baseline per simulated second (RTF ratio, this run; "
+        f"target {SPEEDUP_TARGET:g}x):",
+        *speedup_summary(rows),
+        "",
         "Cost of a step against the net size (debris in contact); linear? = time per node "
-        f"relative to {DEFAULT_SIDE} x {DEFAULT_SIDE}",
-        f"{'integrator':<16} {'B':>4} {'net':>6} {'nodes':>6} {'step [ms]':>10} "
-        f"{'per node [us]':>14} {'linear?':>8} {'RTF/sim':>10}",
+        f"relative to {DEFAULT_SIDE} x {DEFAULT_SIDE} (same config and B)",
+        f"{'config':<10} {'B':>4} {'net':>6} {'nodes':>6} {'pre-roll':>9} {'steps':>6} "
+        f"{'step [ms]':>10} {'per node [us]':>14} {'linear?':>8} {'RTF/sim':>10} "
+        f"{'speed-up':>9}",
     ]
-    pairs = zip(rows, linear_ratios(rows), strict=True)
-    order = sorted(pairs, key=lambda p: (p[0].label, p[0].B))
-    for r, lin in order:
+    main_rows = [
+        (r, lin, up)
+        for r, lin, up in zip(rows, linear_ratios(rows), ups, strict=True)
+        if r.config in (BASELINE.name, DEFAULT.name)
+    ]
+    order = sorted(main_rows, key=lambda p: (p[0].config != DEFAULT.name, p[0].B, p[0].nodes))
+    for r, lin, up in order:
         lines.append(
-            f"{r.label:<16} {r.B:>4d} {r.net:>6} {r.nodes:>6d} {r.step_s * 1e3:>10.3f} "
-            f"{r.step_s / r.nodes * 1e6:>14.3f} {'' if lin is None else f'{lin:.2f}':>8} "
-            f"{r.rtf:>10.4g}" + ("" if r.finite else "  NON-FINITE")
+            f"{r.config:<10} {r.B:>4d} {r.net:>6} {r.nodes:>6d} {r.preroll:>9} {r.steps:>6d} "
+            f"{r.step_s * 1e3:>10.3f} {r.step_s / r.nodes * 1e6:>14.3f} "
+            f"{'' if lin is None else f'{lin:.2f}':>8} {r.rtf:>10.4g} {_x(up):>9}"
+            + ("" if r.finite else "  NON-FINITE")
         )
+    for k in skipped:
+        lines.append(
+            f"{k.config:<10} {'all' if k.B is None else k.B:>4} {k.net:>6} {k.nodes:>6d}  "
+            f"skipped: {k.reason}"
+        )
+    lin_lines = linear_summary(rows)
+    if lin_lines:
+        lines += ["", "Default, cost per node at 32 x 32 against 16 x 16:", *lin_lines]
     lines += [
         "",
         "RTF = simulated s per wall s (1 = real time); RTF/sim is each of the B simulations "
-        "stepped together, B x RTF their aggregate. xpbd/direct is timed up to "
-        f"{DIRECT_MAX_NODES} nodes at B = 1 and {DIRECT_MAX_NODES_BATCHED} at larger B (its "
-        "banded factorisation costs O(T n^2)).",
+        "stepped together, B x RTF their aggregate. The baseline is timed up to "
+        f"{BASELINE_MAX_NODES} nodes at B = 1 and {BASELINE_MAX_NODES_BATCHED} at larger B (its "
+        "banded factorisation costs O(T n^2)); larger nets are pre-rolled with the default. "
+        "Compare ratios within this run: absolute times vary with the machine and its load.",
     ]
     return "\n".join(lines)
 
@@ -367,27 +598,43 @@ def report(rows: list[Row], machine: dict, command: str, settings: dict) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m physics.bench",
-        description="Real-time factor and step cost of both integrators with the debris in "
-        "contact (see the module docstring for how to read them).",
+        description="Speed-up of the default physics against the baseline, real-time factors and "
+        "step cost against the net size, with the debris in contact (see the module docstring "
+        "for how to read them).",
     )
-    parser.add_argument("--quick", action="store_true", help="short runs, for a smoke test")
     parser.add_argument(
-        "--repeat", type=int, default=None, help="timed runs per case, median reported (7; 2 quick)"
+        "--quick",
+        action="store_true",
+        help="a smoke test: nets 8x8 and 16x16, B = 1 and 4, a few steps, one run per row",
+    )
+    parser.add_argument(
+        "--repeat", type=int, default=None, help="timed runs per case, median reported (7; 1 quick)"
     )
     parser.add_argument(
         "--seconds",
         type=float,
+        default=0.5,
+        help="target wall time of one timed run [s] (0.5; ignored with --quick)",
+    )
+    parser.add_argument(
+        "--sides",
+        type=int,
+        nargs="+",
         default=None,
-        help="target wall time of one timed run [s] (0.5; 0.05 quick)",
+        help=f"nodes per side of the nets to time ({' '.join(map(str, SIDES))}; "
+        f"{' '.join(map(str, QUICK_SIDES))} quick); {DEFAULT_SIDE} is the default net",
     )
     parser.add_argument("--json", action="store_true", help="print JSON instead of tables")
     args = parser.parse_args(argv)
-    repeat = args.repeat if args.repeat is not None else (2 if args.quick else 7)
-    seconds = args.seconds if args.seconds is not None else (0.05 if args.quick else 0.5)
+    if args.sides is not None and min(args.sides) < 2:
+        parser.error("--sides: at least 2 nodes per side")
+    repeat = args.repeat if args.repeat is not None else (1 if args.quick else 7)
     if repeat < 1:
         parser.error("--repeat: must be at least 1")
-    if seconds <= 0:
+    if args.seconds <= 0:
         parser.error("--seconds: must be positive")
+    sides = tuple(args.sides) if args.sides else (QUICK_SIDES if args.quick else SIDES)
+    batches = QUICK_BATCHES if args.quick else BATCHES
 
     machine = machine_info()
     command = command_line()
@@ -395,28 +642,42 @@ def main(argv: list[str] | None = None) -> int:
         "scenario": SCENARIO,
         "debris": "random_debris(0)",
         "repeat": repeat,
-        "seconds": seconds,
+        "seconds": args.seconds,
         "quick": args.quick,
-        "xpbd_dt": XPBD_DT,
-        "reference_dt": f"{REFERENCE_SAFETY} * model.reference_dt_max()",
+        "sides": list(sides),
+        "batches": list(batches),
+        "configs": {
+            c.name: {
+                "integrator": c.integrator.value,
+                "threads": None if c.threads is None else c.threads.value,
+                "dt": c.dt
+                if c.dt is not None
+                else f"{REFERENCE_SAFETY} * model.reference_dt_max()",
+            }
+            for c in CONFIGS
+        },
+        "speedup_target": SPEEDUP_TARGET,
     }
     load_before = _loadavg()
     wall0, cpu0 = time.perf_counter(), time.process_time()
-    rows = run(seconds, repeat, BATCHES, progress=not args.json)
+    rows, skipped = run(sides, batches, args.seconds, repeat, args.quick, progress=not args.json)
     wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
     machine["load_average"] = {"before": load_before, "after": _loadavg()}
     machine["cpu_share"] = round(cpu / wall, 3)
     machine["bench_wall_s"] = round(wall, 1)
     if args.json:
-        # A list of rows, as the issue asks; each row carries the machine and the command too,
-        # so that a row copied elsewhere still says where it was measured.
+        # A list of rows; each row carries the machine and the command too, so that a row copied
+        # elsewhere still says where it was measured.
         out = [
-            {**r.as_dict(lin), "machine": machine, "command": command, "settings": settings}
-            for r, lin in zip(rows, linear_ratios(rows), strict=True)
+            {**r.as_dict(lin, up), "machine": machine, "command": command, "settings": settings}
+            for r, lin, up in zip(rows, linear_ratios(rows), speedups(rows), strict=True)
+        ] + [
+            {**k.as_dict(), "machine": machine, "command": command, "settings": settings}
+            for k in skipped
         ]
         print(json.dumps(out, indent=2))
     else:
-        print(report(rows, machine, command, settings))
+        print(report(rows, skipped, machine, command, settings))
     return 0 if all(r.finite for r in rows) else 1
 
 

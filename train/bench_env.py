@@ -1,21 +1,67 @@
-"""Env steps per second of NetCapture-v0 three ways, at the same batch sizes, in the same run.
+"""Env steps per second of NetCapture-v0, default physics against the baseline, in one run.
 
-    python -m train.bench_env            # B = 1, 16, 64, 256
-    python -m train.bench_env --quick    # B = 1, 16
+    python -m train.bench_env            # B = 1, 16, 64
+    python -m train.bench_env --quick    # B = 1, 2, a few steps: a smoke test, not a measurement
     python -m train.bench_env --json     # machine-readable
 
-Backends, each stepping B envs with the same seeded uniform random actions (episodes end and
-autoreset as they do in training):
+What it answers. How many env steps per second the env's *default* physics gives against the
+*baseline* (the old configuration), at the same batch sizes and from the same seeds, and the
+speed-up ``default / baseline`` at each B (the figure to read is B = 64, where training
+collects its experience). The two configurations:
 
-* ``batched``: ``netcapture_env.NetCaptureVectorEnv(num_envs=B)``, one numpy physics call per
-  substep for the whole batch;
-* ``sync``: ``gymnasium.vector.SyncVectorEnv`` over B ``NetCapture-v0`` envs (a Python loop);
-* ``subproc``: Stable-Baselines3's ``SubprocVecEnv`` over B single envs, one process each
-  (``fork``, so the workers inherit the parent's debris library); capped at ``--subproc-max``
-  processes, because a process per env on a small machine only measures oversubscription.
+* ``baseline``: ``NetCapture-v0`` with ``thread_solver="direct", substeps=50``, i.e. XPBD with
+  the direct thread solve at 50 x 1 ms per 50 ms control period;
+* ``default``: ``NetCapture-v0`` built from its registered defaults (no keyword arguments), so
+  that it measures whatever the env does by default; the physics it resolved to (integrator,
+  thread solver, dt, substeps) is printed with the figures. ``--default-kwargs '{...}'`` overrides
+  fields of it (for trying a configuration before it is the default; the header then says so).
 
-An env step is one control period (0.05 s of simulated time, 50 physics steps of 1 ms). Each
-measurement runs one warm-up step, then steps until ``--seconds`` of wall time have passed.
+Both control periods are the registered 0.05 s, so the ratio of env steps per second is also the
+ratio of simulated seconds per wall second.
+
+Actions. The main rows run the paper's sliding-mode controller, ``agents.make_policy("smc")``,
+on the batched observations (``act`` on the (B, 120) array; its time is kept out of the env's,
+and shown separately). Why the controller itself and not random actions of its scale: the cost
+of a step depends on the thread tensions and the contacts, and those depend on *how* the net is
+driven, not only on the size of the thrust. The SMC is zero until first contact, then asks
+0.1-0.5 N of the 100 N per axis that an action of 1 means, smoothly, so that the net closes
+gently around the debris; uniform noise of +-0.0035 would have the same scale but no structure
+(it would not close the net, and it is white, so it shakes the light nodes at every control
+tick). A trained policy ought to drive the net like the SMC; random 100 N thrusts, what an
+untrained policy sends, load the threads with hundreds of newtons and are another workload:
+the ``random`` rows (uniform actions in [-1, 1]) show it, as context, and no speed-up is read
+from them as the headline.
+
+Scenarios and timing. Random scenarios (the env's default ``scenario="random"``), seeded with
+``reset(seed=--seed)`` (env i gets seed + i), the same for both configurations. With the SMC,
+``--warmup`` env steps (default 50, i.e. 2.5 s of simulated time: a random scenario's first
+contact comes after 1-2.5 s) are stepped untimed, so that the timed window is spent in contact,
+as most of a 12 s episode is; then ``--steps`` env steps (default 10) are timed, the same number
+for both configurations, so that both time the same stretch of simulated time. The random rows
+time ``--random-steps`` (default 3) env steps after one untimed step (so they are mostly free
+flight under 100 N thrusts). Episodes end and autoreset as in training. Over the timed env steps
+x envs, column "touched" is the fraction past first contact (obs ``time_since_contact`` >= 0)
+and "touching" the fraction whose last physics step had the debris touching the net (obs
+``contact_count`` > 0; a net bouncing on the debris touches it intermittently). The two
+configurations are different physics, so their episodes are not identical: read the speed-up
+together with these columns.
+
+Context. ``gymnasium.vector.SyncVectorEnv`` over B ``NetCapture-v0`` envs (a Python loop) and
+Stable-Baselines3's ``SubprocVecEnv`` over B single envs, one process each (``fork``, so the
+workers inherit the parent's debris library; capped at ``--subproc-max`` processes, because a
+process per env on a small machine only measures oversubscription), both with the default
+physics and the SMC, timed the same way: what the native batched env gains over them.
+
+How to read the figures. Env steps per second (all B envs together) depend on the machine and
+on what else runs on it, and vary from run to run: compare the ratios within one run (the
+speed-up, batched / sync), never figures of two runs. The header prints the machine, the
+command and the load average before and after. ``--json`` gives ``machine``, ``command``,
+``configs`` (each with the kwargs it was made with and its resolved ``physics``), ``settings``,
+``results`` (one row per measurement: ``config``, ``policy``, ``backend``, ``B``,
+``env_steps_per_s``, ``ms_per_batch_step``, ``steps``, ``wall_s``, ``policy_ms_per_step``,
+``touched``, ``touching``, ``speedup`` (against the baseline's row with the same policy, backend
+and B, or null), and ``startup_s`` for ``subproc``) and ``speedups`` (default / baseline per
+policy and B).
 """
 
 from __future__ import annotations
@@ -24,6 +70,7 @@ import argparse
 import json
 import os
 import platform
+import shlex
 import sys
 import time
 from collections.abc import Callable
@@ -33,65 +80,118 @@ import numpy as np
 
 __all__ = ["bench", "main"]
 
-FULL = (1, 16, 64, 256)
-QUICK = (1, 16)
+FULL = (1, 16, 64)
+QUICK = (1, 2)
+BASELINE_KWARGS: dict[str, Any] = {"thread_solver": "direct", "substeps": 50}
+"""The baseline: the direct thread solve at 50 x 1 ms per 50 ms control period."""
+POLICIES = ("smc", "random")
+SPEEDUP_TARGET = 20.0
+"""The project's target: the default simulates this many times faster than the baseline."""
+
+Step = Callable[[np.ndarray], tuple[Any, ...]]
 
 
-def _env_kwargs(args: argparse.Namespace) -> dict[str, Any]:
+def _config_kwargs(name: str, args: argparse.Namespace) -> dict[str, Any]:
+    """Keyword arguments of NetCapture-v0 for a configuration (``{}``: the registered defaults)."""
+    kw: dict[str, Any] = {}
+    if args.scenario is not None:
+        kw["scenario"] = args.scenario
+    if args.n_shapes is not None:
+        kw["n_shapes"] = args.n_shapes
+    if name == "baseline":
+        kw.update(BASELINE_KWARGS)
+    else:
+        kw.update(args.default_kwargs)
+    return kw
+
+
+def _physics(config: Any) -> dict[str, Any]:
+    """The physics a ``NetCaptureConfig`` resolved to."""
     return {
-        "scenario": args.scenario,
-        "n_shapes": args.n_shapes,
-        "thread_solver": args.thread_solver,
+        "integrator": config.integrator,
+        "thread_solver": config.thread_solver,
+        "dt": config.dt,
+        "substeps": config.num_substeps,
+        "control_period": config.control_period,
     }
+
+
+def _actions(policy: str, seed: int) -> Callable[[np.ndarray], np.ndarray]:
+    from agents import make_policy
+
+    return make_policy(policy, seed=seed).act
 
 
 def _measure(
-    step: Callable[[np.ndarray], Any], b: int, seconds: float, seed: int
+    reset: Callable[[], Any],
+    step: Step,
+    b: int,
+    policy: str,
+    warmup: int,
+    steps: int,
+    seed: int,
 ) -> dict[str, float]:
-    rng = np.random.default_rng(seed)
-    step(rng.uniform(-1, 1, (b, 12)).astype(np.float32))  # warm-up
-    n = 0
-    t0 = time.perf_counter()
-    while True:
-        step(rng.uniform(-1, 1, (b, 12)).astype(np.float32))
-        n += 1
-        el = time.perf_counter() - t0
-        if n >= 2 and el >= seconds:
-            break
+    """Reset, step ``warmup`` env steps untimed, then time ``steps`` env steps (env only)."""
+    from netcapture_env import OBS_SLICES
+
+    act = _actions(policy, seed)
+    obs = np.asarray(reset())
+    for _ in range(warmup):
+        obs = np.asarray(step(act(obs))[0])
+    env_s = policy_s = 0.0
+    touched = touching = 0
+    for _ in range(steps):
+        t0 = time.perf_counter()
+        a = act(obs)
+        t1 = time.perf_counter()
+        obs = np.asarray(step(a)[0])
+        t2 = time.perf_counter()
+        policy_s += t1 - t0
+        env_s += t2 - t1
+        touched += int((obs[:, OBS_SLICES["time_since_contact"]] >= 0).sum())
+        touching += int((obs[:, OBS_SLICES["contact_count"]] > 0).sum())
     return {
-        "steps": n,
-        "wall_s": el,
-        "env_steps_per_s": b * n / el,
-        "ms_per_batch_step": 1e3 * el / n,
+        "steps": steps,
+        "wall_s": env_s,
+        "env_steps_per_s": b * steps / env_s,
+        "ms_per_batch_step": 1e3 * env_s / steps,
+        "policy_ms_per_step": 1e3 * policy_s / steps,
+        "touched": touched / (b * steps),
+        "touching": touching / (b * steps),
     }
 
 
-def _batched(b: int, args: argparse.Namespace) -> dict[str, float]:
-    from netcapture_env import NetCaptureVectorEnv
-
-    env = NetCaptureVectorEnv(num_envs=b, **_env_kwargs(args))
-    env.reset(seed=args.seed)
-    try:
-        return _measure(env.step, b, args.seconds, args.seed)
-    finally:
-        env.close()
-
-
-def _sync(b: int, args: argparse.Namespace) -> dict[str, float]:
+def _batched(b: int, kw: dict[str, Any], run: dict[str, Any]) -> dict[str, Any]:
     import gymnasium as gym
 
     import netcapture_env  # noqa: F401  (registers NetCapture-v0)
 
-    kw = _env_kwargs(args)
+    env = gym.make_vec("NetCapture-v0", num_envs=b, vectorization_mode="vector_entry_point", **kw)
+    try:
+        out: dict[str, Any] = _measure(
+            lambda: env.reset(seed=run["seed"])[0], env.step, b, **_m(run)
+        )
+    finally:
+        env.close()
+    return out
+
+
+def _sync(b: int, kw: dict[str, Any], run: dict[str, Any]) -> dict[str, Any]:
+    import gymnasium as gym
+
+    import netcapture_env  # noqa: F401  (registers NetCapture-v0)
+
     env = gym.vector.SyncVectorEnv(
         [lambda: gym.make("NetCapture-v0", **kw) for _ in range(b)],
         autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
     )
-    env.reset(seed=args.seed)
     try:
-        return _measure(env.step, b, args.seconds, args.seed)
+        out: dict[str, Any] = _measure(
+            lambda: env.reset(seed=run["seed"])[0], env.step, b, **_m(run)
+        )
     finally:
         env.close()
+    return out
 
 
 def _make_single(kw: dict[str, Any]) -> Callable[[], Any]:
@@ -105,117 +205,315 @@ def _make_single(kw: dict[str, Any]) -> Callable[[], Any]:
     return make
 
 
-def _subproc(b: int, args: argparse.Namespace) -> dict[str, float]:
+def _subproc(b: int, kw: dict[str, Any], run: dict[str, Any]) -> dict[str, Any]:
     from stable_baselines3.common.vec_env import SubprocVecEnv
 
     from netcapture_env import NetCaptureConfig, get_model
 
-    kw = _env_kwargs(args)
     cfg = NetCaptureConfig.from_kwargs(**kw)
     get_model(cfg.n_shapes, cfg.sdf_spacing)  # build once; forked workers inherit it
     t0 = time.perf_counter()
     env = SubprocVecEnv([_make_single(kw) for _ in range(b)], start_method="fork")
-    env.seed(args.seed)
-    env.reset()
     startup = time.perf_counter() - t0
+
+    def reset() -> Any:
+        env.seed(run["seed"])
+        return env.reset()
+
     try:
-        out = _measure(lambda a: env.step(a), b, args.seconds, args.seed)
+        out: dict[str, Any] = _measure(reset, env.step, b, **_m(run))
     finally:
         env.close()
     out["startup_s"] = startup
     return out
 
 
-BACKENDS: dict[str, Callable[[int, argparse.Namespace], dict[str, float]]] = {
+def _m(run: dict[str, Any]) -> dict[str, Any]:
+    return {k: run[k] for k in ("policy", "warmup", "steps", "seed")}
+
+
+BACKENDS: dict[str, Callable[[int, dict[str, Any], dict[str, Any]], dict[str, Any]]] = {
     "batched": _batched,
     "sync": _sync,
     "subproc": _subproc,
 }
+CONTEXT_BACKENDS = ("sync", "subproc")
 
 
 def machine() -> dict[str, Any]:
     import numpy
 
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.lower().startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
     return {
         "platform": platform.platform(),
-        "processor": platform.processor() or platform.machine(),
+        "processor": cpu,
         "cpu_count": os.cpu_count(),
         "python": platform.python_version(),
         "numpy": numpy.__version__,
     }
 
 
+def _loadavg() -> list[float] | None:
+    try:
+        return [round(x, 2) for x in os.getloadavg()]
+    except (AttributeError, OSError):
+        return None
+
+
+def command_line() -> str:
+    argv = getattr(sys, "orig_argv", None) or [sys.executable, *sys.argv]
+    return shlex.join(argv)
+
+
+def resolved_configs(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
+    """Each configuration's kwargs and the physics the env resolved them to."""
+    from netcapture_env import NetCaptureConfig
+
+    out = {}
+    for name in ("baseline", "default"):
+        kw = _config_kwargs(name, args)
+        # NetCaptureConfig(**{}) is what gym.make("NetCapture-v0") builds: the registration
+        # passes no kwargs (checked against the env that is built, in bench()).
+        out[name] = {"kwargs": kw, "physics": _physics(NetCaptureConfig.from_kwargs(**kw))}
+    return out
+
+
+def jobs(args: argparse.Namespace, sizes: list[int]) -> list[dict[str, Any]]:
+    """The measurements: (config, policy, backend, B), main rows first."""
+    out = []
+    for b in sizes:
+        for policy in args.policies:
+            for name in ("baseline", "default"):
+                out.append({"config": name, "policy": policy, "backend": "batched", "B": b})
+        if "smc" in args.policies:
+            for backend in args.context:
+                out.append({"config": "default", "policy": "smc", "backend": backend, "B": b})
+    return out
+
+
 def bench(args: argparse.Namespace) -> dict[str, Any]:
-    sizes = [int(s) for s in args.sizes] if args.sizes else list(QUICK if args.quick else FULL)
-    rows: list[dict[str, Any]] = []
     from tqdm.auto import tqdm
 
-    jobs = [(b, name) for b in sizes for name in args.backends]
-    for b, name in tqdm(jobs, desc="bench", disable=args.no_progress or args.json):
-        row: dict[str, Any] = {"B": b, "backend": name}
-        if name == "subproc" and b > args.subproc_max:
+    sizes = [int(s) for s in args.sizes] if args.sizes else list(QUICK if args.quick else FULL)
+    warmup = args.warmup if args.warmup is not None else (2 if args.quick else 50)
+    steps = args.steps if args.steps is not None else (2 if args.quick else 10)
+    rsteps = args.random_steps if args.random_steps is not None else (1 if args.quick else 3)
+    configs = resolved_configs(args)
+    load_before = _loadavg()
+    t_start = time.perf_counter()
+    rows: list[dict[str, Any]] = []
+    todo = jobs(args, sizes)
+    for job in tqdm(todo, desc="bench", disable=args.no_progress or args.json):
+        row: dict[str, Any] = dict(job)
+        b, backend = job["B"], job["backend"]
+        if backend == "subproc" and b > args.subproc_max:
             row["skipped"] = f"B > --subproc-max {args.subproc_max}"
         else:
-            row.update(BACKENDS[name](b, args))
+            smc = job["policy"] == "smc"
+            run = {
+                "policy": job["policy"],
+                "warmup": warmup if smc else 1,
+                "steps": steps if smc else rsteps,
+                "seed": args.seed,
+            }
+            row.update(BACKENDS[backend](b, configs[job["config"]]["kwargs"], run))
         rows.append(row)
+    wall = time.perf_counter() - t_start
+    by_key = {(r["config"], r["policy"], r["backend"], r["B"]): r for r in rows}
+    speedups: list[dict[str, Any]] = []
+    for r in rows:
+        base = by_key.get(("baseline", r["policy"], r["backend"], r["B"]), {})
+        num, den = r.get("env_steps_per_s"), base.get("env_steps_per_s")
+        r["speedup"] = num / den if num and den else None
+        if r["config"] == "default" and r["speedup"] is not None:
+            speedups.append({"policy": r["policy"], "B": r["B"], "speedup": r["speedup"]})
     return {
-        "machine": machine(),
-        "command": " ".join(
-            [os.path.basename(sys.executable), "-m", "train.bench_env", *sys.argv[1:]]
-        ),
-        "env": _env_kwargs(args),
-        "seconds_per_measurement": args.seconds,
+        "machine": {
+            **machine(),
+            "load_average": {"before": load_before, "after": _loadavg()},
+            "bench_wall_s": round(wall, 1),
+        },
+        "command": command_line(),
+        "configs": configs,
+        "settings": {
+            "quick": args.quick,
+            "sizes": sizes,
+            "warmup": warmup,
+            "steps": steps,
+            "random_steps": rsteps,
+            "seed": args.seed,
+            "scenario": args.scenario or "the env's default",
+            "speedup_target": SPEEDUP_TARGET,
+        },
         "results": rows,
+        "speedups": speedups,
     }
 
 
+def _x(v: float | None) -> str:
+    if v is None:
+        return ""
+    return f"{v:.1f}x" if v >= 10 else (f"{v:.2f}x" if v >= 0.1 else f"{v:.2g}x")
+
+
 def _table(res: dict[str, Any]) -> str:
-    by: dict[int, dict[str, Any]] = {}
+    head = (
+        f"{'policy':<7} {'config':<9} {'backend':<8} {'B':>4} {'steps':>5} {'env steps/s':>12} "
+        f"{'ms/batch step':>14} {'policy ms':>10} {'touched':>8} {'touching':>9} {'speed-up':>9}"
+    )
+    lines = [head]
     for r in res["results"]:
-        by.setdefault(r["B"], {})[r["backend"]] = r
-    names = list(dict.fromkeys(r["backend"] for r in res["results"]))
-    head = ["B", *[f"{n} [steps/s]" for n in names]]
-    if "batched" in names:
-        head += [f"batched / {n}" for n in names if n != "batched"]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for b, row in by.items():
-        cells = [str(b)]
-        for n in names:
-            r = row.get(n, {})
-            cells.append(
-                "skipped" if "skipped" in r else f"{r.get('env_steps_per_s', float('nan')):.1f}"
+        if "skipped" in r:
+            lines.append(
+                f"{r['policy']:<7} {r['config']:<9} {r['backend']:<8} {r['B']:>4d}  "
+                f"skipped ({r['skipped']})"
             )
-        if "batched" in names:
-            base = row.get("batched", {}).get("env_steps_per_s")
-            for n in names:
-                if n == "batched":
-                    continue
-                other = row.get(n, {}).get("env_steps_per_s")
-                cells.append(f"{base / other:.1f}x" if base and other else "-")
-        lines.append("| " + " | ".join(cells) + " |")
+            continue
+        up = r.get("speedup")
+        lines.append(
+            f"{r['policy']:<7} {r['config']:<9} {r['backend']:<8} {r['B']:>4d} {r['steps']:>5d} "
+            f"{r['env_steps_per_s']:>12.1f} {r['ms_per_batch_step']:>14.1f} "
+            f"{r['policy_ms_per_step']:>10.2f} {r['touched']:>8.2f} {r['touching']:>9.2f} "
+            f"{_x(up):>9}"
+        )
     return "\n".join(lines)
+
+
+def _context(res: dict[str, Any]) -> list[str]:
+    """Batched against sync / subproc (default physics, SMC) at each B."""
+    by = {
+        (r["backend"], r["B"]): r.get("env_steps_per_s")
+        for r in res["results"]
+        if r["config"] == "default" and r["policy"] == "smc"
+    }
+    lines = []
+    for b in res["settings"]["sizes"]:
+        base = by.get(("batched", b))
+        parts = []
+        for backend in CONTEXT_BACKENDS:
+            other = by.get((backend, b))
+            if base and other:
+                parts.append(f"{_x(base / other)} {backend}")
+        if parts:
+            lines.append(f"  B = {b:>3d}: batched = " + ", ".join(parts))
+    return lines
+
+
+def report(res: dict[str, Any]) -> str:
+    m = res["machine"]
+    load = m["load_average"]
+    s = res["settings"]
+    lines = [
+        "train.bench_env: env steps per second of NetCapture-v0, default physics vs baseline",
+        f"machine: {m['platform']}; {m['processor']}; {m['cpu_count']} CPUs; "
+        f"Python {m['python']}; numpy {m['numpy']}",
+        f"run:     bench took {m['bench_wall_s']} s wall; 1/5/15-min load average "
+        f"{load['before']} before, {load['after']} after",
+        f"command: {res['command']}",
+    ]
+    for name, c in res["configs"].items():
+        p = c["physics"]
+        kwargs = ", ".join(f"{k}={v!r}" for k, v in c["kwargs"].items())
+        lines.append(
+            f"{name + ':':<9} NetCapture-v0({kwargs})"
+            f" -> {p['integrator']}/{p['thread_solver']}, dt = {p['dt']:g} s x {p['substeps']} "
+            f"substeps per {p['control_period']:g} s env step"
+            + (" (registered defaults)" if name == "default" and not c["kwargs"] else "")
+        )
+    lines += [
+        f"settings: random scenarios, reset(seed={s['seed']}); smc: {s['warmup']} untimed env "
+        f"steps then {s['steps']} timed; random (uniform [-1, 1]): 1 untimed then "
+        f"{s['random_steps']} timed; env time only (the policy's is the 'policy ms' column)"
+        + ("; --quick: a smoke test, not a measurement" if s["quick"] else ""),
+        "",
+        _table(res),
+        "",
+        "Speed-up of the default against the baseline (env steps/s ratio = simulated s per wall "
+        f"s ratio, this run; target {SPEEDUP_TARGET:g}x):",
+    ]
+    for sp in res["speedups"]:
+        label = "SMC actions" if sp["policy"] == "smc" else "random actions (context)"
+        lines.append(f"  B = {sp['B']:>3d}, {label}: {_x(sp['speedup'])}")
+    ctx = _context(res)
+    if ctx:
+        lines += [
+            "",
+            "Native batched env against the vector wrappers (default physics, SMC):",
+            *ctx,
+        ]
+    for r in res["results"]:
+        if "startup_s" in r:
+            lines.append(f"  subproc B = {r['B']}: startup {r['startup_s']:.1f} s")
+    lines += [
+        "",
+        "Compare ratios within this run: absolute rates vary with the machine and its load.",
+    ]
+    return "\n".join(lines)
+
+
+def _kwargs_json(text: str) -> dict[str, Any]:
+    try:
+        val = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise argparse.ArgumentTypeError(f"not JSON: {e}") from e
+    if not isinstance(val, dict):
+        raise argparse.ArgumentTypeError("must be a JSON object")
+    return val
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m train.bench_env", description=__doc__.splitlines()[0]
     )
-    p.add_argument("--quick", action="store_true", help=f"B = {', '.join(map(str, QUICK))} only")
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help=f"B = {', '.join(map(str, QUICK))}, 2 warm-up and 2 timed steps (a smoke test)",
+    )
     p.add_argument("--sizes", type=int, nargs="+", default=None, help="batch sizes to run")
     p.add_argument(
-        "--backends", nargs="+", choices=list(BACKENDS), default=list(BACKENDS), help="what to run"
+        "--policies",
+        nargs="+",
+        choices=list(POLICIES),
+        default=list(POLICIES),
+        help="actions: smc (the main rows) and random (context)",
     )
-    p.add_argument("--seconds", type=float, default=2.0, help="wall time per measurement [s]")
+    p.add_argument(
+        "--context",
+        nargs="*",
+        choices=list(CONTEXT_BACKENDS),
+        default=list(CONTEXT_BACKENDS),
+        help="vector wrappers to compare the batched env with (default physics, SMC); none: "
+        "--context with no value",
+    )
+    p.add_argument("--warmup", type=int, default=None, help="untimed SMC env steps (50; 2 quick)")
+    p.add_argument("--steps", type=int, default=None, help="timed SMC env steps (10; 2 quick)")
+    p.add_argument(
+        "--random-steps", type=int, default=None, help="timed random-action env steps (3; 1 quick)"
+    )
     p.add_argument(
         "--subproc-max", type=int, default=64, help="largest B for SubprocVecEnv (default 64)"
     )
-    p.add_argument("--scenario", default="random", help="NetCapture-v0 scenario (default random)")
-    p.add_argument("--n-shapes", type=int, default=8, help="debris shape library size (default 8)")
     p.add_argument(
-        "--thread-solver",
-        choices=["direct", "sweeps"],
-        default="sweeps",
-        help="XPBD thread solver of the env (physics.ThreadSolver; default: the env's, sweeps)",
+        "--scenario", default=None, help="NetCapture-v0 scenario (default: the env's, random)"
+    )
+    p.add_argument(
+        "--n-shapes", type=int, default=None, help="debris shape library size (default: the env's)"
+    )
+    p.add_argument(
+        "--default-kwargs",
+        type=_kwargs_json,
+        default={},
+        help="JSON object of NetCapture-v0 kwargs overriding the registered defaults in the "
+        '\'default\' configuration, e.g. \'{"thread_solver": "direct", "substeps": 2}\'',
     )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="print JSON instead of the table")
@@ -224,25 +522,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    if args.seconds <= 0:
-        print("bench_env: error: seconds: must be > 0", file=sys.stderr)
-        return 2
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    for name in ("warmup", "steps", "random_steps"):
+        val = getattr(args, name)
+        if val is not None and val < (0 if name == "warmup" else 1):
+            parser.error(f"--{name.replace('_', '-')}: must be >= {0 if name == 'warmup' else 1}")
     res = bench(args)
-    if args.json:
-        print(json.dumps(res, indent=2))
-        return 0
-    m = res["machine"]
-    print(
-        f"machine: {m['platform']}, {m['processor']}, {m['cpu_count']} CPUs, "
-        f"Python {m['python']}, numpy {m['numpy']}"
-    )
-    print(f"command: {res['command']}")
-    print(f"env: NetCapture-v0 {res['env']}; random actions; env step = 0.05 s (50 x 1 ms)")
-    print(_table(res))
-    for r in res["results"]:
-        if "startup_s" in r:
-            print(f"subproc B={r['B']}: startup {r['startup_s']:.1f} s")
+    print(json.dumps(res, indent=2) if args.json else report(res))
     return 0
 
 

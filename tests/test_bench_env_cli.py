@@ -1,0 +1,48 @@
+"""``python -m train.bench_env`` runs end to end (figures are read by people, never asserted)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+
+def test_bench_env_quick_json_has_both_configs_and_speedups():
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "train.bench_env",
+            "--quick",
+            "--n-shapes",
+            "1",
+            "--sizes",
+            "1",
+            "2",
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=True,
+    )
+    res = json.loads(out.stdout)
+    assert {"machine", "command", "configs", "settings", "results", "speedups"} <= res.keys()
+    assert set(res["configs"]) == {"baseline", "default"}
+    for cfg in res["configs"].values():
+        assert {"integrator", "thread_solver", "dt", "substeps"} <= cfg["physics"].keys()
+        assert cfg["physics"]["dt"] > 0 and cfg["physics"]["substeps"] >= 1
+    assert res["configs"]["baseline"]["physics"]["thread_solver"] == "direct"
+    assert res["configs"]["baseline"]["physics"]["substeps"] == 50
+    rows = [r for r in res["results"] if "skipped" not in r]
+    for r in rows:
+        assert r["env_steps_per_s"] > 0 and r["ms_per_batch_step"] > 0
+    batched = {(r["config"], r["policy"], r["B"]) for r in rows if r["backend"] == "batched"}
+    for b in (1, 2):
+        for policy in ("smc", "random"):
+            assert {("baseline", policy, b), ("default", policy, b)} <= batched
+    assert {(s["policy"], s["B"]) for s in res["speedups"]} == {
+        (p, b) for p in ("smc", "random") for b in (1, 2)
+    }
+    assert all(s["speedup"] > 0 for s in res["speedups"])
+    assert {r["backend"] for r in rows} == {"batched", "sync", "subproc"}
