@@ -486,7 +486,7 @@ def speedup_summary(rows: list[Row]) -> list[str]:
         if r.config == DEFAULT.name and r.nodes == DEFAULT_SIDE**2 and up is not None:
             lines.append(
                 f"  B = {r.B:>3d}: default RTF {r.rtf:.4g} / baseline RTF {r.rtf / up:.4g} "
-                f"= {up:.3g}x"
+                f"= {_x(up)}"
             )
     return lines
 

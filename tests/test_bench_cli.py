@@ -54,7 +54,38 @@ def test_physics_bench_quick_json_has_baseline_default_rows_and_speedups():
             assert default["dt"] > 0 and default["linear"] is not None
 
 
-def test_physics_bench_quick_table_prints_the_speedup_and_the_machine():
-    text = _run("physics.bench", "--quick", "--sides", "8")
-    assert "machine:" in text and "command:" in text
+def test_physics_bench_table_prints_the_machine_command_and_speedup():
+    # The table from made-up rows (no physics run: the --json test above runs the bench).
+    from physics import bench
+
+    def row(cfg: bench.Config, b: int, side: int, step_s: float) -> bench.Row:
+        return bench.Row(
+            config=cfg.name,
+            integrator=cfg.integrator.value,
+            threads=None if cfg.threads is None else cfg.threads.value,
+            B=b,
+            nodes=side * side,
+            net=f"{side}x{side}",
+            preroll="baseline",
+            dt=cfg.dt or 2e-6,
+            steps=5,
+            runs=1,
+            step_s=step_s,
+            contacts_per_sim=4.0,
+            in_contact=1.0,
+            finite=True,
+        )
+
+    rows = [
+        row(bench.BASELINE, 1, 16, 1e-3),
+        row(bench.DEFAULT, 1, 16, 2.5e-3),
+        row(bench.DEFAULT, 1, 32, 1e-2),
+    ]
+    skipped = [bench.Skipped("all", None, 4096, "64x64", "pre-roll over its budget")]
+    machine = {**bench.machine_info(), "cpu_share": 1.0, "bench_wall_s": 1.0}
+    settings = {"scenario": "paper-a", "repeat": 1, "seconds": 0.5, "quick": True}
+    text = bench.report(rows, skipped, machine, "python -m physics.bench", settings)
+    assert "machine:" in text and "command:  python -m physics.bench" in text
     assert "Speed-up of the default against the baseline" in text
+    assert "= 10.0x" in text  # (0.025 / 2.5e-3) / (1e-3 / 1e-3)
+    assert "1.00 x that at 16 x 16" in text and "skipped: pre-roll over its budget" in text
