@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
-from physics import PAPER_SCENARIOS, Integrator, Scenario
+from physics import DEFAULT_DT, PAPER_SCENARIOS, Integrator, Scenario
 from physics.simulate import CaptureThresholds
 from physics.solvers import ThreadSolver
 
@@ -48,8 +48,10 @@ class NetCaptureConfig:
     control_period: float = 0.05
     """Time between two agent actions [s]; the thrust is held over it."""
     substeps: int | None = None
-    """Physics steps per control period; ``None``: ``round(control_period / 1 ms)`` (at least
-    1). The physics step is ``dt = control_period / substeps``."""
+    """Physics steps per control period; ``None``: ``round(control_period / physics.DEFAULT_DT)``
+    (at least 1; 2 steps of 25 ms by default, the same physics as ``netcapture simulate``). The
+    physics step is ``dt = control_period / substeps``; ``substeps=50`` is the 1 ms baseline of
+    ``python -m train.bench_env``."""
     max_time: float = 12.0
     """Episode length [s] used when ``max_episode_steps`` is None."""
     max_episode_steps: int | None = None
@@ -59,14 +61,11 @@ class NetCaptureConfig:
     integrator: str = "xpbd"
     """Physics integrator (``physics.Integrator`` value); ``"xpbd"`` is the only practical one at
     millisecond steps."""
-    thread_solver: str = "sweeps"
-    """How XPBD projects the threads (``physics.ThreadSolver`` value). ``"sweeps"`` (the env's
-    default, for throughput): one Gauss-Seidel pass, threads stretchy by T dt^2 / m_node and
-    impact tensions soft. ``"direct"`` (the physics core's default): threads solved to their
-    physical strain T / EA, but slower: measured with ``python -m train.bench_env`` under random
-    actions, 11.8 against 44.0 env steps/s at B = 1 and 10.8 against 256 at B = 64 (2-core VM),
-    because random 100 N thrusts keep threads at hundreds of newtons, where a step takes
-    several refactorised Newton iterations or falls back to the sweeps."""
+    thread_solver: str = "direct"
+    """How XPBD projects the threads (``physics.ThreadSolver`` value). ``"direct"`` (the
+    default, as in ``netcapture simulate``): all threads solved together to their physical
+    strain T / EA. ``"sweeps"``: one Gauss-Seidel pass, threads stretchy by T dt^2 / m_node
+    (5.7e-3 strain at 0.03 N at 1 ms, growing as dt^2); kept for comparison, not for training."""
     iterations: int | None = None
     """XPBD thread iterations per physics step; ``None``: the solver's default (``"direct"``: at
     most ``physics.solvers.THREAD_ITERATIONS`` Newton iterations; ``"sweeps"``: one pass)."""
@@ -87,8 +86,9 @@ class NetCaptureConfig:
     """The debris has escaped (episode ends) once its centre is farther than its bounding radius
     plus this from every net node [m]."""
     allowable_tension: float | None = None
-    """A thread breaks (episode ends) above this tension [N]; ``None``: the model's
-    ``net.allowable_tension`` (395.84 N, the paper's figure)."""
+    """A thread breaks (episode ends) when its estimated resolved peak tension
+    (``physics.peaks``) exceeds this [N]; ``None``: the model's ``net.allowable_tension``
+    (395.84 N, the paper's figure)."""
     drag_target_offset: tuple[float, float, float] = (0.0, 0.0, -0.32)
     """Drag target of the debris = mean of the four actuator targets plus this [m]: where the
     wrapped debris hangs when the actuators hold their targets. With the paper's targets the
@@ -205,7 +205,7 @@ class NetCaptureConfig:
         """Physics steps per control period."""
         if self.substeps is not None:
             return int(self.substeps)
-        return max(1, round(self.control_period / 1e-3))
+        return max(1, round(self.control_period / DEFAULT_DT))
 
     @property
     def dt(self) -> float:

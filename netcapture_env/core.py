@@ -419,14 +419,19 @@ class NetCaptureCore:
                 integrator=self._integrator,
                 threads=self._threads,
                 iterations=cfg.iterations,
+                peak_forces=True,
             )
+            assert info.tension_peak is not None
+            # The rope force of the reward and the thread-break event: the resolved peak, not
+            # the step's average, which misses a snap's 16 us pulse by the step over it.
+            peak = info.tension_peak.max(axis=1)
             fin = info.finite & ~dead
             ncon = info.contacts.count
             c = np.bincount(info.contacts.env, minlength=b).astype(float) if ncon else zeros
             if fin.all():  # the common case: no masking
                 counts = c
                 tension = info.tension
-                max_t = np.maximum(max_t, tension.max(axis=1))
+                max_t = np.maximum(max_t, peak)
             else:
                 bad = np.nonzero(~fin)[0]
                 # Keep the last finite state (or the frozen one) of a failed simulation.
@@ -434,7 +439,7 @@ class NetCaptureCore:
                 dead[bad] = True
                 counts = np.where(fin, c, counts)
                 tension = np.where(fin[:, None], info.tension, tension)
-                max_t = np.where(fin, np.maximum(max_t, info.tension.max(axis=1)), max_t)
+                max_t = np.where(fin, np.maximum(max_t, peak), max_t)
             if ncon:
                 newly = fin & np.isnan(self.first_contact) & (c > 0)
                 self.first_contact = np.where(newly, new.t, self.first_contact)

@@ -44,8 +44,10 @@ class NetCaptureEnv(Env):
     Dynamics and Control of a Flexible Net for Space Debris Removal", Aerospace 2022). The net
     makes contact, envelops the debris and then drags it toward a target, as in the paper's
     post-capture process. The agent commands the thrust of the four actuators every control
-    period; the physics (``physics.step``, XPBD threads, soft contact with friction and
-    restitution, rigid debris) runs ``substeps`` steps in between.
+    period; the physics (``physics.step``, XPBD threads solved to their physical strain, soft
+    contact with friction and restitution, rigid debris) runs ``substeps`` steps in between: by
+    default two steps of ``physics.DEFAULT_DT`` = 25 ms per 50 ms control period, the same
+    physics as ``netcapture simulate``.
 
     By default every episode is a seeded random capture (``physics.random_scenario``): spin rate
     uniform in [0, 6.28] rad/s about a uniformly random axis, gap 4-10 cm (the paper's distances),
@@ -81,7 +83,8 @@ class NetCaptureEnv(Env):
     | net_centroid_vel | 3 | m/s | mean node velocity |
     | net_nodes | 48 | m | nodes of grid rows/cols 0, 5, 10, 15 (row-major), minus the centroid |
     | open_area | 1 | m^2 | 3-D area of the actuators' quadrilateral |
-    | max_tension | 1 | N | largest thread tension over the last control period's substeps |
+    | max_tension | 1 | N | largest estimated resolved peak thread tension (``physics.peaks``) |
+    |  |  |  | over the last control period's substeps |
     | contact_count | 1 | - | active contact points at the last substep |
     | time | 1 | s | time since reset |
     | time_since_contact | 1 | s | time since first contact, -1 before it |
@@ -116,7 +119,8 @@ class NetCaptureEnv(Env):
 
     Termination (``info["termination_reason"]``, None otherwise), in priority order:
     ``"nonfinite"`` (the simulation went non-finite; the last finite observation is returned),
-    ``"thread_broke"`` (a tension above ``allowable_tension``, 395.84 N by default),
+    ``"thread_broke"`` (an estimated resolved peak tension above ``allowable_tension``,
+    395.84 N by default),
     ``"actuator_collision"`` (two actuators closer than ``actuator_collision``), ``"escaped"``
     (the debris centre farther than its bounding radius + ``escape_margin`` from every node),
     and ``"success"`` only with ``terminate_on_success``. Truncation after ``max_episode_steps``

@@ -18,7 +18,7 @@ from tqdm.auto import tqdm
 from physics import metrics
 from physics.model import Model, State
 from physics.rigid import quat_to_matrix
-from physics.solvers import Integrator, StepInfo, ThreadSolver, step
+from physics.solvers import DEFAULT_DT, Integrator, StepInfo, ThreadSolver, step
 
 __all__ = ["CaptureThresholds", "Controller", "Recording", "run"]
 
@@ -73,7 +73,7 @@ def run(
     state: State,
     *,
     duration: float,
-    dt: float = 1e-3,
+    dt: float = DEFAULT_DT,
     integrator: Integrator = Integrator.XPBD,
     controller: Controller | None = None,
     control_period: float = 0.05,
@@ -84,6 +84,14 @@ def run(
     iterations: int | None = None,
 ) -> Recording:
     """Simulate B captures for ``duration`` [s] and record them.
+
+    Forces are reported as physical peaks, not step averages: each step estimates the resolved
+    peak tension of every thread and peak force of every contact (``step(...,
+    peak_forces=True)``, ``physics.peaks``); the summary's ``max_tension_N`` and
+    ``max_contact_force_N`` are their largest values over the run, and the series record their
+    largest values over each record period (``record_period``, 50 ms by default), so that neither
+    depends on dt. The step averages are kept as ``max_tension_avg_N`` and
+    ``max_contact_force_avg_N``.
 
     Stops early for a simulation whose state goes non-finite (its summary says so); the others go
     on. Raises ValueError for a non-positive duration, dt or period.
@@ -113,6 +121,10 @@ def run(
     enveloped_at = np.full(bsz, np.nan)
     max_tension = np.zeros(bsz)
     max_contact = np.zeros(bsz)
+    max_tension_avg = np.zeros(bsz)
+    max_contact_avg = np.zeros(bsz)
+    window_tension = np.zeros(bsz)  # largest peaks since the last record
+    window_contact = np.zeros(bsz)
     max_strain = np.zeros(bsz)
     collided = np.zeros(bsz, dtype=bool)
     escaped = np.zeros(bsz, dtype=bool)
@@ -135,6 +147,7 @@ def run(
             integrator=integrator,
             threads=threads,
             iterations=iterations,
+            peak_forces=True,
         )
         bad = alive & ~info.finite
         if bad.any():
@@ -144,14 +157,22 @@ def run(
             new_state.assign(np.nonzero(bad)[0], state.select(np.nonzero(bad)[0]))
         state = new_state
         fuel += np.where(alive, np.abs(info.thrust).sum(axis=(1, 2)) * dt, 0.0)
-        max_tension = np.maximum(max_tension, info.tension.max(axis=1))
+        assert info.tension_peak is not None and info.contact_peak is not None
+        peak_t = np.where(alive, info.tension_peak.max(axis=1), 0.0)
+        peak_c = np.where(alive, info.contact_peak, 0.0)
+        max_tension = np.maximum(max_tension, peak_t)
+        max_contact = np.maximum(max_contact, peak_c)
+        window_tension = np.maximum(window_tension, peak_t)
+        window_contact = np.maximum(window_contact, peak_c)
+        max_tension_avg = np.where(
+            alive, np.maximum(max_tension_avg, info.tension.max(axis=1)), max_tension_avg
+        )
         con = info.contacts
         counts = np.bincount(con.env, minlength=bsz)
-        step_fmax = np.zeros(bsz)
         if con.count:
-            fmag = np.sqrt(np.sum(info.contact_force**2, axis=1))
-            np.maximum.at(step_fmax, con.env, fmag)
-            max_contact = np.maximum(max_contact, step_fmax)
+            fmag = np.zeros(bsz)
+            np.maximum.at(fmag, con.env, np.sqrt(np.sum(info.contact_force**2, axis=1)))
+            max_contact_avg = np.where(alive, np.maximum(max_contact_avg, fmag), max_contact_avg)
             deepest = np.zeros(bsz)
             np.maximum.at(deepest, con.env, con.depth)
             pierced |= deepest > thr.pierce_depth
@@ -175,13 +196,13 @@ def run(
             enveloped_at[hit] = state.t[hit]
             omega_w = np.einsum("bij,bj->bi", rot, state.debris_omega)
             record("t", state.t)
-            record("max_tension_N", info.tension.max(axis=1))
+            record("max_tension_N", window_tension)
             record("max_strain", strain)
             record("open_area_cm2", area3 * 1e4)
             record("open_area_projected_cm2", areap * 1e4)
             record("envelopment", env)
             record("contact_count", counts)
-            record("max_contact_force_N", step_fmax)
+            record("max_contact_force_N", window_contact)
             record("debris_pos_m", state.debris_pos)
             record("debris_vel_m_s", state.debris_vel)
             record("debris_omega_rad_s", omega_w)
@@ -193,6 +214,8 @@ def run(
             record("actuator_min_distance_m", dmin)
             sel = con.env == 0
             contact_points.append(con.p_body[sel].copy())
+            window_tension = np.zeros(bsz)
+            window_contact = np.zeros(bsz)
         bar.update(1)
         if not alive.any():
             break
@@ -216,9 +239,11 @@ def run(
                 "enveloped_s": _opt(enveloped_at[b]),
                 "envelopment_final": float(env_final[b]),
                 "max_tension_N": float(max_tension[b]),
+                "max_tension_avg_N": float(max_tension_avg[b]),
                 "max_stress_Pa": float(metrics.thread_stress(model, max_tension[b])),
                 "max_strain": float(max_strain[b]),
                 "max_contact_force_N": float(max_contact[b]),
+                "max_contact_force_avg_N": float(max_contact_avg[b]),
                 "final_open_area_cm2": float(area3[b] * 1e4),
                 "residual_spin_rad_s": [float(v) for v in omega_final[b]],
                 "escaped": bool(escaped[b]),

@@ -60,7 +60,7 @@ from physics.rigid import free_rotate, quat_to_matrix, rotate_quat_world
 __all__ = [
     "BASELINE_DT",
     "DEFAULT_DT",
-    "SPLIT_DEPTH",
+    "SPLIT_MIN_DT",
     "SPLIT_STRAIN",
     "THREAD_ITERATIONS",
     "THREAD_TOLERANCE",
@@ -146,6 +146,16 @@ class StepInfo:
     (B,): below ``THREAD_TOLERANCE`` with ``ThreadSolver.DIRECT`` unless ``thread_iterations``
     reached its limit (and below ``SPLIT_STRAIN`` unless even the smallest sub-step failed);
     the largest thread strain with ``ThreadSolver.SWEEPS``."""
+    tension_peak: np.ndarray | None = None
+    """Estimated resolved peak tension of each thread over the step [N], shape (B, T), when
+    ``step(..., peak_forces=True)``: the Kelvin-Voigt pulse of a thread snapping taut, which
+    ``tension`` (the step's average) misses by up to the step over the pulse's 16 us
+    (``physics.peaks.thread_peak_tension``); the reference resolves it, and reports its own
+    tension here."""
+    contact_peak: np.ndarray | None = None
+    """Estimated resolved peak contact force of each simulation over the step [N], shape (B,),
+    the largest over its contact points, when ``step(..., peak_forces=True)``
+    (``physics.peaks.contact_peak_force``; normal force, the reference's own full force)."""
     substeps: np.ndarray | None = None
     """XPBD: how many steps the step was taken in, shape (B,), int: 1, or more where a failed
     direct thread solve made it redo the step in halves (see ``SPLIT_STRAIN``)."""
@@ -171,6 +181,7 @@ def step(
     integrator: Integrator = Integrator.XPBD,
     threads: ThreadSolver = ThreadSolver.DIRECT,
     iterations: int | None = None,
+    peak_forces: bool = False,
 ) -> tuple[State, StepInfo]:
     """Advance B simulations by dt [s]; the input state is not modified.
 
@@ -185,6 +196,9 @@ def step(
             (default ``THREAD_ITERATIONS``; it stops earlier once within ``THREAD_TOLERANCE``, and
             ``info.thread_residual`` says what is left); with ``ThreadSolver.SWEEPS`` the
             Gauss-Seidel passes (default 1).
+        peak_forces: also estimate the resolved peak forces of the step
+            (``info.tension_peak``, ``info.contact_peak``; ``physics.peaks``), which the step's
+            averages miss when a thread snaps taut or a point strikes the debris.
 
     Returns:
         The state at t + dt and what the step measured. A simulation whose state went non-finite
@@ -203,7 +217,9 @@ def step(
             iterations = THREAD_ITERATIONS if threads is ThreadSolver.DIRECT else 1
         if not isinstance(iterations, int | np.integer) or iterations < 1:
             raise ValueError(f"iterations: must be an integer >= 1, got {iterations!r}")
-        return _xpbd_adaptive(model, state, f, float(dt), threads, int(iterations), 0)
+        return _xpbd_adaptive(
+            model, state, f, float(dt), threads, int(iterations), bool(peak_forces)
+        )
     if integrator is Integrator.REFERENCE:
         dt_max = model.reference_dt_max()
         if dt > dt_max:
@@ -211,7 +227,15 @@ def step(
                 f"dt: the reference integrator is stable only for 0 < dt <= {dt_max:.3e} s "
                 f"(explicit limit of the real thread and contact stiffness), got {dt:.3e} s"
             )
-        return _reference_step(model, state, f, float(dt))
+        out, info = _reference_step(model, state, f, float(dt))
+        if peak_forces:  # the reference resolves them
+            info.tension_peak = info.tension
+            info.contact_peak = _per_sim_max(
+                np.sqrt(np.einsum("ci,ci->c", info.contact_force, info.contact_force)),
+                info.contacts.env,
+                bsz,
+            )
+        return out, info
     raise ValueError(
         f"integrator: must be one of {[i.value for i in Integrator]}, got {integrator!r}"
     )
@@ -410,7 +434,7 @@ def _solve_threads(
         # chord (simplified Newton) iteration; it is kept while it converges fast.
         slow = chord & (residual > _CHORD_RATE * last_residual)
         reuse = ~(active != factored).any(axis=1) & ~slow
-        chord = sim_implicit.copy()
+        chord = np.array(sim_implicit, copy=True)
         last_residual = residual
         pending = todo.copy()
         for attempt in range(_RELEASE_ROUNDS + 1):
@@ -421,10 +445,9 @@ def _solve_threads(
                     x_c, info = _dpbtrs(f[0], target[b, f[1]], lower=1)
                     rows = f[1]
                 else:
-                    factors[b], x_c, info = _factor_taut(
-                        band, active[b], coupling[b], diag, target[b]
-                    )
-                    rows = factors[b][1]
+                    fresh, x_c, info = _factor_taut(band, active[b], coupling[b], diag, target[b])
+                    factors[b] = fresh
+                    rows = fresh[1]
                     factored[b] = active[b]
                     chord[b] = False
                 sol[b] = 0.0
@@ -660,8 +683,11 @@ SPLIT_STRAIN = 1e-5
 """A direct thread solve that ends with more residual than this (as strain: 100 times
 ``THREAD_TOLERANCE``, a tenth of the 1e-4 that the issue allows) redoes its simulation's step as
 two half steps."""
-SPLIT_DEPTH = 5
-"""Most halvings of a step (25 ms down to 0.8 ms); below that the sweeps finish the step."""
+SPLIT_MIN_DT = BASELINE_DT
+"""A step is not halved below this [s] (25 ms: down to 1.6 ms, four halvings): a solve that
+fails there (random 100 N thrusts whip the light nodes by a quarter of a thread per step) takes
+the step with ``ThreadSolver.SWEEPS`` instead, as the 1 ms baseline does; halving on would cost
+more than the whole step is worth and did not converge either."""
 
 
 def _xpbd_adaptive(
@@ -671,7 +697,7 @@ def _xpbd_adaptive(
     dt: float,
     threads: ThreadSolver,
     iterations: int,
-    depth: int,
+    peak_forces: bool,
 ) -> tuple[State, StepInfo]:
     """One XPBD step, with the simulations whose thread solve failed redone as two half steps.
 
@@ -684,8 +710,10 @@ def _xpbd_adaptive(
     for the full step are their averages over it, and its contacts are those of the second half;
     the new state's ``tension`` is the second half's.
     """
-    split = threads is ThreadSolver.DIRECT and depth < SPLIT_DEPTH
-    out, info = _xpbd_step(model, state, thrust, dt, threads, iterations, fallback=not split)
+    split = threads is ThreadSolver.DIRECT and 0.5 * dt >= SPLIT_MIN_DT * (1.0 - 1e-9)
+    out, info = _xpbd_step(
+        model, state, thrust, dt, threads, iterations, fallback=not split, peak_forces=peak_forces
+    )
     if not split or info.thread_residual is None:
         return out, info
     redo = np.flatnonzero(info.thread_residual > SPLIT_STRAIN)
@@ -693,8 +721,9 @@ def _xpbd_adaptive(
         return out, info
     sub = state.select(redo)
     f_sub = thrust[redo]
-    mid, info1 = _xpbd_adaptive(model, sub, f_sub, 0.5 * dt, threads, iterations, depth + 1)
-    end, info2 = _xpbd_adaptive(model, mid, f_sub, 0.5 * dt, threads, iterations, depth + 1)
+    args = (0.5 * dt, threads, iterations, peak_forces)
+    mid, info1 = _xpbd_adaptive(model, sub, f_sub, *args)
+    end, info2 = _xpbd_adaptive(model, mid, f_sub, *args)
     out.assign(redo, end)  # its tension: the second half's, which its geometry satisfies
     return out, _merge_info(info, redo, info1, info2)
 
@@ -722,6 +751,15 @@ def _merge_info(info: StepInfo, redo: np.ndarray, first: StepInfo, second: StepI
     assert second.substeps is not None
     substeps = info.substeps.copy()
     substeps[redo] = first.substeps + second.substeps
+    tension_peak = contact_peak = None
+    if info.tension_peak is not None:  # peaks are the larger of the two halves'
+        assert first.tension_peak is not None and second.tension_peak is not None
+        assert info.contact_peak is not None and first.contact_peak is not None
+        assert second.contact_peak is not None
+        tension_peak = info.tension_peak.copy()
+        tension_peak[redo] = np.maximum(first.tension_peak, second.tension_peak)
+        contact_peak = info.contact_peak.copy()
+        contact_peak[redo] = np.maximum(first.contact_peak, second.contact_peak)
     # Contacts: drop the redone simulations' own, add the second half's, and restore the order
     # of ``detect`` (node points before thread points, each by simulation).
     con, con2 = info.contacts, second.contacts
@@ -745,6 +783,8 @@ def _merge_info(info: StepInfo, redo: np.ndarray, first: StepInfo, second: StepI
         finite=finite,
         thread_iterations=iters,
         thread_residual=residual,
+        tension_peak=tension_peak,
+        contact_peak=contact_peak,
         substeps=substeps,
     )
 
@@ -758,6 +798,7 @@ def _xpbd_step(
     iterations: int,
     *,
     fallback: bool = True,
+    peak_forces: bool = False,
 ) -> tuple[State, StepInfo]:
     bsz = state.batch_size
     act = model.actuators
@@ -845,7 +886,23 @@ def _xpbd_step(
         thread_residual=solver["residual"],
         substeps=np.ones(bsz, dtype=np.int64),
     )
+    if peak_forces:
+        # Imported here: physics.peaks reads StepInfo from this module.
+        from physics import peaks
+
+        info.tension_peak = peaks.thread_peak_tension(model, state, out, info, dt)
+        info.contact_peak = _per_sim_max(
+            peaks.contact_peak_force(model, state, info, dt), con.env, bsz
+        )
     return out, info
+
+
+def _per_sim_max(values: np.ndarray, env: np.ndarray, bsz: int) -> np.ndarray:
+    """Largest of ``values`` (C,) per simulation (B,), 0 where a simulation has none."""
+    out = np.zeros(bsz)
+    if values.size:
+        np.maximum.at(out, env, values)
+    return out
 
 
 def _xpbd_contacts(

@@ -18,9 +18,11 @@ from netcapture_env import (
     NetCaptureEnv,
     NetCaptureVectorEnv,
 )
+from physics import DEFAULT_DT
 
-# Short, cheap episodes: 10 physics steps of 2 ms per env step, a two-shape library.
-FAST = {"control_period": 0.02, "substeps": 10, "n_shapes": 2, "max_episode_steps": 25}
+# Short, cheap episodes: the default physics (two 25 ms steps per 50 ms env step), a two-shape
+# library.
+FAST = {"n_shapes": 2, "max_episode_steps": 25}
 
 
 def make(**kw):
@@ -59,7 +61,7 @@ def test_make_and_make_vec_via_registered_id():
     assert obs.shape == (3, OBS_DIM)
     obs, rew, term, trunc, _ = venv.step(venv.action_space.sample())
     assert rew.shape == term.shape == trunc.shape == (3,)
-    paper = gym.make("NetCapture-v0", scenario="paper-a", control_period=0.1, substeps=20)
+    paper = gym.make("NetCapture-v0", scenario="paper-a", control_period=0.1, substeps=4)
     cfg = paper.unwrapped.config
     assert cfg.scenario == "paper-a" and cfg.n_shapes == 1 and cfg.control_period == 0.1
     assert paper.reset(seed=0)[1]["scenario"] == "paper-a"
@@ -94,8 +96,10 @@ def test_config_validation_and_kwargs():
     with pytest.raises(TypeError, match="unknown argument"):
         NetCaptureEnv(not_a_field=1)
     cfg = NetCaptureConfig.paper("paper-d", control_period=0.1)
-    assert cfg.scenario == "paper-d" and cfg.num_substeps == 100 and cfg.episode_steps == 120
-    assert NetCaptureConfig().episode_steps == 240 and NetCaptureConfig().dt == pytest.approx(1e-3)
+    assert cfg.scenario == "paper-d" and cfg.num_substeps == 4 and cfg.episode_steps == 120
+    default = NetCaptureConfig()
+    assert default.episode_steps == 240 and default.dt == pytest.approx(DEFAULT_DT)
+    assert default.thread_solver == "direct"
 
 
 # --- observation layout --------------------------------------------------------------------
@@ -163,7 +167,7 @@ def _rollout(env, seed, acts, resets=0):
 
 
 def test_seeded_determinism_100_steps():
-    acts = 0.1 * actions(0, 100)  # gentle enough to last the 100 steps
+    acts = 0.003 * actions(0, 100)  # the SMC's scale (0.35 N): gentle enough to last 100 steps
     kw = {"max_episode_steps": 100}
     a = _rollout(make(**kw), 7, acts)
     b = _rollout(make(**kw), 7, acts)
@@ -175,7 +179,7 @@ def test_seeded_determinism_100_steps():
 
 
 def test_seeded_determinism_across_resets():
-    acts = actions(1, 6)
+    acts = 0.003 * actions(1, 6)
     a = _rollout(make(), 3, acts, resets=3)
     b = _rollout(make(), 3, acts, resets=3)
     for x, y in zip(a, b, strict=True):
@@ -196,7 +200,9 @@ def _compare_vector_to_singles(b: int, n_steps: int, seed: int):
         o, info = s.reset(seed=seed + i)
         assert np.array_equal(vobs[i], o)
         assert vinfo["scenario"][i] == info["scenario"]
-    acts = actions(seed, n_steps, b)
+    # The SMC's scale: full random thrust snaps a thread within a step or two (and makes every
+    # step the slow, split kind); the physics' own batch test covers split steps.
+    acts = 0.003 * actions(seed, n_steps, b)
     resets = 0
     for t in range(n_steps):
         vobs, vrew, vterm, vtrunc, vinfo = venv.step(acts[t])
@@ -263,9 +269,15 @@ def test_reward_terms_sum_exactly_to_reward():
     venv = NetCaptureVectorEnv(num_envs=3, **FAST)
     venv.reset(seed=0)
     _, rew, *_, info = venv.step(actions(6, 1, 3)[0])
+    # An env that ended in this step (full random thrust can snap a thread at once) was reset
+    # in the same step: its terms are in final_info.
+    done = info.get("_final_info", np.zeros(3, dtype=bool))
     total = np.zeros(3)
     for k in REWARD_TERMS:
-        total = total + info["reward_terms"][k]
+        terms = info["reward_terms"][k]
+        if done.any():
+            terms = np.where(done, info["final_info"]["reward_terms"][k], terms)
+        total = total + terms
     assert np.array_equal(total, rew)
 
 

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from physics import (
+    DEFAULT_DT,
     Integrator,
     build_model,
     initial_state,
@@ -63,6 +64,35 @@ def test_a_batch_equals_single_runs_bit_for_bit(model):
     assert contacts > 0
     for b in range(3):
         for f in FIELDS:
+            np.testing.assert_array_equal(getattr(batch, f)[b], getattr(singles[b], f)[0], f)
+
+
+def test_a_batch_equals_single_runs_at_the_default_step_with_split_steps(model):
+    """At ``DEFAULT_DT`` a simulation whose thread solve fails redoes its step in halves (here
+    the first, under random 100 N thrusts) while the others do not: each still gets what it
+    gets alone, peaks included."""
+    scenarios = _scenarios()
+    ids = [sc.shape_seed for sc in scenarios]
+    batch = initial_state(model, scenarios, ids)
+    singles = [initial_state(model, [sc], [i]) for sc, i in zip(scenarios, ids, strict=True)]
+    rng = np.random.default_rng(1)
+    scale = np.array([100.0, 0.5, 0.5])[:, None, None]
+    split = np.zeros(3, dtype=int)
+    for _ in range(12):
+        thrust = scale * rng.uniform(-1, 1, size=(3, 4, 3))
+        batch, info = step(model, batch, thrust, DEFAULT_DT, peak_forces=True)
+        split += info.substeps > 1
+        for b in range(3):
+            singles[b], one = step(
+                model, singles[b], thrust[b : b + 1], DEFAULT_DT, peak_forces=True
+            )
+            np.testing.assert_array_equal(info.tension[b], one.tension[0])
+            np.testing.assert_array_equal(info.tension_peak[b], one.tension_peak[0])
+            np.testing.assert_array_equal(info.contact_peak[b], one.contact_peak[0])
+            assert info.substeps[b] == one.substeps[0]
+    assert split[0] > 0, "the violent simulation must split some steps"
+    for b in range(3):
+        for f in (*FIELDS, "tension"):
             np.testing.assert_array_equal(getattr(batch, f)[b], getattr(singles[b], f)[0], f)
 
 

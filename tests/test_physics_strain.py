@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from physics import build_model, initial_state, metrics, paper_scenario, random_debris, step
-from physics.solvers import SPLIT_DEPTH, SPLIT_STRAIN, THREAD_TOLERANCE
+from physics.solvers import DEFAULT_DT, SPLIT_MIN_DT, SPLIT_STRAIN, THREAD_TOLERANCE
 
 
 def test_actuator_loads_cross_the_net_and_leave_physical_strain():
@@ -94,11 +94,12 @@ def test_corners_driven_inward_at_full_thrust_stay_converged():
 
 def test_violent_random_thrust_stays_finite():
     """Random full-scale thrusts (100 N per axis, redrawn every 50 ms) whip the light nodes at
-    metres per second, a quarter of a thread per step, where the Newton iterations fail; those
-    steps are redone in halves (``SPLIT_STRAIN``; before, they fell back to the sweeps and left
-    up to 0.34 strain, and without either this run went non-finite at 0.65 s). The state stays
-    finite, each step reports the strain it left, and a split step leaves at most
-    ``SPLIT_STRAIN`` unless its smallest half failed too."""
+    metres per second, a quarter of a thread per step, where the Newton iterations fail. At the
+    default step those steps are redone in halves (``SPLIT_STRAIN``), down to ``SPLIT_MIN_DT``,
+    where the sweeps finish what still fails (without either, a run like this went non-finite at
+    0.65 s). The state stays finite, each step reports the strain it left (the state's tension
+    is its last sub-step's, the one its geometry satisfies), and a step that did not reach the
+    smallest halves leaves at most ``SPLIT_STRAIN``."""
     from physics import random_scenario
 
     sc = random_scenario(7)
@@ -106,16 +107,17 @@ def test_violent_random_thrust_stays_finite():
     state = initial_state(model, [sc], [0])
     rng = np.random.default_rng(0)
     ea = model.stiffness * model.rest_length
+    dt = DEFAULT_DT
+    halvings = int(np.floor(np.log2(dt / SPLIT_MIN_DT) + 1e-9))  # 4: 25 ms -> 1.6 ms
     split = 0
-    for i in range(800):
-        if i % 50 == 0:
+    for i in range(40):
+        if i % 2 == 0:
             thrust = rng.uniform(-100.0, 100.0, size=(1, 4, 3))
-        state, info = step(model, state, thrust, 1e-3)
+        state, info = step(model, state, thrust, dt)
         assert info.finite.all(), f"non-finite at step {i}"
-        # The state's tension is its last (sub-)step's, the one its geometry satisfies.
         excess = metrics.thread_strain(model, state.x)[0] - state.tension[0] / ea
         assert excess.max() <= max(info.thread_residual[0], THREAD_TOLERANCE) * (1 + 1e-6)
         split += int(info.substeps[0] > 1)
-        if info.substeps[0] <= SPLIT_DEPTH:  # a half at the last depth: >= SPLIT_DEPTH + 1 steps
+        if info.substeps[0] <= halvings:  # no path down to SPLIT_MIN_DT
             assert info.thread_residual[0] <= SPLIT_STRAIN
     assert split > 0, "the run must exercise the split"

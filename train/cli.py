@@ -104,12 +104,12 @@ def _controller(policy: str, model, scenario, *, seed: int = 0):  # type: ignore
 
 # --- simulate ------------------------------------------------------------------------------------
 def _simulate(args: argparse.Namespace) -> int:
-    from physics import Integrator, ThreadSolver
+    from physics import DEFAULT_DT, Integrator, ThreadSolver
     from physics.simulate import run
 
     scenario, model, state = _setup(args)
     integrator = Integrator(args.integrator)
-    dt = args.dt if args.dt is not None else (1e-3 if integrator is Integrator.XPBD else None)
+    dt = args.dt if args.dt is not None else (DEFAULT_DT if integrator is Integrator.XPBD else None)
     if dt is None:
         dt = 0.95 * model.reference_dt_max()
     duration = args.duration if args.duration is not None else scenario.duration
@@ -489,7 +489,7 @@ def _animation(out: Path, model, frames: dict[str, _Frames], progress: bool) -> 
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from physics import build_model, initial_state, paper_scenario
+    from physics import DEFAULT_DT, build_model, initial_state, paper_scenario
 
     scenario = paper_scenario("paper-a")
     model = build_model(scenario.debris())
@@ -532,7 +532,8 @@ def _demo(args: argparse.Namespace) -> int:
     md = [
         "# netcapture demo: paper scenario a",
         "",
-        f"Duration {args.duration:g} s, XPBD dt = 1 ms, control every 0.05 s. {data['note']}",
+        f"Duration {args.duration:g} s, XPBD dt = {DEFAULT_DT * 1e3:g} ms, control every 0.05 s. "
+        f"{data['note']}",
         "",
         table,
         "",
@@ -590,7 +591,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--dt",
         type=_positive("dt"),
         default=None,
-        help="physics step [s] (default 1e-3 for xpbd, 0.95 of the stable limit for reference)",
+        help="physics step [s] (default physics.DEFAULT_DT, 0.025, for xpbd; 0.95 of the "
+        "stable limit for reference)",
     )
     s.add_argument(
         "--duration",
