@@ -14,13 +14,21 @@ Tolerance, derived before running, from two parts:
   velocity changes by dv over it is displaced by at most dv * dt at its start and at its end.
   The largest change is a rebound from the approach speed, dv = (1 + e) v = 0.06 m/s, so the
   heavy bodies (actuators, debris) and the net's centroid agree within 2 (1 + e) v dt.
-* The reference is not exact either: its penalty contact (omega_c = 5e4 rad/s) is resolved in
-  steps of 2e-6 s, and each end of a contact misses the exact rebound by up to one step, which
-  is worth (1 + 2 zeta) omega_c dt_ref of the restitution (``test_physics_contact``); over the
-  time T after the rebound that velocity error becomes a position error of that times v T.
+* The reference is not exact either: its penalty contact (omega_c = v_max / (0.01 kappa) =
+  1e4 rad/s here) is resolved in steps of 2e-6 s, and each end of a contact misses the exact
+  rebound by up to one step, which is worth (1 + 2 zeta) omega_c dt_ref of the restitution
+  (``test_physics_contact``); over the time T after the rebound that velocity error becomes a
+  position error of that times v T.
 The sum is the tolerance; the gap of the actuators must also shrink when XPBD's step does. The
 light nodes (0.3 g) of slack parts of the net flutter between taut and slack and are compared
 through the centroid.
+
+Slow set only (``./scripts/test -m slow``): the reference run is 250 000 steps, about 2 min on a
+desktop core. It has no short form in the default set because a shorter window cannot fail: over
+the first 50 ms the debris holds the net's centroid back by 3.4e-5 m, below the tolerance at the
+finest step (1.1e-4 m at 0.5 ms), and the reference's step is fixed by its stability limit. The
+contact laws themselves are checked on both integrators in the default set
+(``test_physics_contact``).
 """
 
 from __future__ import annotations

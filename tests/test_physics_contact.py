@@ -89,11 +89,26 @@ FRICTION = dict(mu_static=1.0, mu_dynamic=0.8)
 # the friction drags and turns the box, and a single Jacobi pass leaves a slip of the box's share
 # of the correction, w_box / w_node ~ 1e-2 of the step's slip.)
 ANVIL = box_debris((0.2, 0.2, 0.2), mass=1e6)
-# Short enough that a sliding node stays on the 20 cm face (7 m/s^2 for 0.1 s: 3.5 cm).
-CASES = [(Integrator.XPBD, 1e-3, 100), (Integrator.REFERENCE, 2e-6, 25000)]
 
 
-@pytest.mark.parametrize(("integrator", "dt", "n"), CASES)
+# XPBD runs 100 steps of 1 ms: short enough that a sliding node stays on the 20 cm face (7 m/s^2
+# for 0.1 s: 3.5 cm).
+# The reference runs a few ms by default (n_short steps of 2 us, chosen per test below) and 50 ms
+# in the slow set. The slowest transients are the static creep (time constant m eps / (mu_s N) =
+# 1e-4 s) and the normal force's ringing (exp(-zeta omega_c t), 1 / (zeta omega_c) = 9e-5 s for
+# omega_c = 5e4 rad/s). Where a window depends on n, the short run still starts it at least 13 of
+# those time constants in (noted at each test); the decelerating node's fit window is set by
+# t_stop alone, in either run.
+def _cases(n_short: int) -> list:
+    return [
+        (Integrator.XPBD, 1e-3, 100),
+        (Integrator.REFERENCE, 2e-6, n_short),
+        pytest.param(Integrator.REFERENCE, 2e-6, 25000, marks=pytest.mark.slow),
+    ]
+
+
+# 5 ms: the second half, which the reference's bounds read, starts 25 time constants in.
+@pytest.mark.parametrize(("integrator", "dt", "n"), _cases(2500))
 def test_static_friction_holds_below_mu_s_times_the_load(integrator, dt, n):
     m, load = 1.0, 10.0
     model = four_node_model(node_mass=m, debris=ANVIL, **FRICTION)
@@ -115,7 +130,8 @@ def test_static_friction_holds_below_mu_s_times_the_load(integrator, dt, n):
         assert np.mean(vs[n // 2 :]) == pytest.approx(0.5 * eps, rel=1e-4)
 
 
-@pytest.mark.parametrize(("integrator", "dt", "n"), CASES)
+# 5 ms: the fit starts at n / 4 = 1.25 ms, 13 ringing time constants in (the force is N to 2e-6).
+@pytest.mark.parametrize(("integrator", "dt", "n"), _cases(2500))
 def test_sliding_friction_is_mu_d_times_the_load(integrator, dt, n):
     m, load, push = 1.0, 10.0, 15.0
     model = four_node_model(node_mass=m, debris=ANVIL, **FRICTION)
@@ -128,7 +144,9 @@ def test_sliding_friction_is_mu_d_times_the_load(integrator, dt, n):
     assert accel == pytest.approx((push - 0.8 * load) / m, rel=1e-4)
 
 
-@pytest.mark.parametrize(("integrator", "dt", "n"), CASES)
+# 10 ms: the windows are set by t_stop = 6.25 ms, not by n; the stopped one (t > 1.2 t_stop =
+# 7.5 ms) needs n dt > 7.5 ms and gets 2.5 ms, 25 creep time constants.
+@pytest.mark.parametrize(("integrator", "dt", "n"), _cases(5000))
 def test_a_sliding_node_decelerates_at_mu_d_load_over_m_and_stops(integrator, dt, n):
     m, load, v0 = 1.0, 10.0, 0.05
     model = four_node_model(node_mass=m, debris=ANVIL, **FRICTION)

@@ -34,12 +34,18 @@ def test_a_constant_gravity_hook_gives_exact_free_fall(integrator, dt):
     np.testing.assert_allclose(state.debris_pos - d0, drop[None], rtol=0, atol=atol)
 
 
-def test_clohessy_wiltshire_hook_follows_hills_solution():
+# 2 s of relative orbit at 1 ms steps by default, at 0.1 ms in the slow set. The tolerance below is
+# proportional to dt, so it holds for either step; at 1 ms it is 5 mm, a tenth of the smallest
+# motion it checks (y: 4.8 cm of Coriolis drift), so a missing or sign-flipped term still fails.
+@pytest.mark.parametrize(
+    "dt", [1e-3, pytest.param(1e-4, marks=pytest.mark.slow)], ids=["dt=1e-3", "dt=1e-4"]
+)
+def test_clohessy_wiltshire_hook_follows_hills_solution(dt):
     n_orb = 0.5  # [rad/s], large so that 2 s show the relative-orbit motion
     model, state = _slack_net(HookParams(cw_mean_motion=n_orb))
     x0, z0 = 0.05, 1.0  # z0: clear of the net
     state.debris_pos[:] = [x0, 0.0, z0]
-    dt, steps = 1e-4, 20000
+    steps = round(2.0 / dt)
     for _ in range(steps):
         state, _ = step(model, state, None, dt)
     t = dt * steps

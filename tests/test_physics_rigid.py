@@ -42,22 +42,38 @@ def test_free_rotation_conserves_inertial_momentum_to_roundoff_and_energy_to_h2(
     assert np.mean(errs[-2000:]) < c * (h * wmax) ** 2  # no secular growth
 
 
-@pytest.mark.parametrize(("axis", "stable"), [(0, True), (1, False), (2, True)])
-def test_rotation_is_unstable_only_about_the_intermediate_axis(axis, stable):
-    inertia = np.array([[1.0, 2.0, 3.0]])
-    omega = np.full((1, 3), 1e-4)
-    omega[0, axis] = 2.0
-    q = np.array([[1.0, 0.0, 0.0, 0.0]])
-    drift = 0.0
-    for _ in range(40000):  # 40 s at 1 ms, 80 rad of spin
+@pytest.fixture(scope="module")
+def spin_drift():
+    """Largest departure of |omega| along the spin axis from 2 rad/s, spinning about each axis.
+
+    The three spins run as one batch of three bodies (``free_rotate`` is batched row by row), one
+    per principal axis of the same body, 20 s at 1 ms: 40 rad of spin. About the intermediate
+    axis a perturbation of 1e-4 rad/s grows at lambda = 2 / sqrt(3) /s (below) and reaches the
+    spin's own size, where the body flips, after about ln(2 / 1e-4) / lambda = 8.6 s: 20 s is
+    twice that. About the other two axes it oscillates at Omega sqrt((I2 - I1) (I3 - I1) / (I2 I3))
+    = 1.15 and Omega sqrt((I3 - I1) (I3 - I2) / (I1 I2)) = 2 rad/s: 20 s is 3.7 and 6.4 periods."""
+    inertia = np.tile([1.0, 2.0, 3.0], (3, 1))
+    omega = np.full((3, 3), 1e-4)
+    axes = np.arange(3)
+    omega[axes, axes] = 2.0
+    q = np.tile([1.0, 0.0, 0.0, 0.0], (3, 1))
+    drift = np.zeros(3)
+    for _ in range(20000):
         q, omega = free_rotate(q, omega, inertia, 1e-3)
-        drift = max(drift, abs(abs(omega[0, axis]) - 2.0))
+        drift = np.maximum(drift, np.abs(np.abs(omega[axes, axes]) - 2.0))
+    return drift
+
+
+@pytest.mark.parametrize(("axis", "stable"), [(0, True), (1, False), (2, True)])
+def test_rotation_is_unstable_only_about_the_intermediate_axis(spin_drift, axis, stable):
+    drift = spin_drift[axis]
     if stable:
         # About a max or min axis a 5e-5 relative perturbation stays of that order.
         assert drift < 1e-3
     else:
-        # About the intermediate axis it grows exponentially (rate 2 sqrt(2/3) ~ 1.6 /s here)
-        # until the body flips: the spin along the axis falls far from its start.
+        # About the intermediate axis it grows exponentially, at the rate
+        # Omega sqrt((I2 - I1) (I3 - I2) / (I1 I3)) = 2 / sqrt(3) ~ 1.15 /s here, until the body
+        # flips: the spin along the axis falls far from its start.
         assert drift > 1.0
 
 
