@@ -438,23 +438,31 @@ def _solve_threads(
         last_residual = residual
         pending = todo.copy()
         for attempt in range(_RELEASE_ROUNDS + 1):
-            for b in np.flatnonzero(pending):
-                f = factors[b]
-                if attempt == 0 and reuse[b] and f is not None:
+            sol[pending] = 0.0
+            fresh = pending.copy()
+            if attempt == 0:
+                for b in np.flatnonzero(pending & reuse):
+                    f = factors[b]
+                    if f is None:
+                        continue
                     # 25 us against 150 us for a factorisation.
-                    x_c, info = _dpbtrs(f[0], target[b, f[1]], lower=1)
-                    rows = f[1]
-                else:
-                    fresh, x_c, info = _factor_taut(band, active[b], coupling[b], diag, target[b])
-                    factors[b] = fresh
-                    rows = fresh[1]
-                    factored[b] = active[b]
-                    chord[b] = False
-                sol[b] = 0.0
-                if info == 0:  # else not positive definite: only a non-finite state gets
-                    sol[b, rows] = x_c  # here, and it stays non-finite (``StepInfo.finite``)
-                else:
-                    factors[b] = None
+                    x_c, _ = _dpbtrs(f[0], target[b, f[1]], lower=1)
+                    fresh[b] = False
+                    sol[b, f[1]] = x_c  # info != 0 only for an invalid argument
+            idx = np.flatnonzero(fresh)
+            if idx.size:
+                for b, f, x_c, ok in zip(
+                    idx,
+                    *_factor_taut(band, active[idx], coupling[idx], diag, target[idx]),
+                    strict=True,
+                ):
+                    # Not positive definite: only a non-finite state gets here, and it stays
+                    # non-finite (``StepInfo.finite``); its step is zero.
+                    factors[b] = f if ok else None
+                    if ok:
+                        sol[b, f[1]] = x_c
+                factored[idx] = active[idx]
+                chord[idx] = False
             # Threads that hold no tension yet and would have to push are slack. A few are
             # clamped after the solve, and the next iteration corrects the others; many are
             # taken out and the solve repeated before anything moves: clamping them leaves the
@@ -511,37 +519,51 @@ def _factor_taut(
     coupling: np.ndarray,
     diag: np.ndarray,
     target: np.ndarray,
-) -> tuple[tuple[np.ndarray, np.ndarray], np.ndarray, int]:
-    """Factorise one simulation's system over its taut threads and solve it for ``target``.
+) -> tuple[list[tuple[np.ndarray, np.ndarray]], list[np.ndarray], list[bool]]:
+    """Factorise each simulation's system over its taut threads and solve it for ``target``.
 
     Only the taut threads' rows enter (slack ones have no coupling and a zero step): taking the
     others out of a band matrix keeps it banded, with the half-bandwidth of the taut threads
     alone, so the factorisation costs (taut threads) x (their half-bandwidth)^2, about half of
-    the full band's on a capture (paper-a and paper-d at 25 ms: 0.57 and 0.41 of it).
+    the full band's on a capture (paper-a and paper-d at 25 ms: 0.57 and 0.41 of it). The
+    bookkeeping is done for all the given simulations at once; each factorisation is its own
+    LAPACK call on that simulation's own band (its own size and half-bandwidth), so that its
+    result does not depend on the rest of the batch.
 
     Args:
         band: the model's thread band layout.
-        active: taut threads, shape (T,), bool, ``model.edges`` order.
-        coupling: A_ef of every thread pair (``ThreadBand`` pair order) [1/kg], shape (P,).
+        active: taut threads, shape (S, T), bool, ``model.edges`` order.
+        coupling: A_ef of every thread pair (``ThreadBand`` pair order) [1/kg], shape (S, P).
         diag: A_ee + alpha [1/kg], shape (T,).
-        target: right-hand side [m], shape (T,).
+        target: right-hand sides [m], shape (S, T).
 
     Returns:
-        (the LAPACK factor, the threads it solves for, in band order), the solution for those
-        threads [kg m], and LAPACK's info (nonzero: not positive definite).
+        Per simulation: (the LAPACK factor, the threads it solves for, in band order), the
+        solution for those threads [kg m], and whether the matrix was positive definite.
     """
-    act_band = active[band.inverse]
-    rows = band.inverse[act_band]  # taut threads, in band order
-    rank = np.cumsum(act_band)[band.order] - 1  # each taut thread's row
-    both = active[band.pair_e] & active[band.pair_f]
-    first = rank[band.pair_f[both]]
-    gap = rank[band.pair_e[both]] - first
-    kd = int(gap.max()) if gap.size else 0
-    ab = np.zeros((rows.size, kd + 1))
-    ab[:, 0] = diag[rows]
-    ab.ravel()[first * (kd + 1) + gap] = coupling[both]
-    factor, x_c, info = _dpbsv(ab.T, target[rows], lower=1)
-    return (factor, rows), x_c, int(info)
+    act_band = active[:, band.inverse]
+    count = act_band.sum(axis=1)
+    rank = np.cumsum(act_band, axis=1)[:, band.order] - 1  # each taut thread's row
+    both = active[:, band.pair_e] & active[:, band.pair_f]
+    first = rank[:, band.pair_f]
+    gap = rank[:, band.pair_e] - first
+    kd = np.where(both, gap, 0).max(axis=1, initial=0)
+    # One zero-padded block for all: simulation j's band is block[j, :count_j, :kd_j + 1].
+    block = np.zeros((active.shape[0], int(count.max(initial=0)), int(kd.max(initial=0)) + 1))
+    sim, pair = np.nonzero(both)
+    block[sim, first[sim, pair], gap[sim, pair]] = coupling[sim, pair]
+    sim, pos = np.nonzero(act_band)
+    block[sim, rank[sim, band.inverse[pos]], 0] = diag[band.inverse[pos]]
+    rhs = np.zeros(block.shape[:2])
+    rhs[sim, rank[sim, band.inverse[pos]]] = target[sim, band.inverse[pos]]
+    factors, solutions, ok = [], [], []
+    for j in range(active.shape[0]):
+        m, k = int(count[j]), int(kd[j])
+        factor, x_c, info = _dpbsv(block[j, :m, : k + 1].T, rhs[j, :m], lower=1)
+        factors.append((factor, band.inverse[act_band[j]]))
+        solutions.append(x_c)
+        ok.append(info == 0)
+    return factors, solutions, ok
 
 
 _CLEANUP_SWEEPS = 4
