@@ -53,7 +53,7 @@ from numpy.typing import ArrayLike
 from physics.contact import body_to_world, world_to_body
 from physics.model import Model, State
 from physics.rigid import quat_to_matrix
-from physics.solvers import StepInfo
+from physics.solvers import StepInfo, _cross, _thread_vectors
 
 __all__ = [
     "contact_peak_force",
@@ -218,14 +218,21 @@ def thread_peak_tension(
     """
     edges = model.edges
     a, b = edges[:, 0], edges[:, 1]
-    x, v, v_new = state.x, state.v, new_state.v
-    d = x[:, b] - x[:, a]
+    grid = (state.batch_size, model.n, model.n, 3)
+
+    def ends(q: np.ndarray) -> np.ndarray:
+        """q_b - q_a of every thread (B, T, 3), from slices of the node grid (no gather)."""
+        return _thread_vectors(q.reshape(grid))
+
+    d = ends(state.x)
     length = np.sqrt(np.einsum("bti,bti->bt", d, d))
     u = d / np.where(length > 0.0, length, 1.0)[..., None]
-    rate = np.einsum("bti,bti->bt", v[:, b] - v[:, a], u)
-    rate_new = np.einsum("bti,bti->bt", v_new[:, b] - v_new[:, a], u)
-    acc = _free_acceleration(model, state, np.asarray(info.thrust, dtype=float))
-    accel = np.einsum("bti,bti->bt", acc[:, b] - acc[:, a], u)
+    rate = np.einsum("bti,bti->bt", ends(state.v), u)
+    rate_new = np.einsum("bti,bti->bt", ends(new_state.v), u)
+    accel = np.zeros_like(rate)
+    if model.hooks.active or np.any(info.thrust):
+        acc = _free_acceleration(model, state, np.asarray(info.thrust, dtype=float))
+        accel = np.einsum("bti,bti->bt", ends(acc), u)
     gap = model.rest_length - length
     tension = np.asarray(info.tension, dtype=float)
     taut = tension > 0.0
@@ -248,20 +255,25 @@ def thread_peak_tension(
     return np.maximum(tension, sustained + pulse)
 
 
-def _relative_inverse_mass(model: Model, state: State, info: StepInfo) -> np.ndarray:
+def _relative_inverse_mass(
+    model: Model, state: State, info: StepInfo, rot: np.ndarray | None = None
+) -> np.ndarray:
     """1 / m_rel of each contact point along its normal [1/kg], (C,): the point's w plus the
     debris' translation and rotation, 1 / M + (r x n) . I^-1 (r x n), in the start-of-step
-    attitude (the step turns the debris by far less than a degree)."""
+    attitude (the step turns the debris by far less than a degree; ``rot``, its (B, 3, 3)
+    rotation matrices, if the caller has them)."""
     con = info.contacts
     lib = model.debris
     sid = state.shape_id[con.env]
-    rot = quat_to_matrix(state.debris_quat)[con.env]
-    rn = np.cross(con.r, con.normal)
+    rot = (quat_to_matrix(state.debris_quat) if rot is None else rot)[con.env]
+    rn = _cross(con.r, con.normal)
     i_rn = body_to_world(world_to_body(rn, rot) / lib.inertia[sid], rot)
     return con.w + 1.0 / lib.mass[sid] + np.einsum("ci,ci->c", rn, i_rn)
 
 
-def contact_pulse_coefficient(model: Model, state: State, info: StepInfo) -> np.ndarray:
+def contact_pulse_coefficient(
+    model: Model, state: State, info: StepInfo, w_rel: np.ndarray | None = None
+) -> np.ndarray:
     """P = G(zeta) omega m_rel of each contact point [N s/m], shape (C,): the soft-sphere
     pulse's peak per unit approach speed.
 
@@ -277,7 +289,8 @@ def contact_pulse_coefficient(model: Model, state: State, info: StepInfo) -> np.
     con = info.contacts
     if con.count == 0:
         return np.zeros(0)
-    w_rel = _relative_inverse_mass(model, state, info)
+    if w_rel is None:
+        w_rel = _relative_inverse_mass(model, state, info)
     ratio = np.sqrt(w_rel / con.w)  # sqrt(m_pt / m_rel) >= 1
     omega = model.omega_contact * ratio
     zeta = model.zeta_contact * ratio
@@ -320,7 +333,7 @@ def contact_peak_force(model: Model, state: State, info: StepInfo, dt: float) ->
     rot = quat_to_matrix(state.debris_quat)
     omega_w = body_to_world(state.debris_omega, rot)[env]
     v_pt = vf[ia] * (1.0 - tc) + vf[ib] * tc
-    v_rel = v_pt - state.debris_vel[env] - np.cross(omega_w, con.r)
+    v_rel = v_pt - state.debris_vel[env] - _cross(omega_w, con.r)
     approach = -np.einsum("ci,ci->c", v_rel, nrm)  # > 0 approaching
     # Debris under hooks only (contact is what the pulse is): its free acceleration.
     a_deb = np.zeros((bsz, 3))
@@ -335,8 +348,8 @@ def contact_peak_force(model: Model, state: State, info: StepInfo, dt: float) ->
     gap = travel - con.depth
     v0 = _arrival_speed(gap, approach, closing_accel, dt)
     v0 = np.where(v0 > model.contact.restitution_threshold, v0, 0.0)
-    p_coef = contact_pulse_coefficient(model, state, info)
-    w_rel = _relative_inverse_mass(model, state, info)
+    w_rel = _relative_inverse_mass(model, state, info, rot)
+    p_coef = contact_pulse_coefficient(model, state, info, w_rel)
     collision = con.scale * (1.0 + model.contact.restitution) * v0 / w_rel
     f_n = np.einsum("ci,ci->c", np.asarray(info.contact_force, dtype=float), nrm)
     sustained = np.maximum(f_n - collision / dt, 0.0)
