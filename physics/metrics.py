@@ -20,7 +20,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from physics.model import Model
+from physics.contact import detect
+from physics.model import Model, State
+from physics.rigid import quat_to_matrix
 
 __all__ = [
     "actuator_min_distance",
@@ -28,6 +30,7 @@ __all__ = [
     "fibonacci_directions",
     "net_triangles",
     "opening_area",
+    "penetration",
     "ray_hits",
     "thread_lengths",
     "thread_strain",
@@ -163,3 +166,20 @@ def envelopment(
     tri = x[:, tri_idx]
     max_dist = model.debris.bounding_radius[shape_id] + reach
     return ray_hits(tri, debris_pos, dirs, max_dist).mean(axis=1)
+
+
+def penetration(model: Model, state: State) -> np.ndarray:
+    """Deepest penetration of a net point (node or thread sample) into the debris [m], (B,).
+
+    Measured on the state itself (after a step's contact correction), not on the step's
+    prediction: a 25 ms step predicts a node up to v dt (1 cm at 0.4 m/s) inside a spinning
+    debris before it pushes it out, which is no piercing. Zero where nothing penetrates.
+    """
+
+    con = detect(
+        model, state.x, state.debris_pos, quat_to_matrix(state.debris_quat), state.shape_id
+    )
+    out = np.zeros(state.batch_size)
+    if con.count:
+        np.maximum.at(out, con.env, con.depth - model.kappa)
+    return np.maximum(out, 0.0)

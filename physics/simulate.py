@@ -49,8 +49,10 @@ class CaptureThresholds:
     radius plus this from every node [m]."""
     pierce_depth: float = 0.005
     """The net counts as pierced once a node or thread point is found this far inside the debris
-    [m] (5 thread radii; the soft contact itself allows 1 % of one radius at v_max). A debris
-    corner poking into a cell between threads does not count: a 4 cm mesh allows that."""
+    [m] (5 thread radii; the soft contact itself allows 1 % of one radius at v_max), checked on
+    the state at every record (``metrics.penetration``: after the step's contact correction, so
+    that a large step's prediction does not count). A debris corner poking into a cell between
+    threads does not count: a 4 cm mesh allows that."""
 
 
 @dataclass
@@ -173,9 +175,6 @@ def run(
             fmag = np.zeros(bsz)
             np.maximum.at(fmag, con.env, np.sqrt(np.sum(info.contact_force**2, axis=1)))
             max_contact_avg = np.where(alive, np.maximum(max_contact_avg, fmag), max_contact_avg)
-            deepest = np.zeros(bsz)
-            np.maximum.at(deepest, con.env, con.depth)
-            pierced |= deepest > thr.pierce_depth
             newly = np.isnan(first_contact) & (counts > 0)
             first_contact[newly] = state.t[newly]
         if (i + 1) % rec_every == 0 or i == n_steps - 1:
@@ -188,6 +187,7 @@ def run(
             strain = metrics.thread_strain(model, x).max(axis=1)
             max_strain = np.maximum(max_strain, strain)
             dmin = metrics.actuator_min_distance(model, x)
+            pierced |= alive & (metrics.penetration(model, state) > thr.pierce_depth)
             collided |= dmin < thr.actuator_collision
             rel = x - state.debris_pos[:, None]
             nearest = np.sqrt(np.min(np.sum(rel * rel, axis=2), axis=1))
