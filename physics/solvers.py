@@ -541,6 +541,7 @@ def _factor_taut(
         Per simulation: (the LAPACK factor, the threads it solves for, in band order), the
         solution for those threads [kg m], and whether the matrix was positive definite.
     """
+    nsim = active.shape[0]
     act_band = active[:, band.inverse]
     count = act_band.sum(axis=1)
     rank = np.cumsum(act_band, axis=1)[:, band.order] - 1  # each taut thread's row
@@ -549,15 +550,17 @@ def _factor_taut(
     gap = rank[:, band.pair_e] - first
     kd = np.where(both, gap, 0).max(axis=1, initial=0)
     # One zero-padded block for all: simulation j's band is block[j, :count_j, :kd_j + 1].
-    block = np.zeros((active.shape[0], int(count.max(initial=0)), int(kd.max(initial=0)) + 1))
-    sim, pair = np.nonzero(both)
-    block[sim, first[sim, pair], gap[sim, pair]] = coupling[sim, pair]
-    sim, pos = np.nonzero(act_band)
-    block[sim, rank[sim, band.inverse[pos]], 0] = diag[band.inverse[pos]]
-    rhs = np.zeros(block.shape[:2])
-    rhs[sim, rank[sim, band.inverse[pos]]] = target[sim, band.inverse[pos]]
+    rows, width = int(count.max(initial=0)), int(kd.max(initial=0)) + 1
+    block = np.zeros(nsim * rows * width)
+    row = rank + (np.arange(nsim) * rows)[:, None]  # each thread's row in the stacked block
+    block[(row[:, band.pair_f] * width + gap)[both]] = coupling[both]
+    block[row[active] * width] = np.broadcast_to(diag, active.shape)[active]
+    rhs = np.zeros(nsim * rows)
+    rhs[row[active]] = target[active]
+    block = block.reshape(nsim, rows, width)
+    rhs = rhs.reshape(nsim, rows)
     factors, solutions, ok = [], [], []
-    for j in range(active.shape[0]):
+    for j in range(nsim):
         m, k = int(count[j]), int(kd[j])
         factor, x_c, info = _dpbsv(block[j, :m, : k + 1].T, rhs[j, :m], lower=1)
         factors.append((factor, band.inverse[act_band[j]]))
