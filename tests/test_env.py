@@ -455,7 +455,7 @@ def test_async_vector_env_with_spawn():
 
 
 def test_thread_solver_option_reaches_the_physics():
-    """``thread_solver="direct"`` leaves the threads at their physical strain; the default
+    """``thread_solver="direct"`` (the default) leaves the threads at their physical strain; the
     sweeps stretch them by about T dt^2 / m_node (see ``physics.ThreadSolver``)."""
     from physics import metrics
 
