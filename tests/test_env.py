@@ -237,18 +237,18 @@ def test_batch_equals_single_envs():
 def test_pickle_round_trip():
     env = make()
     env.reset(seed=5)
-    for a in actions(2, 3):
+    for a in 0.003 * actions(2, 3):  # the SMC's scale (full random thrust snaps the net)
         env.step(a)
     clone = pickle.loads(pickle.dumps(env))
     assert len(pickle.dumps(env)) < 1_000_000  # the model is rebuilt from the cache, not pickled
-    for a in actions(3, 5):
+    for a in 0.003 * actions(3, 5):
         o1, r1, *_ = env.step(a)
         o2, r2, *_ = clone.step(a)
         assert np.array_equal(o1, o2) and r1 == r2
     venv = NetCaptureVectorEnv(num_envs=2, **FAST)
     venv.reset(seed=0)
     vclone = pickle.loads(pickle.dumps(venv))
-    a = actions(4, 1, 2)[0]
+    a = 0.003 * actions(4, 1, 2)[0]
     assert np.array_equal(venv.step(a)[0], vclone.step(a)[0])
 
 

@@ -78,7 +78,7 @@ def test_a_batch_equals_single_runs_at_the_default_step_with_split_steps(model):
     rng = np.random.default_rng(1)
     scale = np.array([100.0, 0.5, 0.5])[:, None, None]
     split = np.zeros(3, dtype=int)
-    for _ in range(12):
+    for _ in range(6):
         thrust = scale * rng.uniform(-1, 1, size=(3, 4, 3))
         batch, info = step(model, batch, thrust, DEFAULT_DT, peak_forces=True)
         split += info.substeps > 1

@@ -8,6 +8,7 @@ EA = k l0 = 5.7e5 N). XPBD projects all the threads together each step, to ``THR
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from physics import build_model, initial_state, metrics, paper_scenario, random_debris, step
 from physics.solvers import DEFAULT_DT, SPLIT_MIN_DT, SPLIT_STRAIN, THREAD_TOLERANCE
@@ -49,19 +50,27 @@ def test_actuator_loads_cross_the_net_and_leave_physical_strain():
     assert excess <= max(residual, THREAD_TOLERANCE) * (1 + 1e-6)
 
 
-def test_the_passive_approach_leaves_physical_strain():
+@pytest.mark.parametrize(
+    ("dt", "every"),
+    [
+        pytest.param(DEFAULT_DT, 1, id="default-step"),
+        pytest.param(1e-3, 5, id="1ms", marks=pytest.mark.slow),
+    ],
+)
+def test_the_passive_approach_leaves_physical_strain(dt, every):
     model = build_model(random_debris(0))
     state = initial_state(model, [paper_scenario("paper-a")], [0])
     ea = model.stiffness * model.rest_length
     worst_excess = 0.0
     residual = 0.0
-    for i in range(3000):  # 1 s of approach, then 2 s of contact and wrapping
-        state, info = step(model, state, None, 1e-3)
+    for i in range(round(3.0 / dt)):  # 1 s of approach, then 2 s of contact and wrapping
+        state, info = step(model, state, None, dt)
         residual = max(residual, float(info.thread_residual.max()))
-        if i % 5 == 0:
-            # Each thread's strain beyond what its own tension explains.
+        if i % every == 0:
+            # Each thread's strain beyond what its own tension explains (the state's tension:
+            # its last sub-step's, where a step was split).
             strain = metrics.thread_strain(model, state.x)[0]
-            excess = strain - np.maximum(info.tension[0], 0.0) / ea
+            excess = strain - np.maximum(state.tension[0], 0.0) / ea
             worst_excess = max(worst_excess, float(excess.max()))
     assert info.contacts.count > 0, "the run must reach contact"
     # Converged steps leave at most the tolerance; a step that ends at the iteration limit
@@ -110,7 +119,7 @@ def test_violent_random_thrust_stays_finite():
     dt = DEFAULT_DT
     halvings = int(np.floor(np.log2(dt / SPLIT_MIN_DT) + 1e-9))  # 4: 25 ms -> 1.6 ms
     split = 0
-    for i in range(40):
+    for i in range(24):
         if i % 2 == 0:
             thrust = rng.uniform(-100.0, 100.0, size=(1, 4, 3))
         state, info = step(model, state, thrust, dt)

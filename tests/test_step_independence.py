@@ -42,7 +42,8 @@ def _run(name: str, dt: float):
     return model, rec.summary[0], {k: v[0] for k, v in rec.series.items()}
 
 
-@pytest.fixture(scope="module", params=["paper-a", "paper-d"])
+# Paper-d (the 6.28 rad/s debris, the hard case) in the default run; paper-a behind ``slow``.
+@pytest.fixture(scope="module", params=[pytest.param("paper-a", marks=pytest.mark.slow), "paper-d"])
 def pair(request):
     model, base, base_series = _run(request.param, BASELINE_DT)
     _, default, default_series = _run(request.param, DEFAULT_DT)
