@@ -23,15 +23,25 @@ One step of size dt is one XPBD substep ("small steps"): predict, one contact pa
 contacts, averaged per node, see ``physics.contact``), the threads, update velocities, one velocity
 pass (restitution, dynamic friction). The threads (``ThreadSolver``):
 
-* ``DIRECT`` (default) solves all threads together to ``THREAD_TOLERANCE`` (1e-7 strain) with a
-  few Newton iterations on a banded Cholesky factorisation (``_solve_threads``): the strain left
-  is the threads' own T / EA, and a load between the 10 kg actuators crosses the net within the
-  step. Its cost is O(T n^2) per simulation (16 x 16: 0.15 ms per factorisation; two or three
-  iterations a step in contact, the later ones reusing the factorisation).
+* ``DIRECT`` (default) solves all threads together to ``THREAD_TOLERANCE`` (1e-7 strain) with
+  Newton iterations on a banded Cholesky factorisation of the taut threads' rows
+  (``_solve_threads``): the strain left is the threads' own T / EA, and a load between the 10 kg
+  actuators crosses the net within the step. Its cost is O(T n^2) per simulation and
+  factorisation (16 x 16 in contact: about 0.12 ms); a step makes about two at 1 ms and five at
+  ``DEFAULT_DT`` = 25 ms, where the taut set changes by 10-25 threads a step. A step whose solve
+  fails is redone in halves (``SPLIT_STRAIN``, ``SPLIT_MIN_DT``, ``StepInfo.substeps``).
 * ``SWEEPS`` is one Gauss-Seidel pass (four slice colours) plus long-range constraints between the
   actuators: linear in the node count and faster in large batches, but it rebuilds each tension
   from zero every step, so a light node carries T only by stretching its threads by about
-  T dt^2 / m (5.7e-3 strain at 0.03 N in the passive paper-a run at 1 ms).
+  T dt^2 / m (5.7e-3 strain at 0.03 N in the passive paper-a run at 1 ms). Its one use in the
+  default physics: it finishes a step that fails even at ``SPLIT_MIN_DT``.
+
+Why 25 ms by default: the 1 ms step the direct solve was built at runs 0.64 times real time; at
+25 ms it runs 13 times faster per simulated second at B = 1 and 8 times at B = 64
+(``python -m physics.bench``), and every figure of ``tests/test_step_independence.py`` holds to
+10 % of the 1 ms step's. At 50 ms it did not: paper-d's spin after 2.5 s was 15 % off and its
+resolved peaks 4-15 times lower. Forces are reported as resolved peaks estimated from each
+step (``step(..., peak_forces=True)``, ``physics.peaks``), not as the step's averages.
 
 Its error is first order in dt and it converges to the reference as dt shrinks
 (``tests/test_convergence.py``). The thread damping of eq. 1 enters XPBD as gamma = c / (k dt),
@@ -110,10 +120,11 @@ class ThreadSolver(enum.Enum):
     ``THREAD_TOLERANCE``: the strain left is the threads' own T / EA. The default."""
     SWEEPS = "sweeps"
     """One Gauss-Seidel pass in four slice colours plus long-range constraints between the
-    actuators: 4.4 times faster at B = 64 in contact (1.5 times at B = 1) and linear in the node
-    count (``python -m physics.bench``), but each step rebuilds the tensions from zero, so a
-    light node carries T only by stretching its threads by about T dt^2 / m (5.7e-3 strain at
-    0.03 N on paper-a at 1 ms). For throughput, where the threads' strain does not matter."""
+    actuators: at 1 ms 3.5 times faster than the direct solve at B = 64 in contact (1.2 times at
+    B = 1) and linear in the node count, but slower than the direct solve at ``DEFAULT_DT``
+    (``python -m physics.bench``), and each step rebuilds the tensions from zero, so a light
+    node carries T only by stretching its threads by about T dt^2 / m (5.7e-3 strain at 0.03 N
+    on paper-a at 1 ms). Kept as the last resort of ``DIRECT`` and for comparison."""
 
 
 _EDGE_PAIRS = np.array([[0, 1], [2, 3], [1, 2], [3, 0]])
@@ -530,6 +541,11 @@ def _factor_taut(
     LAPACK call on that simulation's own band (its own size and half-bandwidth), so that its
     result does not depend on the rest of the batch.
 
+    The matrix is J M^-1 J^T with unit rows along the correction directions, plus alpha: positive
+    definite. (The exact Newton matrix has u . dirs in place of dirs . dirs on one side,
+    1 - O(1e-6) for a thread that turns by milliradians in a step; the next iteration takes up
+    the difference.)
+
     Args:
         band: the model's thread band layout.
         active: taut threads, shape (S, T), bool, ``model.edges`` order.
@@ -570,9 +586,9 @@ def _factor_taut(
 
 
 _CLEANUP_SWEEPS = 4
-_MIN_SCALE = 1.0 / 16.0
 _CHORD_RATE = 0.25
-_CLAMP_SHARE = 0.1
+"""A reused factorisation whose directions have changed (a chord iteration) is kept while each
+iteration cuts the residual at least to this fraction of the last; slower, it is refactorised."""
 _FALLBACK_STRAIN = 1e-4
 """A direct solve that ends with more residual than this (as strain: 1000 times the tolerance,
 4 um) is not trusted; its simulation takes the step with the sweeps instead."""
@@ -706,8 +722,8 @@ def _sweep_threads(
 
 SPLIT_STRAIN = 1e-5
 """A direct thread solve that ends with more residual than this (as strain: 100 times
-``THREAD_TOLERANCE``, a tenth of the 1e-4 that the issue allows) redoes its simulation's step as
-two half steps."""
+``THREAD_TOLERANCE``, a tenth of the 1e-4 held as the limit of a physical strain) redoes its
+simulation's step as two half steps."""
 SPLIT_MIN_DT = BASELINE_DT
 """A step is not halved below this [s] (25 ms: down to 1.6 ms, four halvings): a solve that
 fails there (random 100 N thrusts whip the light nodes by a quarter of a thread per step) takes
