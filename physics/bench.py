@@ -248,7 +248,8 @@ def machine_info() -> dict:
     }
 
 
-def _loadavg() -> list[float] | None:
+def load_average() -> list[float] | None:
+    """The 1/5/15-minute load averages, or None where the platform has none."""
     try:
         return [round(x, 2) for x in os.getloadavg()]
     except (AttributeError, OSError):
@@ -658,11 +659,11 @@ def main(argv: list[str] | None = None) -> int:
         },
         "speedup_target": SPEEDUP_TARGET,
     }
-    load_before = _loadavg()
+    load_before = load_average()
     wall0, cpu0 = time.perf_counter(), time.process_time()
     rows, skipped = run(sides, batches, args.seconds, repeat, args.quick, progress=not args.json)
     wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
-    machine["load_average"] = {"before": load_before, "after": _loadavg()}
+    machine["load_average"] = {"before": load_before, "after": load_average()}
     machine["cpu_share"] = round(cpu / wall, 3)
     machine["bench_wall_s"] = round(wall, 1)
     if args.json:

@@ -70,13 +70,13 @@ import argparse
 import json
 import os
 import platform
-import shlex
-import sys
 import time
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+
+from physics.bench import command_line, load_average
 
 __all__ = ["bench", "main"]
 
@@ -261,18 +261,6 @@ def machine() -> dict[str, Any]:
     }
 
 
-def _loadavg() -> list[float] | None:
-    try:
-        return [round(x, 2) for x in os.getloadavg()]
-    except (AttributeError, OSError):
-        return None
-
-
-def command_line() -> str:
-    argv = getattr(sys, "orig_argv", None) or [sys.executable, *sys.argv]
-    return shlex.join(argv)
-
-
 def resolved_configs(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
     """Each configuration's kwargs and the physics the env resolved them to."""
     from netcapture_env import NetCaptureConfig
@@ -307,7 +295,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
     steps = args.steps if args.steps is not None else (2 if args.quick else 10)
     rsteps = args.random_steps if args.random_steps is not None else (1 if args.quick else 3)
     configs = resolved_configs(args)
-    load_before = _loadavg()
+    load_before = load_average()
     t_start = time.perf_counter()
     rows: list[dict[str, Any]] = []
     todo = jobs(args, sizes)
@@ -338,7 +326,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
     return {
         "machine": {
             **machine(),
-            "load_average": {"before": load_before, "after": _loadavg()},
+            "load_average": {"before": load_before, "after": load_average()},
             "bench_wall_s": round(wall, 1),
         },
         "command": command_line(),
