@@ -170,6 +170,32 @@ def _node_strike(mass: float, v: float, offset: tuple[float, float]) -> Callable
     return build
 
 
+def _node_lands(gap: float) -> Callable[[], tuple]:
+    """Node 0 of the 2 x 2 net ``gap`` [m] above the top face of a 100 kg, 20 cm box, falling at
+    0.1 m/s: it touches inside a step at every dt (2.5 ms for 0.25 mm), so the estimate's
+    arrival speed is carried from the start of the step to the touch."""
+
+    def build() -> tuple[Model, State, np.ndarray]:
+        shape = box_debris((0.2, 0.2, 0.02), mass=100.0, sdf_spacing=0.002)
+        net = NetParams(side=0.04, actuator_mass=3.6e-4)
+        model = build_model(shape, net=net, contact=ContactParams())
+        l0 = model.rest_length
+        z = 0.01 + KAPPA + gap
+        x = np.array(
+            [
+                [0.0, 0.0, z],
+                [0.5 * l0, 0.0, z + 0.03],
+                [0.0, 0.5 * l0, z + 0.01],
+                [0.5 * l0, 0.5 * l0, z + 0.04],
+            ]
+        )
+        vel = np.zeros((4, 3))
+        vel[0, 2] = -0.1
+        return model, _state(model, x, vel, pos=np.zeros(3)), np.zeros((1, 4, 3))
+
+    return build
+
+
 def _corners_pull() -> tuple[Model, State, np.ndarray]:
     """The 3 x 3 net, every thread 4 um slack (layout scaled by 1 - 1e-4), its four 10 kg
     corners leaving the centre diagonally at 0.05 m/s: the boundary threads snap first, their
@@ -220,6 +246,14 @@ CASES: tuple[Case, ...] = (
         _node_strike(2e-3, 0.1, (0.007, 0.005)),
         6e-5,
         "the node strikes a 2 g, 2 cm box off centre at 0.1 m/s (the box's mass matters)",
+        refine=4,
+    ),
+    Case(
+        "node-lands",
+        "contact",
+        _node_lands(2.5e-4),
+        3.5e-3,
+        "a node falling at 0.1 m/s lands on a 100 kg box 2.5 ms later, inside a step",
         refine=4,
     ),
     Case(
