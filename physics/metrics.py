@@ -175,7 +175,6 @@ def penetration(model: Model, state: State) -> np.ndarray:
     prediction: a 25 ms step predicts a node up to v dt (1 cm at 0.4 m/s) inside a spinning
     debris before it pushes it out, which is no piercing. Zero where nothing penetrates.
     """
-
     con = detect(
         model, state.x, state.debris_pos, quat_to_matrix(state.debris_quat), state.shape_id
     )

@@ -91,8 +91,8 @@ def run(
     peak tension of every thread and peak force of every contact (``step(...,
     peak_forces=True)``, ``physics.peaks``); the summary's ``max_tension_N`` and
     ``max_contact_force_N`` are their largest values over the run, and the series record their
-    largest values over each record period (``record_period``, 50 ms by default), so that neither
-    depends on dt. The step averages are kept as ``max_tension_avg_N`` and
+    largest values over each record period (``record_period``, 50 ms by default): forces, not one
+    step's impulse / dt. The step averages are kept as ``max_tension_avg_N`` and
     ``max_contact_force_avg_N``.
 
     Stops early for a simulation whose state goes non-finite (its summary says so); the others go

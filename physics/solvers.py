@@ -36,10 +36,11 @@ pass (restitution, dynamic friction). The threads (``ThreadSolver``):
   T dt^2 / m (5.7e-3 strain at 0.03 N in the passive paper-a run at 1 ms). Its one use in the
   default physics: it finishes a step that fails even at ``SPLIT_MIN_DT``.
 
-Why 25 ms by default: the 1 ms step the direct solve was built at runs 0.64 times real time; at
-25 ms it runs 13 times faster per simulated second at B = 1 and 8 times at B = 64
-(``python -m physics.bench``), and every figure of ``tests/test_step_independence.py`` holds to
-10 % of the 1 ms step's. At 50 ms it did not: paper-d's spin after 2.5 s was 15 % off and its
+Why 25 ms by default: the 1 ms step the direct solve was built at runs 0.63 times real time; at
+25 ms it runs 14.6 times faster per simulated second at B = 1 and 12.6 times at B = 64
+(``python -m physics.bench``), and the capture's figures stay within 10 % of the 1 ms step's
+(envelopment, opening area, spin, fuel, contact time: ``tests/test_step_independence.py``;
+its resolved peaks agree less well). At 50 ms they did not: paper-d's spin after 2.5 s was 15 % off and its
 resolved peaks 4-15 times lower. Forces are reported as resolved peaks estimated from each
 step (``step(..., peak_forces=True)``, ``physics.peaks``), not as the step's averages.
 

@@ -68,15 +68,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import time
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
-from physics.bench import command_line, load_average
+from physics.bench import command_line, load_average, machine_info
 
 __all__ = ["bench", "main"]
 
@@ -240,27 +238,6 @@ BACKENDS: dict[str, Callable[[int, dict[str, Any], dict[str, Any]], dict[str, An
 CONTEXT_BACKENDS = ("sync", "subproc")
 
 
-def machine() -> dict[str, Any]:
-    import numpy
-
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.lower().startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    return {
-        "platform": platform.platform(),
-        "processor": cpu,
-        "cpu_count": os.cpu_count(),
-        "python": platform.python_version(),
-        "numpy": numpy.__version__,
-    }
-
-
 def resolved_configs(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
     """Each configuration's kwargs and the physics the env resolved them to."""
     from netcapture_env import NetCaptureConfig
@@ -325,7 +302,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
             speedups.append({"policy": r["policy"], "B": r["B"], "speedup": r["speedup"]})
     return {
         "machine": {
-            **machine(),
+            **machine_info(),
             "load_average": {"before": load_before, "after": load_average()},
             "bench_wall_s": round(wall, 1),
         },
@@ -401,7 +378,7 @@ def report(res: dict[str, Any]) -> str:
     s = res["settings"]
     lines = [
         "train.bench_env: env steps per second of NetCapture-v0, default physics vs baseline",
-        f"machine: {m['platform']}; {m['processor']}; {m['cpu_count']} CPUs; "
+        f"machine: {m['platform']}; {m['cpu']}; {m['cores']} CPUs; "
         f"Python {m['python']}; numpy {m['numpy']}",
         f"run:     bench took {m['bench_wall_s']} s wall; 1/5/15-min load average "
         f"{load['before']} before, {load['after']} after",
