@@ -40,9 +40,10 @@ Why 25 ms by default: the 1 ms step the direct solve was built at runs 0.63 time
 25 ms it runs 14.6 times faster per simulated second at B = 1 and 12.6 times at B = 64
 (``python -m physics.bench``), and the capture's figures stay within 10 % of the 1 ms step's
 (envelopment, opening area, spin, fuel, contact time: ``tests/test_step_independence.py``;
-its resolved peaks agree less well). At 50 ms they did not: paper-d's spin after 2.5 s was 15 % off and its
-resolved peaks 4-15 times lower. Forces are reported as resolved peaks estimated from each
-step (``step(..., peak_forces=True)``, ``physics.peaks``), not as the step's averages.
+its resolved peaks agree less well). At 50 ms they did not: paper-d's spin after 2.5 s was
+15 % off and its resolved peaks 4-15 times lower. Forces are reported as resolved peaks
+estimated from each step (``step(..., peak_forces=True)``, ``physics.peaks``), not as the
+step's averages.
 
 Its error is first order in dt and it converges to the reference as dt shrinks
 (``tests/test_convergence.py``). The thread damping of eq. 1 enters XPBD as gamma = c / (k dt),
@@ -71,6 +72,7 @@ from physics.rigid import free_rotate, quat_to_matrix, rotate_quat_world
 __all__ = [
     "BASELINE_DT",
     "DEFAULT_DT",
+    "SPLIT_GROSS",
     "SPLIT_MIN_DT",
     "SPLIT_STRAIN",
     "THREAD_ITERATIONS",
@@ -725,6 +727,9 @@ SPLIT_STRAIN = 1e-5
 """A direct thread solve that ends with more residual than this (as strain: 100 times
 ``THREAD_TOLERANCE``, a tenth of the 1e-4 held as the limit of a physical strain) redoes its
 simulation's step as two half steps."""
+SPLIT_GROSS = 1e-2
+"""A residual above this (as strain) means the Newton iterations diverged rather than fell
+short: the step goes straight to its smallest halves (``_xpbd_adaptive``)."""
 SPLIT_MIN_DT = BASELINE_DT
 """A step is not halved below this [s] (25 ms: down to 1.6 ms, four halvings): a solve that
 fails there (random 100 N thrusts whip the light nodes by a quarter of a thread per step) takes
@@ -758,53 +763,52 @@ def _xpbd_adaptive(
     )
     if not split or info.thread_residual is None:
         return out, info
-    redo = np.flatnonzero(info.thread_residual > SPLIT_STRAIN)
-    if redo.size == 0:
+    redo = info.thread_residual > SPLIT_STRAIN
+    if not redo.any():
         return out, info
-    sub = state.select(redo)
-    f_sub = thrust[redo]
-    args = (0.5 * dt, threads, iterations, peak_forces)
-    mid, info1 = _xpbd_adaptive(model, sub, f_sub, *args)
-    end, info2 = _xpbd_adaptive(model, mid, f_sub, *args)
-    out.assign(redo, end)  # its tension: the second half's, which its geometry satisfies
-    return out, _merge_info(info, redo, info1, info2)
+    # A solve that failed outright (more than SPLIT_GROSS: the Newton iterations diverged, as
+    # under random 100 N thrusts) fails at the intermediate halvings too: such a step goes
+    # straight to the smallest ones (measured: 43 % of the steps under random thrust failed so,
+    # each then paying for every level on the way down).
+    smallest = 2 ** int(np.floor(np.log2(dt / SPLIT_MIN_DT) + 1e-9))
+    gross = info.thread_residual > SPLIT_GROSS
+    for group, parts in ((redo & ~gross, 2), (gross, smallest)):
+        idx = np.flatnonzero(group)
+        if idx.size == 0:
+            continue
+        sub, f_sub = state.select(idx), thrust[idx]
+        infos = []
+        for _ in range(parts):
+            sub, one = _xpbd_adaptive(
+                model, sub, f_sub, dt / parts, threads, iterations, peak_forces
+            )
+            infos.append(one)
+        out.assign(idx, sub)  # its tension: the last part's, which its geometry satisfies
+        info = _merge_info(info, idx, infos)
+    return out, info
 
 
-def _merge_info(info: StepInfo, redo: np.ndarray, first: StepInfo, second: StepInfo) -> StepInfo:
-    """``info`` with the simulations ``redo`` replaced by the two half steps ``first`` and
-    ``second`` (over sub-batches in ``redo`` order): averages over the full step for the
-    tensions and the debris' force and torque, the second half's contacts."""
-    tension = info.tension.copy()
-    tension[redo] = 0.5 * (first.tension + second.tension)
-    debris_force = info.debris_force.copy()
-    debris_force[redo] = 0.5 * (first.debris_force + second.debris_force)
-    debris_torque = info.debris_torque.copy()
-    debris_torque[redo] = 0.5 * (first.debris_torque + second.debris_torque)
-    finite = info.finite.copy()
-    finite[redo] = second.finite
-    assert info.thread_iterations is not None and info.thread_residual is not None
-    assert first.thread_iterations is not None and second.thread_iterations is not None
-    assert first.thread_residual is not None and second.thread_residual is not None
-    iters = info.thread_iterations.copy()
-    iters[redo] += first.thread_iterations + second.thread_iterations
-    residual = info.thread_residual.copy()
-    residual[redo] = np.maximum(first.thread_residual, second.thread_residual)
-    assert info.substeps is not None and first.substeps is not None
-    assert second.substeps is not None
-    substeps = info.substeps.copy()
-    substeps[redo] = first.substeps + second.substeps
-    tension_peak = contact_peak = None
-    if info.tension_peak is not None:  # peaks are the larger of the two halves'
-        assert first.tension_peak is not None and second.tension_peak is not None
-        assert info.contact_peak is not None and first.contact_peak is not None
-        assert second.contact_peak is not None
-        tension_peak = info.tension_peak.copy()
-        tension_peak[redo] = np.maximum(first.tension_peak, second.tension_peak)
-        contact_peak = info.contact_peak.copy()
-        contact_peak[redo] = np.maximum(first.contact_peak, second.contact_peak)
-    # Contacts: drop the redone simulations' own, add the second half's, and restore the order
+def _merge_info(info: StepInfo, redo: np.ndarray, parts: list[StepInfo]) -> StepInfo:
+    """``info`` with the simulations ``redo`` replaced by the consecutive steps ``parts`` that
+    took their step instead (over sub-batches in ``redo`` order): averages over the full step
+    for the tensions and the debris' force and torque, the largest peaks and residual, the
+    iterations and steps added up, and the last part's contacts."""
+
+    def stack(name: str) -> np.ndarray:
+        values = [getattr(p, name) for p in parts]
+        assert all(v is not None for v in values)
+        return np.stack(values)
+
+    def replaced(name: str, value: np.ndarray) -> np.ndarray:
+        out = np.array(getattr(info, name), copy=True)
+        out[redo] = value
+        return out
+
+    last = parts[-1]
+    peaks = info.tension_peak is not None
+    # Contacts: drop the redone simulations' own, add the last part's, and restore the order
     # of ``detect`` (node points before thread points, each by simulation).
-    con, con2 = info.contacts, second.contacts
+    con, con2 = info.contacts, last.contacts
     keep = ~np.isin(con.env, redo)
     merged = {}
     for name in con.__dataclass_fields__:
@@ -812,22 +816,24 @@ def _merge_info(info: StepInfo, redo: np.ndarray, first: StepInfo, second: StepI
         if name == "env":
             b = redo[b]
         merged[name] = np.concatenate([a[keep], b])
-    force = np.concatenate([info.contact_force[keep], second.contact_force])
+    force = np.concatenate([info.contact_force[keep], last.contact_force])
     order = np.lexsort((merged["env"], ~merged["is_node"]))
-    contacts = Contacts(**{k: v[order] for k, v in merged.items()})
     return StepInfo(
-        tension=tension,
-        contacts=contacts,
+        tension=replaced("tension", stack("tension").mean(axis=0)),
+        contacts=Contacts(**{k: v[order] for k, v in merged.items()}),
         contact_force=force[order],
-        debris_force=debris_force,
-        debris_torque=debris_torque,
+        debris_force=replaced("debris_force", stack("debris_force").mean(axis=0)),
+        debris_torque=replaced("debris_torque", stack("debris_torque").mean(axis=0)),
         thrust=info.thrust,
-        finite=finite,
-        thread_iterations=iters,
-        thread_residual=residual,
-        tension_peak=tension_peak,
-        contact_peak=contact_peak,
-        substeps=substeps,
+        finite=replaced("finite", last.finite),
+        thread_iterations=replaced(
+            "thread_iterations",
+            np.asarray(info.thread_iterations)[redo] + stack("thread_iterations").sum(axis=0),
+        ),
+        thread_residual=replaced("thread_residual", stack("thread_residual").max(axis=0)),
+        tension_peak=replaced("tension_peak", stack("tension_peak").max(axis=0)) if peaks else None,
+        contact_peak=replaced("contact_peak", stack("contact_peak").max(axis=0)) if peaks else None,
+        substeps=replaced("substeps", stack("substeps").sum(axis=0)),
     )
 
 
