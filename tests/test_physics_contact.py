@@ -8,6 +8,7 @@ import trimesh
 from physics_helpers import four_node_model, state_for
 
 from physics import (
+    DEFAULT_DT,
     ContactParams,
     Integrator,
     box_debris,
@@ -161,23 +162,33 @@ def test_a_sliding_node_decelerates_at_mu_d_load_over_m_and_stops(integrator, dt
     assert np.abs(vs[t > 1.2 * t_stop]).max() <= model.contact.slip_speed
 
 
-def test_a_node_at_1_m_s_does_not_tunnel_through_a_thin_plate_at_the_default_step():
-    # A 4 mm plate: at 1 m/s a node moves 1 mm per 1 ms step, and the SDF's depth (not just
-    # its sign) sends it back out of the side it entered while the depth is below half the
-    # thickness plus the thread radius.
-    plate = box_debris((0.06, 0.06, 0.004), mass=100.0, sdf_spacing=0.001)
+@pytest.mark.parametrize(
+    ("dt", "speed", "thickness"),
+    [
+        pytest.param(1e-3, 1.0, 0.004, id="1ms-1m/s-4mm"),
+        pytest.param(DEFAULT_DT, 0.2, 0.012, id="default-0.2m/s-12mm"),
+    ],
+)
+def test_a_fast_node_does_not_tunnel_through_a_thin_plate(dt, speed, thickness):
+    """The SDF's depth (not just its sign) sends a node back out of the side it entered while
+    its step into the plate, speed x dt, stays below half the thickness: at 1 ms a node at 1 m/s
+    moves 1 mm a step (a 4 mm plate); at the default 25 ms a node at 0.2 m/s (the tip speed of
+    the 6.28 rad/s debris is 0.4 m/s, the net's nodes move slower) moves 5 mm (a 12 mm plate).
+    Thinner parts at the default step need a smaller step."""
+    plate = box_debris((0.06, 0.06, thickness), mass=100.0, sdf_spacing=0.001)
     model = four_node_model(node_mass=3.6e-4, debris=plate)
+    top = thickness / 2
     x = np.array(
-        [[0.0, 0.0, 0.002 + KAPPA + 0.5e-3], [0.01, 0, 0.03], [0, 0.01, 0.03], [0.01, 0.01, 0.03]]
+        [[0.0, 0.0, top + KAPPA + 0.5e-3], [0.01, 0, 0.03], [0, 0.01, 0.03], [0.01, 0.01, 0.03]]
     )
     v = np.zeros((4, 3))
-    v[0, 2] = -1.0
+    v[0, 2] = -speed
     state = state_for(model, x, v, debris_pos=np.zeros(3))
-    for _ in range(20):
-        state, _ = step(model, state, None, 1e-3)
+    for _ in range(round(0.02 / 1e-3) if dt < 0.01 else 4):
+        state, _ = step(model, state, None, dt)
         assert state.x[0, 0, 2] > 0.0, "the node passed the plate's mid-plane"
-    assert state.x[0, 0, 2] > 0.002
-    assert _relative_vz(state) == pytest.approx(0.5, rel=1e-9)  # and it rebounded, e = 0.5
+    assert state.x[0, 0, 2] > top
+    assert _relative_vz(state) == pytest.approx(0.5 * speed, rel=1e-9)  # it rebounded, e = 0.5
 
 
 def _wedge(half_angle: float, height: float = 0.04, length: float = 0.1) -> trimesh.Trimesh:
