@@ -69,6 +69,18 @@ def test_simulate_passive_writes_summary(tmp_path: Path) -> None:
     assert (out / "timeseries.npz").exists()
 
 
+def test_simulate_steps_at_the_default_dt_and_the_sweeps_at_1_ms(tmp_path: Path) -> None:
+    from physics import BASELINE_DT, DEFAULT_DT
+
+    for threads, dt in (("direct", DEFAULT_DT), ("sweeps", BASELINE_DT)):
+        out = tmp_path / threads
+        args = ["--threads", threads, "--no-control", "--duration", "0.1", "--no-progress"]
+        r = cli("simulate", "--scenario", "paper-a", "--out", str(out), *args)
+        assert r.returncode == 0, r.stderr
+        s = json.loads((out / "summary.json").read_text())
+        assert s["threads"] == threads and s["dt_s"] == dt
+
+
 def test_simulate_runs_the_smc_by_default(tmp_path: Path) -> None:
     out = tmp_path / "smc"
     r = cli("simulate", "--out", str(out), "--duration", "1.5", "--no-progress")

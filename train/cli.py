@@ -104,12 +104,15 @@ def _controller(policy: str, model, scenario, *, seed: int = 0):  # type: ignore
 
 # --- simulate ------------------------------------------------------------------------------------
 def _simulate(args: argparse.Namespace) -> int:
-    from physics import DEFAULT_DT, Integrator, ThreadSolver
+    from physics import BASELINE_DT, DEFAULT_DT, Integrator, ThreadSolver
     from physics.simulate import run
 
     scenario, model, state = _setup(args)
     integrator = Integrator(args.integrator)
-    dt = args.dt if args.dt is not None else (DEFAULT_DT if integrator is Integrator.XPBD else None)
+    threads = ThreadSolver(args.threads)
+    # The sweeps stretch a thread by T dt^2 / m_node: they are meant for 1 ms, not 25 ms.
+    xpbd_dt = BASELINE_DT if threads is ThreadSolver.SWEEPS else DEFAULT_DT
+    dt = args.dt if args.dt is not None else (xpbd_dt if integrator is Integrator.XPBD else None)
     if dt is None:
         dt = 0.95 * model.reference_dt_max()
     duration = args.duration if args.duration is not None else scenario.duration
@@ -123,7 +126,7 @@ def _simulate(args: argparse.Namespace) -> int:
         duration=duration,
         dt=dt,
         integrator=integrator,
-        threads=ThreadSolver(args.threads),
+        threads=threads,
         controller=controller,
         progress=not args.no_progress,
     )
@@ -584,15 +587,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--threads",
         choices=["direct", "sweeps"],
         default="direct",
-        help="xpbd: how the threads are projected (direct: physical strain; sweeps: faster, "
-        "strain T dt^2 / m_node)",
+        help="xpbd: how the threads are projected (direct: physical strain, the default; "
+        "sweeps: one Gauss-Seidel pass at 1 ms, strain T dt^2 / m_node, for comparison)",
     )
     s.add_argument(
         "--dt",
         type=_positive("dt"),
         default=None,
-        help="physics step [s] (default physics.DEFAULT_DT, 0.025, for xpbd; 0.95 of the "
-        "stable limit for reference)",
+        help="physics step [s] (default physics.DEFAULT_DT, 0.025, for xpbd; 1e-3 with "
+        "--threads sweeps; 0.95 of the stable limit for reference)",
     )
     s.add_argument(
         "--duration",
