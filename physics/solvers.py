@@ -393,7 +393,9 @@ def _solve_threads(
     tol = THREAD_TOLERANCE * l0
     w = model.inv_mass.reshape(n, n, 1)
     grid = x.reshape(bsz, n, n, 3)
-    x_hat = grid.copy()  # where the threads' projection starts (for the fallback below)
+    # Where the threads' projection starts, for the fallback below (not needed when a failed
+    # step is redone in halves instead).
+    x_hat = grid.copy() if fallback else None
     d0 = _thread_vectors(x_start.reshape(bsz, n, n, 3))
     u0 = d0 / np.sqrt(np.einsum("...i,...i->...", d0, d0))[..., None]
     implicit = tension_start > shake_tension_limit(model, dt)
@@ -519,6 +521,7 @@ def _solve_threads(
         # threads follows, and a failed solve fed into the next steps diverged. These
         # simulations take the step with ThreadSolver.SWEEPS from the same start instead:
         # stable, with the stretch that it leaves reported as the residual.
+        assert x_hat is not None
         xs = x_hat[failed].reshape(failed.size, n * n, 3)
         tension, strain = _sweep_threads(model, xs, x_start[failed], dt, 1)
         grid[failed] = xs.reshape(failed.size, n, n, 3)
