@@ -16,7 +16,14 @@ from agents.observation import (
     obs_slices,
     tether_force,
 )
-from agents.policies import PassivePolicy, Policy, RandomPolicy, SMCGains, SMCPolicy
+from agents.policies import (
+    PassivePolicy,
+    Policy,
+    RandomPolicy,
+    SMCGains,
+    SMCPolicy,
+    SMCTrajectory,
+)
 
 __all__ = [
     "CONTRACT_LAYOUT",
@@ -27,6 +34,7 @@ __all__ = [
     "SB3NetCaptureVecEnv",
     "SMCGains",
     "SMCPolicy",
+    "SMCTrajectory",
     "build_observation",
     "layout_slices",
     "make_policy",

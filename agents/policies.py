@@ -14,12 +14,13 @@ its batched vector env and the ``netcapture simulate`` loop (``agents.observatio
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import Enum
 
 import numpy as np
 
 from agents.observation import obs_slices
 
-__all__ = ["PassivePolicy", "Policy", "RandomPolicy", "SMCGains", "SMCPolicy"]
+__all__ = ["PassivePolicy", "Policy", "RandomPolicy", "SMCGains", "SMCPolicy", "SMCTrajectory"]
 
 ACTION_DIM = 12
 
@@ -72,6 +73,19 @@ class RandomPolicy(Policy):
         return a[0] if single else a
 
 
+class SMCTrajectory(str, Enum):
+    """Desired trajectory of the actuators once control starts (first contact)."""
+
+    CLOSE_AND_DRAG = "close_and_drag"
+    """Close, then drag (the default): each actuator's (x, y) moves on a straight line to its
+    target's (x, y) over ``close_time`` with a minimum-jerk profile, while z keeps moving along
+    the approach direction (+z) at ``drag_speed``; the target's z is a waypoint passed on the way
+    (10.25 s after first contact in paper-a), and the drag goes on at ``drag_speed``."""
+    LINE = "line"
+    """A straight line from the actuator's position at first contact to its target at ``v_traj``
+    (or over ``traj_duration``), decelerating at ``decel``, then hold the target."""
+
+
 @dataclass(frozen=True)
 class SMCGains:
     """Gains of the sliding-mode controller (the paper gives none; these are our choices).
@@ -101,12 +115,27 @@ class SMCGains:
     xi is the paper's extra damping on the actuator velocity (eq. 15); here it acts on e', which
     is the paper's R' once the target is held; 0 by default (the linear part is already damped).
 
-    Desired trajectory: from the actuator's position when control starts (first contact) a
-    straight line to its target at ``v_traj`` (4 cm/s, the net's approach speed and about the
-    paper's 3 cm/s drag speed), or over ``traj_duration`` seconds when given, decelerating at
-    ``decel`` over the last few cm, then hold. The desired velocity is then continuous except at
-    the start, where the actuator already moves at the approach speed (4 cm/s along z, 3.5 cm/s
-    of it along the line to a paper target).
+    Desired trajectory (``trajectory``, see ``SMCTrajectory``). The paper drives each actuator on
+    "a straight line towards its target" and then drags the debris away ("after 17 s the debris
+    moves at about 3 cm/s, similar to the velocity of the actuator"; its Fig. 8 has the actuator's
+    x and y velocities, not z, going to zero). Two readings are implemented:
+
+    * ``LINE``: the line to the target at ``v_traj`` (4 cm/s), decelerating at ``decel``, then
+      hold. Measured (``netcapture paper``'s runs, 20 s, default physics): the held corners stop
+      the bag while the debris keeps the momentum it took from the net, so it drifts to the mouth:
+      final envelopment 0.77 / 0.36 / 0.73 in a / b / c, and in d the debris, thrown out of the
+      wide-open bag when the net winds round it (at 4 s, area still 2700 cm^2), escapes.
+    * ``CLOSE_AND_DRAG`` (default): the corners close in (x, y) to the targets over
+      ``close_time`` while z keeps the approach speed as the drag speed, so the bag's bottom keeps
+      pushing the debris and the mouth is small (1500 cm^2 at 4 s, 798 cm^2 from 5 s) before the
+      debris, despun by the wrap, is thrown. A sweep of close_time in {4, 6, 8, 10.25} s and
+      drag_speed in {0.03, 0.04, 0.05} m/s on paper a-d (20 s, 25 ms steps): a drag slower than
+      the approach (0.03) lets the bag's bottom fall back from the debris in b (final envelopment
+      0 in all four close times); 0.05 m/s jerks the net (b pierced at 4 and 6 s); with 0.04 m/s,
+      only close_time = 4 s kept all four enveloped at 20 s (0.77-1.00) with no escape, no piercing
+      and no collision. The drag speed equal to the approach speed also keeps the desired velocity
+      continuous at the start of control. No setting of the sweep brought the residual spin to
+      the paper's ~0.1 rad/s in all four scenarios (d ended at 0.16-1.7 rad/s): see the README.
     """
 
     alpha: float = 1.0
@@ -133,12 +162,37 @@ class SMCGains:
     """Engine limit per axis [N] (eq. 16); the action is thrust / max_thrust."""
     cancel_tether: bool = True
     """Cancel the measured thread force on the actuator (the -W term)."""
+    trajectory: SMCTrajectory = SMCTrajectory.CLOSE_AND_DRAG
+    """Which desired trajectory (``SMCTrajectory``); v_traj, traj_duration and decel are LINE's,
+    close_time and drag_speed CLOSE_AND_DRAG's."""
+    close_time: float = 4.0
+    """CLOSE_AND_DRAG: time to close each actuator's (x, y) onto its target's [s]."""
+    drag_speed: float = 0.04
+    """CLOSE_AND_DRAG: speed along +z from first contact on [m/s] (the approach speed)."""
 
     def __post_init__(self) -> None:
-        for name in ("alpha", "rho1", "rho2", "v_traj", "actuator_mass", "max_thrust"):
+        if not isinstance(self.trajectory, SMCTrajectory):
+            try:
+                object.__setattr__(self, "trajectory", SMCTrajectory(self.trajectory))
+            except ValueError:
+                raise ValueError(
+                    f"trajectory: must be one of {[t.value for t in SMCTrajectory]}, "
+                    f"got {self.trajectory!r}"
+                ) from None
+        for name in (
+            "alpha",
+            "rho1",
+            "rho2",
+            "v_traj",
+            "actuator_mass",
+            "max_thrust",
+            "close_time",
+        ):
             val = getattr(self, name)
             if not (np.isfinite(val) and val > 0):
                 raise ValueError(f"{name}: must be finite and > 0, got {val!r}")
+        if not (np.isfinite(self.drag_speed) and self.drag_speed >= 0):
+            raise ValueError(f"drag_speed: must be finite and >= 0 m/s, got {self.drag_speed!r}")
         if not (np.isfinite(self.xi) and self.xi >= 0):
             raise ValueError(f"xi: must be finite and >= 0, got {self.xi!r}")
         if not 0.0 < self.lam < 1.0:
@@ -169,8 +223,9 @@ class SMCPolicy(Policy):
     """The paper's sliding-mode controller (eqs. 12-16) with straight-line trajectories.
 
     Zero thrust until the observation reports first contact (``time_since_contact >= 0``); then,
-    per env, it remembers where each actuator is and when, and tracks a straight line from there
-    to the actuator's target (obs "target") at ``gains.v_traj``, then holds the target.
+    per env, it remembers where each actuator is and when, and tracks the desired trajectory from
+    there (``gains.trajectory``): by default it closes (x, y) onto the actuator's target (obs
+    "target") over ``gains.close_time`` while dragging along +z at ``gains.drag_speed``.
 
     Per-env memory is sized by the first batch it sees; it is forgotten for an env when
     ``reset(mask)`` says so, when the env's time goes backwards (a new episode) or when its
@@ -206,6 +261,8 @@ class SMCPolicy(Policy):
         target = o[:, sl["target"]].reshape(b, 4, 3)
         t = o[:, sl["time"]][:, 0]
         p0 = self._mem.p0
+        if g.trajectory is SMCTrajectory.CLOSE_AND_DRAG:
+            return _close_and_drag(p0, target, np.maximum(t - self._mem.t0, 0.0), g)
         d = target - p0
         dist = np.sqrt(np.sum(d * d, axis=2, keepdims=True))  # (B, 4, 1)
         u = np.divide(d, dist, out=np.zeros_like(d), where=dist > 1e-12)
@@ -278,3 +335,29 @@ class SMCPolicy(Policy):
         thrust = np.clip(thrust, -g.max_thrust, g.max_thrust)
         a = (thrust / g.max_thrust).reshape(b, ACTION_DIM).astype(np.float32)
         return a[0] if single else a
+
+
+def _close_and_drag(
+    p0: np.ndarray, target: np.ndarray, tau: np.ndarray, g: SMCGains
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """CLOSE_AND_DRAG's desired position [m], velocity [m/s], acceleration [m/s^2], (B, 4, 3).
+
+    p0 [m] (B, 4, 3): positions at the start of control; target [m] (B, 4, 3); tau [s] (B,): time
+    since the start. (x, y): p0 + (target - p0) f(tau / close_time) with the minimum-jerk profile
+    f(s) = 10 s^3 - 15 s^4 + 6 s^5, whose velocity and acceleration are zero at both ends (no step
+    in the demanded thrust); z: p0 + drag_speed tau.
+    """
+    T = g.close_time
+    s = np.clip(tau / T, 0.0, 1.0)[:, None, None]
+    closing = (tau < T)[:, None, None]
+    f = s**3 * (10.0 - 15.0 * s + 6.0 * s * s)
+    fd = np.where(closing, 30.0 * s * s * (1.0 - s) ** 2 / T, 0.0)
+    fdd = np.where(closing, 60.0 * s * (1.0 - s) * (1.0 - 2.0 * s) / (T * T), 0.0)
+    d = target - p0
+    xd = p0 + d * f
+    vd = d * fd
+    ad = d * fdd
+    xd[:, :, 2] = p0[:, :, 2] + g.drag_speed * tau[:, None]
+    vd[:, :, 2] = g.drag_speed
+    ad[:, :, 2] = 0.0
+    return xd, vd, ad

@@ -26,12 +26,14 @@ from physics.rigid import quat_to_matrix
 
 __all__ = [
     "actuator_min_distance",
+    "collision_time_bound",
     "envelopment",
     "fibonacci_directions",
     "net_triangles",
     "opening_area",
     "penetration",
     "ray_hits",
+    "relative_kinetic_energy",
     "thread_lengths",
     "thread_strain",
     "thread_stress",
@@ -182,3 +184,48 @@ def penetration(model: Model, state: State) -> np.ndarray:
     if con.count:
         np.maximum.at(out, con.env, con.depth - model.kappa)
     return np.maximum(out, 0.0)
+
+
+def relative_kinetic_energy(model: Model, state: State) -> np.ndarray:
+    """Kinetic energy in the centre-of-mass frame of net, actuators and debris [J], shape (B,).
+
+    sum_i m_i |v_i - v_c|^2 / 2 over the nodes (actuators included) and the debris centre, plus the
+    debris' spin energy omega . I omega / 2 (body frame). Without thrust and external forces this
+    is the energy available to any internal motion: threads (Kelvin-Voigt, tension only) and
+    contacts (damped soft spheres, Coulomb friction) only dissipate it, and their stored elastic
+    energy is negligible (T^2 / 2k: 4e-8 J per thread at 1 N).
+    """
+    m = model.mass
+    md = model.debris.mass[state.shape_id]
+    total = m.sum() + md
+    p = np.einsum("n,bni->bi", m, state.v) + md[:, None] * state.debris_vel
+    vc = p / total[:, None]
+    dv = state.v - vc[:, None]
+    ddv = state.debris_vel - vc
+    ke_nodes = 0.5 * np.einsum("n,bni,bni->b", m, dv, dv)
+    ke_debris = 0.5 * md * np.einsum("bi,bi->b", ddv, ddv)
+    inertia = model.debris.inertia[state.shape_id]
+    ke_spin = 0.5 * np.einsum("bi,bi,bi->b", inertia, state.debris_omega, state.debris_omega)
+    return ke_nodes + ke_debris + ke_spin
+
+
+def collision_time_bound(model: Model, state: State, *, distance: float) -> np.ndarray:
+    """Earliest time [s], shape (B,), at which two actuators could come within ``distance`` [m]
+    of each other without thrust, from energy alone.
+
+    Without thrust the centre-of-mass kinetic energy E (``relative_kinetic_energy``) can only
+    fall, so two actuators of mass m_i, m_j close at most at v_i + v_j with
+    m_i v_i^2 / 2 + m_j v_j^2 / 2 <= E, i.e. sqrt(2 E (1 / m_i + 1 / m_j)); the pair that starts
+    closest needs at least (d_ij - distance) / that speed. A lower bound: the actual closing is
+    slower, since the threads hand only part of the energy to the actuators and not at once.
+    """
+    if not (np.isfinite(distance) and distance > 0):
+        raise ValueError(f"distance: must be a finite length > 0 m, got {distance!r}")
+    e = relative_kinetic_energy(model, state)
+    p = state.x[:, model.actuators]
+    m = model.mass[model.actuators]
+    iu = np.triu_indices(4, 1)
+    gap = np.sqrt(np.sum((p[:, iu[0]] - p[:, iu[1]]) ** 2, axis=-1)) - distance  # (B, 6)
+    speed = np.sqrt(2.0 * e[:, None] * (1.0 / m[iu[0]] + 1.0 / m[iu[1]]))
+    t = np.divide(gap, speed, out=np.full_like(gap, np.inf), where=speed > 0)
+    return np.where(gap.min(axis=1) <= 0.0, 0.0, t.min(axis=1))

@@ -15,6 +15,7 @@ from agents import (
     RandomPolicy,
     SMCGains,
     SMCPolicy,
+    SMCTrajectory,
     build_observation,
     layout_slices,
     make_policy,
@@ -103,14 +104,14 @@ def test_smc_is_zero_before_contact() -> None:
 def test_smc_cancels_measured_tether_force() -> None:
     # At the start of control with the actuator on its line at the line's speed, the only thrust
     # left is minus the measured thread force.
-    g = SMCGains()
+    g = SMCGains(trajectory=SMCTrajectory.LINE)
     pol = SMCPolicy(g)
     d = PAPER_TARGETS - CORNERS
     vd = g.v_traj * d / np.linalg.norm(d, axis=1, keepdims=True)
     tether = np.array([[0.3, -0.2, 0.1]] * 4)
     a = pol.act(make_obs(1, t=1.0, tsc=0.0, pos=CORNERS, vel=vd, tether=tether))
     np.testing.assert_allclose(a.reshape(4, 3) * 100.0, -tether, atol=1e-4)
-    off = SMCPolicy(SMCGains(cancel_tether=False))
+    off = SMCPolicy(SMCGains(cancel_tether=False, trajectory=SMCTrajectory.LINE))
     a = off.act(make_obs(1, t=1.0, tsc=0.0, pos=CORNERS, vel=vd, tether=tether))
     np.testing.assert_allclose(a, 0.0, atol=1e-5)
 
@@ -164,7 +165,7 @@ def _double_integrator(
 
 
 def test_smc_converges_an_isolated_actuator_without_exceeding_the_limit() -> None:
-    out = _double_integrator(SMCGains())
+    out = _double_integrator(SMCGains(trajectory=SMCTrajectory.LINE))
     assert np.abs(out["x"] - PAPER_TARGETS).max() < 1e-3
     assert np.abs(out["v"]).max() < 1e-3
     assert out["fmax"] < 100.0
@@ -178,12 +179,39 @@ def test_smc_converges_an_isolated_actuator_without_exceeding_the_limit() -> Non
 
 def test_smc_rejects_a_constant_net_pull_and_supports_xi_and_duration() -> None:
     pull = np.tile([0.5, -0.5, -0.8], (4, 1))  # measured (tether_force) and applied
-    out = _double_integrator(SMCGains(xi=0.5, traj_duration=6.0), duration=25.0, disturbance=pull)
+    gains = SMCGains(xi=0.5, traj_duration=6.0, trajectory=SMCTrajectory.LINE)
+    out = _double_integrator(gains, duration=25.0, disturbance=pull)
     assert np.abs(out["x"] - PAPER_TARGETS).max() < 1e-3
     assert out["fmax"] < 100.0
     # over a duration: the targets are reached about 6 s after control starts (t = 7 s)
     k = np.searchsorted(out["t"], 8.5)
     assert np.abs(out["xs"][k] - PAPER_TARGETS).max() < 0.02
+
+
+def test_smc_close_and_drag_closes_xy_and_drags_at_the_approach_speed() -> None:
+    # The default trajectory on four free 10 kg actuators (contact at 1 s): (x, y) reach the
+    # targets' within the close time, z moves at the drag speed throughout, so it passes the
+    # targets' z at 1 s + (0.45 - 0.04) / 0.04 = 11.25 s; the thrust stays far below the limit.
+    g = SMCGains()
+    assert g.trajectory is SMCTrajectory.CLOSE_AND_DRAG
+    out = _double_integrator(g, duration=15.0)
+    t, xs = out["t"], out["xs"]
+    k = np.searchsorted(t, 1.0 + g.close_time + 0.5)
+    # The loop's only error source is the 0.05 s zero-order hold of a 1 rad/s loop.
+    np.testing.assert_allclose(
+        xs[k:, :, :2], np.broadcast_to(PAPER_TARGETS[:, :2], xs[k:, :, :2].shape), atol=1e-3
+    )
+    k_z = np.searchsorted(t, 11.25)
+    np.testing.assert_allclose(xs[k_z, :, 2], PAPER_TARGETS[:, 2], atol=1e-3)
+    np.testing.assert_allclose(out["v"][:, 2], g.drag_speed, atol=1e-4)
+    np.testing.assert_allclose(out["v"][:, :2], 0.0, atol=1e-4)
+    assert out["fmax"] < 5.0
+    with pytest.raises(ValueError, match="trajectory"):
+        SMCGains(trajectory="spiral")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="close_time"):
+        SMCGains(close_time=0.0)
+    with pytest.raises(ValueError, match="drag_speed"):
+        SMCGains(drag_speed=-0.01)
 
 
 def test_smc_memory_reset_and_new_episode() -> None:
@@ -386,8 +414,11 @@ def test_smc_envelops_paper_a_without_actuator_collision() -> None:
     assert not s["actuator_collision"]
     assert not s["escaped"]
     assert s["fuel_Ns"] > 0
+    # Closed onto the targets in (x, y), dragged along z at the approach speed.
     act = rec.series["actuator_pos_m"][0, -1]
-    assert np.abs(act - PAPER_TARGETS).max() < 0.01
+    assert np.abs(act[:, :2] - PAPER_TARGETS[:, :2]).max() < 0.01
+    vz = rec.series["actuator_vel_m_s"][0, -1, :, 2]
+    np.testing.assert_allclose(vz, SMCGains().drag_speed, atol=5e-3)
     assert np.abs(rec.series["thrust_N"]).max() < 10.0
-    assert s["max_tension_N"] < 5.0
+    assert s["max_tension_N"] < model.net.allowable_tension
     assert 700.0 < s["final_open_area_cm2"] < 900.0

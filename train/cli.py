@@ -3,6 +3,9 @@
 Subcommands:
     simulate   run one capture scenario with the physics core and write summary.json + a time series
     demo       paper scenario a with and without the sliding-mode controller: table, plots, GIF
+    paper      the paper's scenarios a-d with SMC and without control: tables beside the paper's,
+               the energy bound on passive collision, plots of the critical variables
+    robustness the SMC over spin rates 0-12.57 rad/s about each body axis at 4 and 10 cm gaps
 """
 
 from __future__ import annotations
@@ -630,7 +633,80 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--no-plots", action="store_true", help="only the table (no PNG, no GIF)")
     d.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     d.set_defaults(func=_demo)
+
+    pp = sub.add_parser(
+        "paper",
+        help="the paper's scenarios a-d with SMC and without control: tables vs the paper, plots",
+    )
+    pp.add_argument("--out", type=Path, default=Path("paper"), help="output folder (default paper)")
+    pp.add_argument(
+        "--scenario",
+        dest="scenarios",
+        action="append",
+        choices=["paper-a", "paper-b", "paper-c", "paper-d"],
+        default=None,
+        help="run only this scenario (repeatable; default all four)",
+    )
+    pp.add_argument("--no-plots", action="store_true", help="only the tables and time series")
+    pp.add_argument("--no-progress", action="store_true", help="hide the progress bars")
+    pp.set_defaults(func=_paper)
+
+    r = sub.add_parser(
+        "robustness", help="SMC success over spin rate, spin axis and gap: table and heatmap"
+    )
+    r.add_argument(
+        "--out", type=Path, default=Path("robustness"), help="output folder (default robustness)"
+    )
+    r.add_argument(
+        "--rates", type=int, default=7, help="spin rates from 0 to --max-spin (default 7)"
+    )
+    r.add_argument(
+        "--max-spin",
+        type=_positive("max_spin"),
+        default=4 * math.pi,
+        help="largest spin rate [rad/s] (default 4 pi = 12.57, twice the paper's)",
+    )
+    r.add_argument(
+        "--duration",
+        type=_positive("duration"),
+        default=20.0,
+        help="simulated time of each capture [s] (default 20)",
+    )
+    r.add_argument(
+        "--trajectory",
+        choices=["close_and_drag", "line"],
+        default="close_and_drag",
+        help="the SMC's desired trajectory (agents.SMCTrajectory; default close_and_drag)",
+    )
+    r.add_argument("--no-plots", action="store_true", help="only the table")
+    r.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    r.set_defaults(func=_robustness)
     return p
+
+
+def _paper(args: argparse.Namespace) -> int:
+    from train.paper import PAPER, paper_command
+
+    return paper_command(
+        Path(args.out),
+        scenarios=args.scenarios or list(PAPER),
+        plots=not args.no_plots,
+        progress=not args.no_progress,
+    )
+
+
+def _robustness(args: argparse.Namespace) -> int:
+    from train.paper import robustness_command
+
+    return robustness_command(
+        Path(args.out),
+        rates=args.rates,
+        max_spin=args.max_spin,
+        duration=args.duration,
+        plots=not args.no_plots,
+        progress=not args.no_progress,
+        trajectory=args.trajectory,
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,0 +1,94 @@
+"""The paper's scenario d with the SMC at the default physics, and the ``paper`` / ``robustness``
+commands.
+
+Issue 8's targets for a-d (``train.paper.CRITERIA``): enveloped, no escape, no actuator collision,
+no piercing, net intact, residual spin <= 0.1 rad/s, max tension <= 1 N, max contact force <= 1 N
+(and a's final opening area within 10 % of 839 cm^2). ``OPEN`` lists those the SMC does not reach
+yet (README, "The paper's scenarios"); the test asserts that they still fail, so that reaching
+one shows up here and the list gets shorter.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from agents import PolicyController, SMCPolicy
+from physics import build_model, initial_state, paper_scenario
+from physics.simulate import run
+from train.paper import CRITERIA, PAPER, success
+
+OPEN = {"spin", "tension", "contact"}
+"""Targets not reached in paper-d (20 s, default physics): residual spin 0.53 rad/s, peak
+thread tension 22 N and peak contact force 5.9 N when the net winds round the 6.28 rad/s debris."""
+
+
+def test_smc_captures_paper_d_at_the_default_physics() -> None:
+    sc = paper_scenario("paper-d")
+    model = build_model(sc.debris())
+    state = initial_state(model, [sc], [0])
+    ctl = PolicyController(SMCPolicy(), model, np.asarray(sc.targets))
+    rec = run(model, state, duration=PAPER["paper-d"]["duration_s"], controller=ctl, progress=False)
+    s = rec.summary[0]
+    met = success(s, scenario="paper-d", allowable=model.net.allowable_tension)
+    assert set(met) == set(CRITERIA) - {"area"}
+    reached = {k for k, v in met.items() if v}
+    assert reached == set(met) - OPEN, f"met: {sorted(reached)}; OPEN lists {sorted(OPEN)}"
+    # The capture itself: enveloped early, the mouth closed onto the targets, threads at strain.
+    assert s["enveloped_s"] is not None and s["enveloped_s"] < 5.0
+    assert abs(s["final_open_area_cm2"] - 798.0) < 5.0  # the targets' quadrilateral
+    assert s["max_strain"] < 1e-4
+    assert np.abs(rec.series["thrust_N"]).max() < 100.0
+
+
+def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "train.cli", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        check=False,
+    )
+
+
+def test_paper_command_writes_the_tables_and_time_series(tmp_path: Path) -> None:
+    repo = Path(__file__).resolve().parents[1]
+    out = tmp_path / "paper"
+    r = _cli(
+        "paper", "--scenario", "paper-a", "--no-plots", "--no-progress", "--out", str(out), cwd=repo
+    )
+    assert r.returncode == 0, r.stderr
+    md = (out / "summary.md").read_text()
+    assert "| paper-a | 1.0" in md and "(13.70)" in md  # ours (the paper's) first contact
+    assert "earliest collision possible" in md
+    data = json.loads((out / "summary.json").read_text())
+    assert set(data["met"]["paper-a"]) == set(CRITERIA)
+    assert data["collision_time_bound_s"]["paper-a"] > 20.0
+    assert set(data["summaries"]["paper-a"]) == {"smc", "passive"}
+    with np.load(out / "paper-a" / "timeseries.npz") as z:
+        assert "smc/envelopment" in z.files and "passive/envelopment" in z.files
+    bad = _cli("paper", "--scenario", "paper-e", "--out", str(out), cwd=repo)
+    assert bad.returncode != 0 and "paper-e" in bad.stderr
+
+
+def test_robustness_command_covers_axes_gaps_and_rates(tmp_path: Path) -> None:
+    repo = Path(__file__).resolve().parents[1]
+    out = tmp_path / "rob"
+    r = _cli(
+        "robustness", "--rates", "2", "--duration", "1.5", "--no-plots", "--no-progress",
+        "--out", str(out), cwd=repo,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    data = json.loads((out / "robustness.json").read_text())
+    runs = data["runs"]
+    assert len(runs) == 2 * 3 * 2
+    assert {(x["gap_m"], x["axis"], x["spin_rad_s"]) for x in runs} == {
+        (g, a, w) for g in (0.04, 0.10) for a in "xyz" for w in (0.0, 4 * np.pi)
+    }
+    assert set(data["largest"]) == {f"{a}@{g}" for a in "xyz" for g in (0.04, 0.1)}
+    bad = _cli("robustness", "--rates", "1", "--out", str(out), cwd=repo)
+    assert bad.returncode == 2 and "rates" in bad.stderr

@@ -1,0 +1,473 @@
+"""``netcapture paper`` and ``netcapture robustness``: the paper's scenarios a-d, and beyond them.
+
+``paper`` runs the four scenarios of section 4.3 with the sliding-mode controller and without
+control, each for the paper's own run length from the start of its approach (20 s for a and d,
+22.5 s for b and c), and writes the four-scenario table beside the paper's figures, the passive
+table with the energy bound on actuator collision, and for each scenario the plots of the critical
+variables (thread tension, opening area, actuator and node positions and velocities, debris spin
+and velocity, contact forces and points, control forces).
+
+``robustness`` runs the SMC over spin rates 0 to 12.57 rad/s (twice the paper's 6.28) about each
+body axis of the debris, at the paper's 4 and 10 cm gaps, in one batch, and draws the success
+heatmap with the largest spin captured.
+
+Clock. The scenarios keep the paper's stated gaps at 4 cm/s, so first contact comes ~1 s (a, d) or
+~2.5 s (b, c) after the start, where the paper reports 13.7-16.5 s; the paper's run then ends
+6.3 s (a), 6.0 s (b) and 6.8 s (c) after its first contact, ours 19 s and 20 s after. Compare the
+time from first contact to envelopment, and the final state after a longer capture.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["CRITERIA", "PAPER", "paper_command", "robustness_command", "success"]
+
+PAPER: dict[str, dict[str, Any]] = {
+    "paper-a": {
+        "duration_s": 20.0,
+        "first_contact_s": 13.7,
+        "enveloped_s": 17.2,
+        "residual_spin_rad_s": "~0",
+        "max_tension_N": 0.87,
+        "max_contact_force_N": "< 1",
+        "final_open_area_cm2": 839.2552,
+    },
+    "paper-b": {
+        "duration_s": 22.5,
+        "first_contact_s": 16.5,
+        "enveloped_s": 22.5,
+        "residual_spin_rad_s": "~0",
+    },
+    "paper-c": {
+        "duration_s": 22.5,
+        "first_contact_s": 15.7,
+        "enveloped_s": 22.5,
+        "residual_spin_rad_s": "~0",
+    },
+    "paper-d": {
+        "duration_s": 20.0,
+        "first_contact_s": None,
+        "enveloped_s": 20.0,
+        "residual_spin_rad_s": float(np.linalg.norm([0.014, 0.037, 0.086])),
+    },
+}
+"""What the paper reports per scenario (section 4.3-4.4, paper-notes.md). a: enveloped at 17.2 s
+(the rope-force peak, Fig. 6), max rope force 0.87 N with control, contact forces below 1 N, final
+open area 839.2552 cm^2, spin "decreases to zero"; b, c: enveloped by 22.5 s, "nearly zero" spin;
+d: enveloped at 20 s with residual spin [0.014, 0.037, 0.086] rad/s (norm 0.095)."""
+
+CRITERIA: dict[str, str] = {
+    "enveloped": "final envelopment >= 0.7",
+    "no_escape": "debris never escaped",
+    "no_collision": "actuators never within 10 cm",
+    "no_piercing": "no node or thread 5 mm inside the debris",
+    "net_intact": "max tension below the allowable 395.84 N",
+    "spin": "residual spin <= 0.1 rad/s",
+    "tension": "max thread tension <= 1 N",
+    "contact": "max contact force <= 1 N",
+    "area": "final opening area within 10 % of 839 cm^2 (a only)",
+}
+"""The issue's targets for a-d with the SMC, checked per scenario (``success``)."""
+
+CAPTURE = ("enveloped", "no_escape", "no_collision", "no_piercing", "net_intact")
+"""The criteria that make a capture: the robustness heatmap counts these."""
+
+_FAIL_CODE = {
+    "enveloped": "N",
+    "no_escape": "E",
+    "no_collision": "C",
+    "no_piercing": "P",
+    "net_intact": "B",
+}
+"""Letters for a failed capture in the robustness table: not enveloped at the end, escaped,
+actuators collided, pierced, net broken (tension above the allowable)."""
+
+
+def success(summary: dict[str, Any], *, scenario: str, allowable: float) -> dict[str, bool]:
+    """Which of ``CRITERIA`` a run's summary meets (``physics.simulate.run``'s summary)."""
+    spin = float(np.linalg.norm(summary["residual_spin_rad_s"]))
+    ok = {
+        "enveloped": summary["envelopment_final"] >= 0.7 and not summary["nonfinite"],
+        "no_escape": not summary["escaped"],
+        "no_collision": not summary["actuator_collision"],
+        "no_piercing": not summary["pierced"],
+        "net_intact": summary["max_tension_N"] < allowable,
+        "spin": spin <= 0.1,
+        "tension": summary["max_tension_N"] <= 1.0,
+        "contact": summary["max_contact_force_N"] <= 1.0,
+    }
+    if scenario == "paper-a":
+        ok["area"] = abs(summary["final_open_area_cm2"] / 839.2552 - 1.0) <= 0.10
+    return ok
+
+
+def _run_group(names: list[str], duration: float, policy: str | None, progress: bool):  # type: ignore[no-untyped-def]
+    """One batch of paper scenarios under one policy (None: no control)."""
+    from agents import PolicyController, make_policy
+    from physics import build_model, initial_state, paper_scenario
+    from physics.simulate import run
+
+    scen = [paper_scenario(n) for n in names]
+    model = build_model(scen[0].debris())  # a-d share the paper's debris (shape seed 0)
+    state = initial_state(model, scen, [0] * len(scen))
+    ctl = None
+    if policy is not None:
+        ctl = PolicyController(make_policy(policy), model, np.asarray(scen[0].targets))
+    rec = run(model, state, duration=duration, controller=ctl, progress=progress)
+    return model, state, rec
+
+
+def _fmt(v: Any, nd: int = 2) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        if v != 0 and (abs(v) >= 1e4 or abs(v) < 10 ** (-nd)):
+            return f"{v:.2g}"
+        return f"{v:.{nd}f}"
+    return str(v)
+
+
+def _pair(ours: Any, paper: Any, nd: int = 2) -> str:
+    return f"{_fmt(ours, nd)} ({_fmt(paper, nd)})" if paper is not None else _fmt(ours, nd)
+
+
+def _table(head: list[str], rows: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def paper_command(out: Path, *, scenarios: list[str], plots: bool, progress: bool) -> int:
+    """Run ``scenarios`` (paper-a .. paper-d) with SMC and without control; write the tables,
+    summary.json, and per scenario timeseries.npz and the plots into ``out``."""
+    from physics import DEFAULT_DT, metrics
+    from physics.simulate import CaptureThresholds
+    from train.cli import _machine, _plots
+
+    for n in scenarios:
+        if n not in PAPER:
+            raise ValueError(f"scenario: must be among {sorted(PAPER)}, got {n!r}")
+    out.mkdir(parents=True, exist_ok=True)
+    thr = CaptureThresholds()
+    summaries: dict[str, dict[str, dict[str, Any]]] = {n: {} for n in scenarios}
+    series: dict[str, dict[str, dict[str, np.ndarray]]] = {n: {} for n in scenarios}
+    points: dict[str, dict[str, np.ndarray]] = {n: {} for n in scenarios}
+    bound: dict[str, float] = {}
+    allowable = 0.0
+    # One simulation per run: the recording keeps the contact points of simulation 0 only, and
+    # a batch of one runs at 8x real time, so the eight runs take well under a minute.
+    for n in scenarios:
+        duration = PAPER[n]["duration_s"]
+        for key, policy in (("smc", "smc"), ("passive", None)):
+            if progress:
+                label = "SMC" if policy else "no control"
+                print(f"paper: {n}, {label}, {duration:g} s", file=sys.stderr)
+            model, state0, rec = _run_group([n], duration, policy, progress)
+            allowable = model.net.allowable_tension
+            if key == "passive":
+                b = metrics.collision_time_bound(model, state0, distance=thr.actuator_collision)
+                bound[n] = float(b[0])
+            summaries[n][key] = rec.summary[0]
+            series[n][key] = {k: v[0] for k, v in rec.series.items()}
+            pts = [p for p in rec.contact_points if len(p)]
+            points[n][key] = np.concatenate(pts) if pts else np.zeros((0, 3))
+
+    # SMC table: ours (paper).
+    head = [
+        "scenario",
+        "first contact [s]",
+        "enveloped at [s]",
+        "contact to envelopment [s]",
+        "final envelopment",
+        "escape / collision / piercing",
+        "residual spin [rad/s]",
+        "max tension [N]",
+        "max contact force [N]",
+        "final opening area [cm^2]",
+        "fuel [N s]",
+    ]
+    rows, crit_rows, passive_rows = [], [], []
+    checks: dict[str, dict[str, bool]] = {}
+    for n in scenarios:
+        s, p = summaries[n]["smc"], PAPER[n]
+        fc, env = s["first_contact_s"], s["enveloped_s"]
+        p_fc, p_env = p.get("first_contact_s"), p.get("enveloped_s")
+        spin = float(np.linalg.norm(s["residual_spin_rad_s"]))
+        rows.append(
+            [
+                n,
+                _pair(fc, p_fc),
+                _pair(env, p_env),
+                _pair(
+                    None if fc is None or env is None else env - fc,
+                    None if p_fc is None else p_env - p_fc,
+                ),
+                _fmt(s["envelopment_final"]),
+                " / ".join(_fmt(s[k]) for k in ("escaped", "actuator_collision", "pierced")),
+                _pair(spin, p.get("residual_spin_rad_s"), 3),
+                _pair(s["max_tension_N"], p.get("max_tension_N")),
+                _pair(s["max_contact_force_N"], p.get("max_contact_force_N")),
+                _pair(s["final_open_area_cm2"], p.get("final_open_area_cm2"), 0),
+                _fmt(s["fuel_Ns"], 1),
+            ]
+        )
+        checks[n] = success(s, scenario=n, allowable=allowable)
+        crit_rows.append(
+            [n]
+            + [
+                ("met" if checks[n][k] else "**not met**") if k in checks[n] else "-"
+                for k in CRITERIA
+            ]
+        )
+        q = summaries[n]["passive"]
+        passive_rows.append(
+            [
+                n,
+                _fmt(q["enveloped_s"]),
+                _fmt(q["envelopment_final"]),
+                _fmt(q["escaped"]),
+                _fmt(q["actuator_collision"]),
+                _fmt(float(np.min(series[n]["passive"]["actuator_min_distance_m"])) * 100, 1),
+                _fmt(q["final_open_area_cm2"], 0),
+                _fmt(float(np.linalg.norm(q["residual_spin_rad_s"])), 3),
+                _fmt(q["max_tension_N"]),
+                _fmt(bound[n], 1),
+            ]
+        )
+    smc_table = _table(head, rows)
+    crit_table = _table(["scenario", *list(CRITERIA)], crit_rows)
+    passive_table = _table(
+        [
+            "scenario",
+            "enveloped at [s]",
+            "final envelopment",
+            "escape",
+            "collision",
+            "closest actuators [cm]",
+            "final opening area [cm^2]",
+            "residual spin [rad/s]",
+            "max tension [N]",
+            "earliest collision possible [s]",
+        ],
+        passive_rows,
+    )
+    command = " ".join(sys.argv)
+    md = [
+        "# netcapture paper: scenarios a-d",
+        "",
+        f"SMC (``agents.SMCPolicy``, defaults) from first contact; XPBD, direct threads, "
+        f"dt = {DEFAULT_DT * 1e3:g} ms; runs of the paper's length from the start of the approach "
+        "(a, d: 20 s; b, c: 22.5 s). Cells: ours (the paper's). Our first contact comes ~1-2.5 s "
+        "after the start, the paper's 13.7-16.5 s: compare contact to envelopment.",
+        "",
+        "## With the SMC",
+        "",
+        smc_table,
+        "",
+        "## The targets, per scenario",
+        "",
+        crit_table,
+        "",
+        "## Without control",
+        "",
+        "Earliest collision possible: the energy bound (``physics.metrics.collision_time_bound``)"
+        " on two actuators coming within 10 cm without thrust.",
+        "",
+        passive_table,
+        "",
+        f"Machine: {_machine()}. Command: `{command}`",
+        "",
+    ]
+    (out / "summary.md").write_text("\n".join(md))
+    data = {
+        "machine": _machine(),
+        "command": command,
+        "dt_s": DEFAULT_DT,
+        "paper": PAPER,
+        "criteria": CRITERIA,
+        "met": checks,
+        "collision_time_bound_s": bound,
+        "summaries": summaries,
+    }
+    (out / "summary.json").write_text(json.dumps(data, indent=2, default=float))
+    written = ["summary.md", "summary.json"]
+    for n in scenarios:
+        d = out / n
+        d.mkdir(exist_ok=True)
+        arrays: dict[str, Any] = {f"{k}/{m}": v for k, s in series[n].items() for m, v in s.items()}
+        np.savez_compressed(d / "timeseries.npz", **arrays)
+        written.append(f"{n}/timeseries.npz")
+        if plots:
+            written += [f"{n}/{f}" for f in _plots(d, series[n], points[n])]
+    print(smc_table)
+    print()
+    print(crit_table)
+    print()
+    print(passive_table)
+    print(f"paper: wrote {len(written)} files to {out}")
+    return 0
+
+
+def robustness_command(
+    out: Path,
+    *,
+    rates: int,
+    max_spin: float,
+    duration: float,
+    plots: bool,
+    progress: bool,
+    trajectory: str = "close_and_drag",
+) -> int:
+    """The SMC over ``rates`` spin rates in [0, max_spin] about each body axis, gaps 4 and 10 cm,
+    in one batch of 6 x rates; writes robustness.md / .json and robustness.png into ``out``."""
+    from agents import PolicyController, SMCGains, SMCPolicy, SMCTrajectory
+    from physics import DEFAULT_DT, build_model, initial_state, paper_scenario
+    from physics.simulate import run
+    from train.cli import _machine
+
+    gains = SMCGains(trajectory=SMCTrajectory(trajectory))
+    if rates < 2:
+        raise ValueError(f"rates: must be >= 2, got {rates}")
+    if not (np.isfinite(max_spin) and max_spin > 0):
+        raise ValueError(f"max_spin: must be a finite rate > 0 rad/s, got {max_spin!r}")
+    out.mkdir(parents=True, exist_ok=True)
+    base = paper_scenario("paper-a")
+    spins = np.linspace(0.0, max_spin, rates)
+    axes, gaps = "xyz", (0.04, 0.10)
+    grid: list[tuple[int, int, int]] = []
+    scen = []
+    for gi, gap in enumerate(gaps):
+        for ai in range(3):
+            for ri, w in enumerate(spins):
+                spin = (float(w) * (ai == 0), float(w) * (ai == 1), float(w) * (ai == 2))
+                # The box attitude puts the principal body axes on x, y, z (5, 13, 10 cm).
+                scen.append(replace(base, name=f"{axes[ai]}{w:.2f}@{gap}", spin=spin, gap=gap))
+                grid.append((gi, ai, ri))
+    model = build_model(base.debris())
+    state = initial_state(model, scen, [0] * len(scen))
+    ctl = PolicyController(SMCPolicy(gains), model, np.asarray(base.targets))
+    if progress:
+        print(f"robustness: {len(scen)} captures of {duration:g} s in one batch", file=sys.stderr)
+    rec = run(model, state, duration=duration, controller=ctl, progress=progress)
+    allowable = model.net.allowable_tension
+    ok = np.zeros((2, 3, rates), bool)
+    codes = np.full((2, 3, rates), "", dtype=object)
+    env = np.zeros((2, 3, rates))
+    spin_left = np.zeros((2, 3, rates))
+    results = []
+    for (gi, ai, ri), s in zip(grid, rec.summary, strict=True):
+        c = success(s, scenario="", allowable=allowable)
+        ok[gi, ai, ri] = all(c[k] for k in CAPTURE)
+        codes[gi, ai, ri] = "".join(_FAIL_CODE[k] for k in CAPTURE if not c[k])
+        env[gi, ai, ri] = s["envelopment_final"]
+        spin_left[gi, ai, ri] = float(np.linalg.norm(s["residual_spin_rad_s"]))
+        results.append(
+            {
+                "gap_m": gaps[gi],
+                "axis": axes[ai],
+                "spin_rad_s": float(spins[ri]),
+                "captured": bool(ok[gi, ai, ri]),
+                "failed": codes[gi, ai, ri],
+                **{k: bool(c[k]) for k in CAPTURE},
+                "envelopment_final": s["envelopment_final"],
+                "residual_spin_rad_s": spin_left[gi, ai, ri],
+                "max_tension_N": s["max_tension_N"],
+            }
+        )
+    head = ["gap", "axis"] + [f"{w:.2f}" for w in spins] + ["largest captured [rad/s]"]
+    rows = []
+    largest: dict[str, float | None] = {}
+    for gi, gap in enumerate(gaps):
+        for ai in range(3):
+            # Largest rate such that it and every slower one are captured.
+            run_ok = np.cumprod(ok[gi, ai]).astype(bool)
+            top = float(spins[run_ok][-1]) if run_ok.any() else None
+            largest[f"{axes[ai]}@{gap}"] = top
+            cells = [
+                (f"{spin_left[gi, ai, ri]:.2f}" if ok[gi, ai, ri] else codes[gi, ai, ri])
+                for ri in range(rates)
+            ]
+            rows.append([f"{gap * 100:g} cm", axes[ai], *cells, _fmt(top)])
+    table = _table(head, rows)
+    command = " ".join(sys.argv)
+    md = [
+        "# netcapture robustness: SMC over spin rate, axis and gap",
+        "",
+        f"{len(scen)} captures of {duration:g} s (XPBD direct, dt = {DEFAULT_DT * 1e3:g} ms), SMC "
+        f"trajectory {gains.trajectory.value}, the paper's debris and targets. A cell is captured "
+        "when the run ends enveloped (>= 0.7) with "
+        "no escape, collision or piercing and the net intact; it shows the residual spin "
+        "[rad/s], or what failed: N not enveloped at the end, E escaped, C actuators collided, "
+        "P pierced (a point 5 mm inside the debris), B net broken. Largest captured: the largest "
+        "rate up to which every rate is captured.",
+        "",
+        table,
+        "",
+        f"Machine: {_machine()}. Command: `{command}`",
+        "",
+    ]
+    (out / "robustness.md").write_text("\n".join(md))
+    (out / "robustness.json").write_text(
+        json.dumps(
+            {
+                "machine": _machine(),
+                "command": command,
+                "trajectory": gains.trajectory.value,
+                "largest": largest,
+                "runs": results,
+            },
+            indent=2,
+            default=float,
+        )
+    )
+    written = ["robustness.md", "robustness.json"]
+    if plots:
+        written.append(_heatmap(out, spins, gaps, axes, ok, codes, spin_left))
+    print(table)
+    print(f"robustness: wrote {', '.join(written)} to {out}")
+    return 0
+
+
+def _heatmap(out: Path, spins, gaps, axes, ok, codes, spin_left) -> str:  # type: ignore[no-untyped-def]
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axs = plt.subplots(1, 2, figsize=(12, 3.6), sharey=True)
+    for gi, ax in enumerate(axs):
+        im = ax.imshow(
+            np.where(ok[gi], spin_left[gi], np.nan),
+            cmap="viridis_r",
+            vmin=0.0,
+            vmax=max(0.5, float(np.nanmax(np.where(ok, spin_left, np.nan), initial=0.5))),
+            aspect="auto",
+        )
+        for ai in range(3):
+            for ri in range(len(spins)):
+                text = f"{spin_left[gi, ai, ri]:.2f}" if ok[gi, ai, ri] else codes[gi, ai, ri]
+                ax.text(
+                    ri,
+                    ai,
+                    text,
+                    ha="center",
+                    va="center",
+                    fontsize=7,
+                    color="k" if ok[gi, ai, ri] else "r",
+                )
+        ax.set_xticks(range(len(spins)), [f"{w:.1f}" for w in spins])
+        ax.set_yticks(range(3), [f"about {a}" for a in axes])
+        ax.set(xlabel="initial spin [rad/s]", title=f"SMC captures, gap {gaps[gi] * 100:g} cm")
+    fig.colorbar(im, ax=axs, label="residual spin [rad/s] (letters: what failed)")
+    fig.savefig(out / "robustness.png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return "robustness.png"
