@@ -3,10 +3,13 @@ runs them in the physics loop or under Stable-Baselines3.
 
     from agents import SMCPolicy
     policy = SMCPolicy()
-    action = policy.act(obs)          # (120,) -> (12,) or (B, 120) -> (B, 12), in [-1, 1]
+    action = policy.act(obs)          # (120,) -> (12,) or (B, 120) -> (B, 12): env actions
+    thrust = policy.action_map.thrust(action)   # [N], through NetCapture-v0's action map
 
 ``agents.sb3_vec_env.SB3NetCaptureVecEnv`` needs stable-baselines3 and is imported lazily.
 """
+
+from typing import Any
 
 from agents.observation import (
     CONTRACT_LAYOUT,
@@ -43,14 +46,16 @@ __all__ = [
 ]
 
 
-def make_policy(name: str, *, seed: int | None = 0) -> Policy:
-    """``smc``, ``passive`` or ``random``; ValueError names the choices otherwise."""
+def make_policy(name: str, *, seed: int | None = 0, action_map: Any = None) -> Policy:
+    """``smc``, ``passive`` or ``random``, acting through ``action_map`` (a
+    ``netcapture_env.ActionMap``; None: the env's default); ValueError names the choices
+    otherwise."""
     if name == "smc":
-        return SMCPolicy()
+        return SMCPolicy(action_map=action_map)
     if name == "passive":
-        return PassivePolicy()
+        return PassivePolicy(action_map)
     if name == "random":
-        return RandomPolicy(seed)
+        return RandomPolicy(seed, action_map)
     raise ValueError(f"policy: must be one of ['passive', 'random', 'smc'], got {name!r}")
 
 

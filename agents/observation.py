@@ -194,7 +194,8 @@ class PolicyController:
 
     First contact per env comes from ``physics.simulate.run`` (its third argument, tracked at
     every physics step); called from another loop without it, the last step's contacts are used.
-    Builds the observation and maps the policy's action to thrust (action x max_thrust). Set
+    Builds the observation and maps the policy's action to thrust with the policy's
+    ``action_map`` (a policy without one: thrust = clip(action, -1, 1) x max_thrust). Set
     ``record`` to keep every observation.
     """
 
@@ -238,4 +239,7 @@ class PolicyController:
             self.observations.append(np.array(obs, copy=True))
             self.times.append(state.t.copy())
         a = np.asarray(self.policy.act(obs), float).reshape(b, 4, 3)
-        return a * self.model.net.max_thrust
+        amap = getattr(self.policy, "action_map", None)
+        if amap is None:  # a policy of one's own without a map: actions as thrust / F_max
+            return np.clip(a, -1.0, 1.0) * self.model.net.max_thrust
+        return amap.thrust(a)

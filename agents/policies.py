@@ -2,19 +2,24 @@
 
 Every policy maps observations to actions with one interface::
 
-    action = policy.act(obs)   # obs (120,) -> (12,), or obs (B, 120) -> (B, 12); float32 in [-1, 1]
+    action = policy.act(obs)   # obs (120,) -> (12,), or obs (B, 120) -> (B, 12); float32
     policy.reset(mask=None)    # forget per-env state (all envs, or those where mask is True)
 
-An action is the thrust of the four actuators divided by the engine limit (100 N per axis),
-(4, 3) row-major in actuator order, in the net's initial frame. Policies read only the
-observation (layout ``netcapture_env.OBS_SLICES``), so they work the same on the Gymnasium env,
-its batched vector env and the ``netcapture simulate`` loop (``agents.observation``).
+An action is what NetCapture-v0 takes: the thrust of the four actuators, (4, 3) row-major in
+actuator order, in the net's initial frame, through the env's action map
+(``netcapture_env.ActionMap``: by default thrust = 100 N (a / 10)^3 on [-10, 10]). Each policy
+holds the map it acts for (``action_map``, the env's default unless given; pass the env's
+``config.actions`` for another) and ``policy.action_map.thrust(action)`` gives its thrust [N].
+Policies read only the observation (layout ``netcapture_env.OBS_SLICES``), so they work the same
+on the Gymnasium env, its batched vector env and the ``netcapture simulate`` loop
+(``agents.observation``).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import Enum
+from typing import Any
 
 import numpy as np
 
@@ -34,8 +39,21 @@ def _as_batch(obs: np.ndarray) -> tuple[np.ndarray, bool]:
     raise ValueError(f"obs: expected shape (D,) or (B, D), got {o.shape}")
 
 
+def _action_map(action_map: Any) -> Any:
+    """The given ``netcapture_env.ActionMap``, or the env's default one (imported here so that
+    ``agents`` imports without the env)."""
+    if action_map is not None:
+        return action_map
+    from netcapture_env.actions import ActionMap
+
+    return ActionMap()
+
+
 class Policy:
-    """Base class: ``act(obs) -> action`` for one observation or a batch; ``reset(mask)``."""
+    """Base class: ``act(obs) -> action`` for one observation or a batch; ``reset(mask)``;
+    ``action_map``, the env's map from action to thrust that the actions are for."""
+
+    action_map: Any = None
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         raise NotImplementedError
@@ -50,6 +68,9 @@ class Policy:
 class PassivePolicy(Policy):
     """Zero thrust: the net flies on passively (the paper's "without control" runs)."""
 
+    def __init__(self, action_map: Any = None) -> None:
+        self.action_map = _action_map(action_map)
+
     def act(self, obs: np.ndarray) -> np.ndarray:
         o, single = _as_batch(obs)
         a = np.zeros((o.shape[0], ACTION_DIM), dtype=np.float32)
@@ -57,9 +78,11 @@ class PassivePolicy(Policy):
 
 
 class RandomPolicy(Policy):
-    """Uniform random actions in the box [-1, 1]^12, reproducible from ``seed``."""
+    """Uniform random actions over the action map's box ([-10, 10]^12 by default: thrusts of up
+    to 100 N), reproducible from ``seed``."""
 
-    def __init__(self, seed: int | None = 0) -> None:
+    def __init__(self, seed: int | None = 0, action_map: Any = None) -> None:
+        self.action_map = _action_map(action_map)
         self._seed = seed
         self.rng = np.random.default_rng(seed)
 
@@ -69,7 +92,8 @@ class RandomPolicy(Policy):
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         o, single = _as_batch(obs)
-        a = self.rng.uniform(-1.0, 1.0, size=(o.shape[0], ACTION_DIM)).astype(np.float32)
+        h = self.action_map.high
+        a = self.rng.uniform(-h, h, size=(o.shape[0], ACTION_DIM)).astype(np.float32)
         return a[0] if single else a
 
 
@@ -159,7 +183,7 @@ class SMCGains:
     actuator_mass: float = 10.0
     """Actuator mass [kg] (``physics.NetParams.actuator_mass``)."""
     max_thrust: float = 100.0
-    """Engine limit per axis [N] (eq. 16); the action is thrust / max_thrust."""
+    """Engine limit per axis [N] (eq. 16): the thrust is clipped to it before the action map."""
     cancel_tether: bool = True
     """Cancel the measured thread force on the actuator (the -W term)."""
     trajectory: SMCTrajectory = SMCTrajectory.CLOSE_AND_DRAG
@@ -232,8 +256,9 @@ class SMCPolicy(Policy):
     ``time_since_contact`` falls back below 0. A batch of another size starts afresh.
     """
 
-    def __init__(self, gains: SMCGains | None = None) -> None:
+    def __init__(self, gains: SMCGains | None = None, action_map: Any = None) -> None:
         self.gains = gains or SMCGains()
+        self.action_map = _action_map(action_map)
         self._mem = _SMCMemory()
         self._sl = obs_slices()
 
@@ -333,7 +358,7 @@ class SMCPolicy(Policy):
                 f = f - o[:, sl["tether_force"]].reshape(b, 4, 3)
             thrust = np.where(on[:, None, None], f, 0.0)
         thrust = np.clip(thrust, -g.max_thrust, g.max_thrust)
-        a = (thrust / g.max_thrust).reshape(b, ACTION_DIM).astype(np.float32)
+        a = self.action_map.action(thrust.reshape(b, ACTION_DIM))
         return a[0] if single else a
 
 

@@ -10,12 +10,13 @@ Importing this package registers ``NetCapture-v0`` with Gymnasium (also reachabl
     env = gym.make("NetCapture-v0", scenario="paper-a", control_period=0.1)
     venv = gym.make_vec("NetCapture-v0", num_envs=64, vectorization_mode="vector_entry_point")
 
-Depends on physics, gymnasium and numpy only; matplotlib and imageio (the ``render`` extra) are
-imported when rendering.
+Depends on physics, gymnasium, numpy and matplotlib (for rendering, imported when rendering);
+imageio (the ``render`` extra) only for recording episodes.
 """
 
 from gymnasium.envs.registration import register, registry
 
+from netcapture_env.actions import ActionMap
 from netcapture_env.config import NetCaptureConfig
 from netcapture_env.core import (
     OBS_DIM,
@@ -36,6 +37,7 @@ __all__ = [
     "OBS_SLICES",
     "REWARD_TERMS",
     "TERMINATION_REASONS",
+    "ActionMap",
     "NetCaptureConfig",
     "NetCaptureCore",
     "NetCaptureEnv",

@@ -9,9 +9,11 @@ Invalid values raise ``ValueError`` naming the field and the allowed range.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
+from netcapture_env.actions import ActionMap
 from physics import DEFAULT_DT, PAPER_SCENARIOS, Integrator, Scenario
 from physics.simulate import CaptureThresholds
 from physics.solvers import ThreadSolver
@@ -37,6 +39,16 @@ class NetCaptureConfig:
     scenarios draw their shape from it; a fixed scenario needs ``shape_seed < n_shapes``."""
     sdf_spacing: float = 0.0025
     """Cell size of the debris signed distance grids [m]."""
+    debris_mesh: str | None = None
+    """A user's debris: a watertight STL/OBJ/PLY file [m] (``physics.debris_from_mesh``), used
+    in every episode (the library is that one shape; random scenarios still draw spin, gap,
+    offset and attitude). Needs ``debris_mass``."""
+    debris_mass: float | None = None
+    """Mass of ``debris_mesh`` [kg] (its density follows from the mesh's volume)."""
+    net_nodes: int = 16
+    """Nodes per side of the 60 cm net: 16 is the paper's (4 cm threads); 6 gives a 6 x 6 net of
+    12 cm threads, about 8 times fewer threads, for quick runs such as the trainers' smoke tests
+    (not the paper's net)."""
     max_spin: float = 6.28
     """Random scenarios: largest debris spin rate [rad/s] (uniform in [0, max_spin], any axis)."""
     gap_range: tuple[float, float] = (0.04, 0.10)
@@ -69,6 +81,14 @@ class NetCaptureConfig:
     iterations: int | None = None
     """XPBD thread iterations per physics step; ``None``: the solver's default (``"direct"``: at
     most ``physics.solvers.THREAD_ITERATIONS`` Newton iterations; ``"sweeps"``: one pass)."""
+
+    # --- Action -----------------------------------------------------------------------------
+    action_map: str = "cubic"
+    """How an action maps to thrust, per axis (``netcapture_env.actions``): ``"cubic"``,
+    thrust = 100 N (a / L)^3 on [-L, L] (the default, so that exploring with actions ~ N(0, 1)
+    does not snap the net at once), or ``"linear"``, thrust = 100 N a on [-1, 1]."""
+    action_limit: float | None = None
+    """Half-width L of the action box; ``None``: 10 for ``"cubic"``, 1 for ``"linear"``."""
 
     # --- Observation ------------------------------------------------------------------------
     obs_mode: str = "flat"
@@ -116,7 +136,7 @@ class NetCaptureConfig:
     """Weight of the drag progress [1/m] (decrease of the debris' distance to the drag target,
     after first contact)."""
     w_effort: float = 0.01
-    """Weight of the control effort penalty ``-mean(action^2)``."""
+    """Weight of the control effort penalty ``-mean((thrust / 100 N)^2)`` (per axis)."""
     failure_penalty: float = 10.0
     """Reward subtracted once when the episode ends in failure (any termination but success)."""
 
@@ -136,11 +156,21 @@ class NetCaptureConfig:
         elif not isinstance(self.scenario, Scenario):
             raise ValueError(f"scenario: must be a str or Scenario, got {self.scenario!r}")
         _int("n_shapes", self.n_shapes, 1)
+        _int("net_nodes", self.net_nodes, 4)
+        if self.debris_mesh is not None:
+            if not isinstance(self.debris_mesh, str) or not os.path.isfile(self.debris_mesh):
+                raise ValueError(f"debris_mesh: no such file: {self.debris_mesh!r}")
+            if self.debris_mass is None:
+                raise ValueError("debris_mass: required with debris_mesh (a mass > 0 kg)")
+        if self.debris_mass is not None:
+            if self.debris_mesh is None:
+                raise ValueError("debris_mass: only with debris_mesh")
+            _pos("debris_mass", self.debris_mass)
         sc = self.scenario
-        if isinstance(sc, Scenario) and not 0 <= sc.shape_seed < self.n_shapes:
+        if isinstance(sc, Scenario) and not 0 <= sc.shape_seed < self.library_size:
             raise ValueError(
                 f"n_shapes: must exceed the scenario's shape_seed {sc.shape_seed}, "
-                f"got {self.n_shapes}"
+                f"got {self.library_size}"
             )
         for name in (
             "sdf_spacing",
@@ -175,6 +205,7 @@ class NetCaptureConfig:
                 f"integrator: must be one of {[i.value for i in Integrator]}, "
                 f"got {self.integrator!r}"
             )
+        ActionMap(self.action_map, self.action_limit)  # validates both
         if self.obs_mode not in OBS_MODES:
             raise ValueError(f"obs_mode: must be one of {OBS_MODES}, got {self.obs_mode!r}")
         if not 0.0 < self.enveloped_threshold <= 1.0:
@@ -201,6 +232,11 @@ class NetCaptureConfig:
 
     # --- Derived ----------------------------------------------------------------------------
     @property
+    def library_size(self) -> int:
+        """Shapes in the debris library: 1 with ``debris_mesh``, else ``n_shapes``."""
+        return 1 if self.debris_mesh is not None else int(self.n_shapes)
+
+    @property
     def num_substeps(self) -> int:
         """Physics steps per control period."""
         if self.substeps is not None:
@@ -211,6 +247,11 @@ class NetCaptureConfig:
     def dt(self) -> float:
         """Physics step [s]."""
         return self.control_period / self.num_substeps
+
+    @property
+    def actions(self) -> ActionMap:
+        """The action map (thrust per axis from an action; the engines' 100 N limit)."""
+        return ActionMap(self.action_map, self.action_limit)
 
     @property
     def episode_steps(self) -> int:

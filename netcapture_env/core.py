@@ -19,10 +19,12 @@ from netcapture_env.config import NetCaptureConfig
 from physics import (
     Integrator,
     Model,
+    NetParams,
     Scenario,
     State,
     ThreadSolver,
     build_model,
+    debris_from_mesh,
     initial_state,
     metrics,
     paper_scenario,
@@ -115,7 +117,7 @@ _DICT_BOUNDS: dict[str, tuple[float, float]] = {
 # ------------------------------------------------------------------------------------------
 # Model cache: building the shape library costs ~0.3 s a shape; share it per process.
 # ------------------------------------------------------------------------------------------
-_MODEL_CACHE: dict[tuple[int, float], Model] = {}
+_MODEL_CACHE: dict[tuple[Any, ...], Model] = {}
 
 
 RENDER_MODES = ("human", "rgb_array")
@@ -130,12 +132,28 @@ def check_render_mode(render_mode: str | None) -> str | None:
     return render_mode
 
 
-def get_model(n_shapes: int, sdf_spacing: float) -> Model:
-    """The model with debris library ``[random_debris(i) for i in range(n_shapes)]``, cached."""
-    key = (int(n_shapes), float(sdf_spacing))
+def get_model(
+    n_shapes: int,
+    sdf_spacing: float,
+    *,
+    net_nodes: int = 16,
+    debris_mesh: str | None = None,
+    debris_mass: float | None = None,
+) -> Model:
+    """The model with debris library ``[random_debris(i) for i in range(n_shapes)]`` (or the one
+    shape of ``debris_mesh`` with ``debris_mass`` [kg]) and a 60 cm net of ``net_nodes`` per
+    side, cached. A broken mesh raises ``physics.debris_from_mesh``'s ValueError."""
+    key = (int(n_shapes), float(sdf_spacing), int(net_nodes), debris_mesh, debris_mass)
     model = _MODEL_CACHE.get(key)
     if model is None:
-        model = build_model([random_debris(i, sdf_spacing=sdf_spacing) for i in range(n_shapes)])
+        if debris_mesh is not None:
+            if debris_mass is None:
+                raise ValueError("debris_mass: required with debris_mesh (a mass > 0 kg)")
+            shapes = [debris_from_mesh(debris_mesh, mass=debris_mass, sdf_spacing=sdf_spacing)]
+        else:
+            shapes = [random_debris(i, sdf_spacing=sdf_spacing) for i in range(n_shapes)]
+        net = NetParams(rest_length=NetParams().side / (int(net_nodes) - 1))
+        model = build_model(shapes, net=net)
         _MODEL_CACHE[key] = model
     return model
 
@@ -181,6 +199,7 @@ class NetCaptureCore:
         self.state: State | None = None
         self._integrator = Integrator(config.integrator)
         self._threads = ThreadSolver(config.thread_solver)
+        self.action_map = config.actions
         b = self.num_envs
         self.scenarios: list[Scenario | None] = [None] * b
         self.targets = np.zeros((b, 4, 3))
@@ -194,6 +213,8 @@ class NetCaptureCore:
         self.contact_count = np.zeros(b)
         self.envelopment = np.zeros(b)
         self.parts: dict[str, np.ndarray] = {}
+        if config.debris_mesh is not None:
+            _ = self.model  # a user's mesh is loaded now, so that a broken file fails at make
 
     # --- pickling: the model (14 MB of SDF grids) is rebuilt from the cache on demand ---------
     def __getstate__(self) -> dict[str, Any]:
@@ -207,7 +228,14 @@ class NetCaptureCore:
     @property
     def model(self) -> Model:
         if self._model is None:
-            self._model = get_model(self.config.n_shapes, self.config.sdf_spacing)
+            cfg = self.config
+            self._model = get_model(
+                cfg.n_shapes,
+                cfg.sdf_spacing,
+                net_nodes=cfg.net_nodes,
+                debris_mesh=cfg.debris_mesh,
+                debris_mass=cfg.debris_mass,
+            )
             self._prepare(self._model)
         return self._model
 
@@ -250,7 +278,7 @@ class NetCaptureCore:
                 max_spin=cfg.max_spin,
                 gap_range=cfg.gap_range,
                 max_offset=cfg.max_offset,
-                n_shapes=cfg.n_shapes,
+                n_shapes=cfg.library_size,
                 duration=cfg.max_time,
             )
         return paper_scenario(cfg.scenario)
@@ -395,6 +423,7 @@ class NetCaptureCore:
 
         Returns per-env arrays: reward (B,), terminated (B,), truncated (B,), reason (B,) object,
         is_success (B,), reward_terms {name: (B,)}, envelopment, open_area, max_tension,
+        max_contact_force (the largest estimated resolved contact peak [N]), thrust (B, 4, 3) [N],
         distance_to_target, first_contact_time (-1 before contact), time.
         """
         if self.state is None:
@@ -402,12 +431,14 @@ class NetCaptureCore:
         cfg = self.config
         model = self.model
         b = self.num_envs
-        a = np.clip(actions, -1.0, 1.0)
-        thrust = (a * model.net.max_thrust).reshape(b, 4, 3)
+        amap = self.action_map
+        thrust = amap.thrust(actions).reshape(b, 4, 3)
+        u = thrust.reshape(b, 12) / amap.max_thrust
         dt = cfg.dt
         state = self.state
         dead = np.zeros(b, dtype=bool)
         max_t = np.zeros(b)
+        max_f = np.zeros(b)
         tension = self.tension
         counts = zeros = np.zeros(b)
         for _ in range(cfg.num_substeps):
@@ -421,7 +452,7 @@ class NetCaptureCore:
                 iterations=cfg.iterations,
                 peak_forces=True,
             )
-            assert info.tension_peak is not None
+            assert info.tension_peak is not None and info.contact_peak is not None
             # The rope force of the reward and the thread-break event: the resolved peak, not
             # the step's average, which misses a snap's 16 us pulse by the step over it.
             peak = info.tension_peak.max(axis=1)
@@ -432,6 +463,7 @@ class NetCaptureCore:
                 counts = c
                 tension = info.tension
                 max_t = np.maximum(max_t, peak)
+                max_f = np.maximum(max_f, info.contact_peak)
             else:
                 bad = np.nonzero(~fin)[0]
                 # Keep the last finite state (or the frozen one) of a failed simulation.
@@ -440,6 +472,7 @@ class NetCaptureCore:
                 counts = np.where(fin, c, counts)
                 tension = np.where(fin[:, None], info.tension, tension)
                 max_t = np.where(fin, np.maximum(max_t, peak), max_t)
+                max_f = np.where(fin, np.maximum(max_f, info.contact_peak), max_f)
             if ncon:
                 newly = fin & np.isnan(self.first_contact) & (c > 0)
                 self.first_contact = np.where(newly, new.t, self.first_contact)
@@ -504,7 +537,7 @@ class NetCaptureCore:
             "tension": np.where(live, -cfg.w_tension * ratio * ratio, 0.0),
             "area": np.where(live, -cfg.w_area * (below + above), 0.0),
             "drag": np.where(live & contacted, cfg.w_drag * (self.prev_distance - dist), 0.0),
-            "effort": -cfg.w_effort * np.mean(a * a, axis=1),
+            "effort": -cfg.w_effort * np.mean(u * u, axis=1),
             "failure": np.where(failed, -cfg.failure_penalty, 0.0),
         }
         reward = np.zeros(b)
@@ -522,7 +555,9 @@ class NetCaptureCore:
             "envelopment": env,
             "open_area": area3,
             "max_tension": max_t,
+            "max_contact_force": max_f,
             "distance_to_target": dist,
             "first_contact_time": np.where(contacted, np.nan_to_num(self.first_contact), -1.0),
             "time": np.where(dead, self.parts["time"][:, 0], state.t),
+            "thrust": thrust,
         }

@@ -17,18 +17,18 @@ from netcapture_env.core import (
     check_render_mode,
     dict_shapes,
 )
-from physics import NetParams
 
 __all__ = ["NetCaptureEnv", "make_spaces"]
 
 
 def make_spaces(config: NetCaptureConfig) -> tuple[spaces.Space, spaces.Box]:
     """(observation_space, action_space) of one env, without building the model."""
-    action_space = spaces.Box(-1.0, 1.0, shape=(12,), dtype=np.float32)
+    high = config.actions.high
+    action_space = spaces.Box(-high, high, shape=(12,), dtype=np.float32)
     if config.obs_mode == "flat":
         obs_space: spaces.Space = spaces.Box(OBS_LOW, OBS_HIGH, shape=(OBS_DIM,), dtype=np.float32)
     else:
-        shapes = dict_shapes(NetParams().nodes_per_side)
+        shapes = dict_shapes(config.net_nodes)
         obs_space = spaces.Dict(
             {k: spaces.Box(*_DICT_BOUNDS[k], shape=s, dtype=np.float32) for k, s in shapes.items()}
         )
@@ -56,11 +56,17 @@ class NetCaptureEnv(Env):
 
     ## Action Space
 
-    ``Box(-1, 1, (12,), float32)``: the thrust of the four actuators, row-major (4, 3) in
-    actuator order (``model.actuators``: grid corners (0, 0), (0, 15), (15, 15), (15, 0),
-    counter-clockwise about +z), world axes. ``thrust [N] = clip(action, -1, 1) * 100 N`` per
-    axis (the engines' limit ``F_max``). A NaN or infinite action, or one of another shape,
-    raises ``ValueError`` and leaves the env unchanged.
+    ``Box(-L, L, (12,), float32)``, L = ``action_limit`` (10 by default): the thrust of the four
+    actuators, row-major (4, 3) in actuator order (``model.actuators``: grid corners (0, 0),
+    (0, 15), (15, 15), (15, 0), counter-clockwise about +z), world axes, per axis
+    ``thrust [N] = 100 N (clip(action, -L, L) / L)^3`` (``action_map="cubic"``, the default;
+    ``"linear"``: ``100 N clip(action, -1, 1)``). The full 100 N (the engines' limit, eq. 16)
+    is reached at |action| = L; the cube spreads the small thrusts a capture needs over the box
+    (the SMC's largest, 0.62 N, is 1.84; 0.1 N is 1.0), so that exploring with actions ~ N(0, 1),
+    as an untrained SB3 PPO policy does, asks 0.39 N r.m.s. instead of snapping the net (see
+    ``netcapture_env.actions`` for the measurement). ``info["thrust"]``: the thrust [N] (4, 3)
+    of the step; ``netcapture_env.ActionMap`` converts both ways. A NaN or infinite action, or
+    one of another shape, raises ``ValueError`` and leaves the env unchanged.
 
     ## Observation Space
 
@@ -105,7 +111,7 @@ class NetCaptureEnv(Env):
       / area_max))``, A the open area; the second part only once E >= ``enveloped_threshold``.
     - ``drag``: after first contact, ``w_drag * (d_{t-1} - d_t)``, d the distance [m] from the
       debris centre to the drag target (mean of the targets + ``drag_target_offset``).
-    - ``effort``: ``-w_effort * mean(action^2)``.
+    - ``effort``: ``-w_effort * mean((thrust / 100 N)^2)``.
     - ``failure``: ``-failure_penalty`` on the step that ends the episode in failure.
 
     ## Starting State
@@ -126,6 +132,11 @@ class NetCaptureEnv(Env):
     and ``"success"`` only with ``terminate_on_success``. Truncation after ``max_episode_steps``
     steps (240 = 12 s by default). ``info["is_success"]``: enveloped (E >= 0.7) and the debris
     within ``success_radius`` of the drag target, with the net intact.
+
+    Other step info: ``envelopment``, ``open_area`` [m^2], ``max_tension`` and
+    ``max_contact_force`` [N] (the largest estimated resolved peaks of the step,
+    ``physics.peaks``), ``distance_to_target`` [m], ``first_contact_time`` [s] (-1 before it),
+    ``time`` [s], ``thrust`` [N] (4, 3).
 
     ## Arguments
 
@@ -205,9 +216,11 @@ class NetCaptureEnv(Env):
             "envelopment": float(out["envelopment"][0]),
             "open_area": float(out["open_area"][0]),
             "max_tension": float(out["max_tension"][0]),
+            "max_contact_force": float(out["max_contact_force"][0]),
             "distance_to_target": float(out["distance_to_target"][0]),
             "first_contact_time": float(out["first_contact_time"][0]),
             "time": float(out["time"][0]),
+            "thrust": out["thrust"][0].copy(),
         }
         if self.render_mode == "human":
             self.render()

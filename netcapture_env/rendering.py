@@ -1,6 +1,8 @@
 """Rendering of a capture with matplotlib (3-D) and recording of episodes with imageio.
 
-Both libraries are optional (the ``render`` extra) and imported only here, when first used.
+matplotlib is a core dependency (both render modes draw with it, and Gymnasium's env checker
+makes the env in each); imageio, for recording, is the ``render`` extra. Both are imported only
+here, when first used.
 ``rgb_array`` frames are drawn on a matplotlib ``Figure`` with the Agg canvas (headless, no pyplot
 global state); ``human`` opens a pyplot window.
 """
@@ -26,7 +28,10 @@ def _require_matplotlib() -> Any:
     try:
         import matplotlib
     except ImportError as e:  # pragma: no cover - depends on the install
-        raise DependencyNotInstalled(f"matplotlib is not installed; {_EXTRA}") from e
+        raise DependencyNotInstalled(
+            "matplotlib is not installed (a dependency of netcapture): "
+            'pip install "matplotlib>=3.7"'
+        ) from e
     return matplotlib
 
 

@@ -33,6 +33,7 @@ _STEP_KEYS = (
     "envelopment",
     "open_area",
     "max_tension",
+    "max_contact_force",
     "distance_to_target",
     "first_contact_time",
     "time",
@@ -110,6 +111,9 @@ class NetCaptureVectorEnv(VectorEnv):
             v = out[k]
             info[k] = np.where(mask, v, np.zeros((), dtype=v.dtype))
             info[f"_{k}"] = mask.copy()
+        # The thrust the actions asked for [N], (B, 4, 3): the action's meaning, after its map.
+        info["thrust"] = np.where(mask[:, None, None], out["thrust"], 0.0)
+        info["_thrust"] = mask.copy()
         return info
 
     # --- API -----------------------------------------------------------------------------------

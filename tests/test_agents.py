@@ -87,8 +87,9 @@ def test_smc_shapes_and_range_single_and_batch() -> None:
     far = CORNERS + np.array([50.0, -50.0, 40.0])  # huge errors saturate at +-100 N
     batch = pol.act(make_obs(5, t=2.0, tsc=0.5, pos=far, vel=np.full((4, 3), 30.0)))
     assert batch.shape == (5, 12) and batch.dtype == np.float32
-    assert np.all(np.abs(batch) <= 1.0)
-    assert np.isclose(np.abs(batch).max(), 1.0)
+    thrust = pol.action_map.thrust(batch)
+    assert np.all(np.abs(batch) <= pol.action_map.high)  # inside the env's action box
+    assert np.allclose(np.abs(thrust), 100.0)  # saturated at the engines' limit, eq. 16
 
 
 def test_smc_is_zero_before_contact() -> None:
@@ -110,10 +111,10 @@ def test_smc_cancels_measured_tether_force() -> None:
     vd = g.v_traj * d / np.linalg.norm(d, axis=1, keepdims=True)
     tether = np.array([[0.3, -0.2, 0.1]] * 4)
     a = pol.act(make_obs(1, t=1.0, tsc=0.0, pos=CORNERS, vel=vd, tether=tether))
-    np.testing.assert_allclose(a.reshape(4, 3) * 100.0, -tether, atol=1e-4)
+    np.testing.assert_allclose(pol.action_map.thrust(a).reshape(4, 3), -tether, atol=1e-4)
     off = SMCPolicy(SMCGains(cancel_tether=False, trajectory=SMCTrajectory.LINE))
     a = off.act(make_obs(1, t=1.0, tsc=0.0, pos=CORNERS, vel=vd, tether=tether))
-    np.testing.assert_allclose(a, 0.0, atol=1e-5)
+    np.testing.assert_allclose(off.action_map.thrust(a), 0.0, atol=1e-3)  # [N]
 
 
 def _double_integrator(
@@ -140,7 +141,7 @@ def _double_integrator(
         if i % ctrl == 0:
             tsc = t - t_contact if t >= t_contact else -1.0
             a = pol.act(make_obs(1, t=t, tsc=tsc, pos=x, vel=v, tether=dist)[0])
-            f = a.reshape(4, 3).astype(float) * 100.0
+            f = pol.action_map.thrust(a).reshape(4, 3)
             fmax = max(fmax, float(np.abs(f).max()))
             if tsc >= 0 and p0 is None:
                 p0 = x.copy()
@@ -246,7 +247,8 @@ def test_passive_and_random() -> None:
     a, b = r1.act(obsb), r2.act(obsb)
     assert a.shape == (7, 12) and a.dtype == np.float32
     np.testing.assert_array_equal(a, b)
-    assert np.all(np.abs(a) <= 1.0) and a.std() > 0.3
+    h = r1.action_map.high  # uniform over the env's action box
+    assert np.all(np.abs(a) <= h) and a.std() > 0.3 * h
     assert r1.act(obs1).shape == (12,)
     assert not np.array_equal(RandomPolicy(4).act(obsb), a)
     assert isinstance(make_policy("smc"), SMCPolicy)
@@ -422,3 +424,33 @@ def test_smc_envelops_paper_a_without_actuator_collision() -> None:
     assert np.abs(rec.series["thrust_N"]).max() < 10.0
     assert s["max_tension_N"] < model.net.allowable_tension
     assert 700.0 < s["final_open_area_cm2"] < 900.0
+
+
+@pytest.mark.slow
+def test_an_untrained_ppo_policy_lasts_half_an_episode() -> None:
+    """Issue 9's target for the action map: an untrained SB3 PPO policy (default
+    initialisation, actions ~ N(0, 1) per axis) on the registered defaults averages at least half
+    the episode length (measured with 16 envs: 235.5 of 240 steps; with ``action_map="linear"``
+    4.9, every episode ended by ``thread_broke``)."""
+    sb3 = pytest.importorskip("stable_baselines3")
+    from agents import SB3NetCaptureVecEnv
+
+    n = 8
+    venv = SB3NetCaptureVecEnv(
+        gym.make_vec("NetCapture-v0", num_envs=n, vectorization_mode="vector_entry_point")
+    )
+    venv.seed(0)
+    model = sb3.PPO("MlpPolicy", venv, seed=0, device="cpu")
+    steps = 240  # the registered time limit (netcapture_env.MAX_EPISODE_STEPS)
+    obs = venv.reset()
+    first = np.full(n, steps)
+    cur = np.zeros(n, dtype=int)
+    for _ in range(steps):
+        action, _ = model.predict(obs, deterministic=False)
+        obs, _, dones, _ = venv.step(action)
+        cur += 1
+        for i in np.flatnonzero(dones):
+            first[i] = min(first[i], cur[i])
+            cur[i] = 0
+    assert first.mean() >= steps / 2, f"first-episode lengths {first.tolist()}"
+    venv.close()

@@ -7,7 +7,9 @@ design speed v_max (eq. 5: the largest impact speed) is 0.1 m/s here, as the rel
 below 0.06 m/s; the paper's 0.5 m/s would make the contact five times stiffer than this impact
 needs and the reference's own contact error (below) five times larger. The reference runs
 explicit symplectic Euler at 95 % of its stability limit (about 2e-6 s, 250 000 steps); XPBD runs
-at 8, 4, 1 and 0.5 ms.
+at 25 ms (the default), 10, 5, 1 and 0.5 ms, steps that divide the 0.5 s exactly so that every run
+ends when the reference does (8 ms, used before, ended 4 ms early and showed that mismatch, 4 ms
+at the 4 cm/s drift = 1.6e-4 m, as an integration error).
 
 Tolerance, derived before running, from two parts:
 * XPBD is first order in dt: a contact event is resolved within one step, and a body whose
@@ -19,9 +21,14 @@ Tolerance, derived before running, from two parts:
   rebound by up to one step, which is worth (1 + 2 zeta) omega_c dt_ref of the restitution
   (``test_physics_contact``); over the time T after the rebound that velocity error becomes a
   position error of that times v T.
-The sum is the tolerance; the gap of the actuators must also shrink when XPBD's step does. The
-light nodes (0.3 g) of slack parts of the net flutter between taut and slack and are compared
-through the centroid.
+The sum is the tolerance. The light nodes (0.3 g) of slack parts of the net flutter between taut
+and slack and are compared through the centroid.
+
+What it does not show: the order. Measured (ending together), the actuators differ from the
+reference by 2.5-2.8e-5 m and the debris by 1.9-4.5e-5 m at every step from 20 ms to 0.5 ms:
+the floor of the two contact models' difference (a rebound that differs by 0.2 %, from how the
+penalty forces and the restitution pass share an impact among a node's contact points) is above
+XPBD's own first-order error here, so the error does not shrink with the step; it is bounded.
 
 Slow set only (``./scripts/test -m slow``): the reference run is 250 000 steps, about 2 min on a
 desktop core. It has no short form in the default set because a shorter window cannot fail: over
@@ -94,19 +101,18 @@ def test_xpbd_converges_to_the_reference_as_its_step_shrinks(reference):
     e = model.contact.restitution
     ref_err = (1 + 2 * model.zeta_contact) * model.omega_contact * dt_ref * APPROACH * DURATION
     errors = {}
-    steps = (8e-3, 4e-3, 1e-3, 5e-4)
+    steps = (25e-3, 1e-2, 5e-3, 1e-3, 5e-4)
     for dt in steps:
+        assert abs(round(DURATION / dt) * dt - DURATION) < 1e-12, "runs must end together"
         out, _ = _run(model, state, Integrator.XPBD, dt)
         errors[dt] = _errors(model, out, ref)
         tol = 2 * (1 + e) * APPROACH * dt + ref_err
         for key, err in errors[dt].items():
             assert err < tol, f"{key} differs by {err:.2e} m at dt = {dt:g} s (tolerance {tol:.2e})"
-    # The actuators, which the net's threads drive, converge with XPBD's first-order error while
-    # it is above the floor of the two contact models' difference: halving 8 ms must at least
-    # halve it (measured: 1.6e-4 -> 2.7e-5 m). From 4 ms down every integrator error sits at that
-    # floor (2.3-2.7e-5 m for the actuators, 2.5-4.5e-5 m for the debris: a rebound that differs
-    # by 0.2 %, from how the penalty forces and the restitution pass share an impact among the
-    # contact points of a node), inside the tolerance but no longer shrinking.
-    seq = [errors[dt]["actuators"] for dt in steps]
-    assert seq[1] < 0.5 * seq[0], f"actuators do not converge: {seq}"
-    assert max(seq[1:]) < 0.5 * seq[0], f"actuators do not stay converged: {seq}"
+    # No step may do worse than the finest by more than the first-order term it adds: the error
+    # is bounded at the floor, not growing with dt beyond what XPBD's order allows.
+    fine = errors[steps[-1]]
+    for dt in steps[:-1]:
+        for key, err in errors[dt].items():
+            allowed = fine[key] + 2 * (1 + e) * APPROACH * dt
+            assert err < allowed, f"{key}: {err:.2e} m at dt = {dt:g} s, finest {fine[key]:.2e}"

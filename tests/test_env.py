@@ -67,21 +67,36 @@ def test_make_and_make_vec_via_registered_id():
     assert paper.reset(seed=0)[1]["scenario"] == "paper-a"
 
 
+# The one warning allowed: both checkers recommend a [-1, 1] action box. NetCapture-v0's is
+# [-10, 10] by design (netcapture_env.actions: exploring with N(0, 1) actions clipped to [-1, 1]
+# asks 100 N a third of the time and snaps the net); ``action_map="linear"`` has the [-1, 1] box
+# and passes without it.
+_BOX_WARNING = ".*symmetric and normalized"
+
+
 @pytest.mark.parametrize("obs_mode", ["flat", "dict"])
 def test_gymnasium_check_env_no_warnings(obs_mode):
     from gymnasium.utils.env_checker import check_env
 
-    env = make(obs_mode=obs_mode, render_mode="rgb_array" if obs_mode == "flat" else None)
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        check_env(env.unwrapped, skip_render_check=obs_mode != "flat")
+    for kwargs in ({}, {"action_map": "linear"}):
+        env = make(
+            obs_mode=obs_mode, render_mode="rgb_array" if obs_mode == "flat" else None, **kwargs
+        )
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            if not kwargs:
+                warnings.filterwarnings("ignore", message=_BOX_WARNING)
+            check_env(env.unwrapped, skip_render_check=obs_mode != "flat")
 
 
 def test_sb3_check_env_no_warnings():
     sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker")
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        sb3_checker.check_env(make().unwrapped)
+    for kwargs in ({}, {"action_map": "linear"}):
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            if not kwargs:
+                warnings.filterwarnings("ignore", message=_BOX_WARNING)
+            sb3_checker.check_env(make(**kwargs).unwrapped)
 
 
 def test_config_validation_and_kwargs():
@@ -141,7 +156,8 @@ def test_tether_force_is_thread_load_on_actuators():
     env = make()
     env.reset(seed=1)
     # Pull the four corners apart: the threads at each corner pull it back toward the net.
-    pull = np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], np.float32).ravel()
+    full = env.unwrapped.config.actions.high
+    pull = full * np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], np.float32).ravel()
     obs, *_ = env.step(pull)
     f = obs[OBS_SLICES["tether_force"]].reshape(4, 3)
     assert np.all(np.sum(f * pull.reshape(4, 3), axis=1) < 0)
@@ -350,7 +366,8 @@ def test_vector_nan_state_autoresets_only_that_env():
 def test_actuator_collision_terminates():
     env = make(max_episode_steps=60)
     env.reset(seed=0)
-    inward = np.array([[1, 1, 0], [-1, 1, 0], [-1, -1, 0], [1, -1, 0]], np.float32).ravel()
+    full = env.unwrapped.config.actions.high  # 100 N per axis
+    inward = full * np.array([[1, 1, 0], [-1, 1, 0], [-1, -1, 0], [1, -1, 0]], np.float32).ravel()
     for _ in range(60):
         _, _, term, trunc, info = env.step(inward)
         if term or trunc:
@@ -362,7 +379,8 @@ def test_actuator_collision_terminates():
 def test_thread_break_terminates():
     env = make(allowable_tension=0.5)
     env.reset(seed=0)
-    pull = np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], np.float32).ravel()
+    full = env.unwrapped.config.actions.high
+    pull = full * np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], np.float32).ravel()
     for _ in range(10):
         _, _, term, _, info = env.step(pull)
         if term:
@@ -472,3 +490,81 @@ def test_thread_solver_option_reaches_the_physics():
     # solver's tolerance of 1e-7.
     assert strain["direct"] < 1.8e-6 + 1e-7
     assert strain["sweeps"] > 10 * strain["direct"]
+
+
+def test_action_map_cubic_default_and_linear():
+    # thrust = 100 N (a / 10)^3 on [-10, 10]: full thrust at the bound, clipped beyond, the SMC's
+    # 0.62 N at a = 10 * 0.0062^(1/3) = 1.84; the inverse maps back; "linear" is 100 N a.
+    cub = NetCaptureConfig().actions
+    assert cub.kind == "cubic" and cub.high == 10.0
+    a = np.array([10.0, -10.0, 25.0, 1.0])
+    np.testing.assert_allclose(cub.thrust(a), [100, -100, 100, 0.1])
+    assert float(cub.action(np.array(0.62))) == pytest.approx(1.837, abs=1e-3)
+    f = np.linspace(-100, 100, 41)
+    np.testing.assert_allclose(cub.thrust(cub.action(f)), f, rtol=1e-6, atol=1e-9)
+    lin = NetCaptureConfig(action_map="linear").actions
+    assert lin.high == 1.0
+    np.testing.assert_allclose(lin.thrust(np.array([0.5, -2.0])), [50.0, -100.0])
+    with pytest.raises(ValueError, match="action_map"):
+        NetCaptureConfig(action_map="quadratic")
+    with pytest.raises(ValueError, match="action_limit"):
+        NetCaptureConfig(action_limit=0.0)
+    # The env applies it: info["thrust"] is the mapped action, and the box is [-10, 10].
+    env = make()
+    assert env.action_space.high.max() == 10.0 and env.action_space.low.min() == -10.0
+    env.reset(seed=0)
+    a = np.full(12, 2.0, np.float32)
+    _, _, _, _, info = env.step(a)
+    np.testing.assert_allclose(info["thrust"], np.full((4, 3), 100.0 * 0.2**3), rtol=1e-6)
+    assert info["reward_terms"]["effort"] == pytest.approx(-0.01 * (0.2**3) ** 2)
+
+
+def test_tiny_net_runs_with_the_same_spaces():
+    # net_nodes=6: a 6 x 6 net of 12 cm threads (60 threads instead of 480), the same flat
+    # observation layout and action box; the dict observation follows the net's size.
+    env = make(net_nodes=6)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (120,) and env.unwrapped.core.model.num_threads == 60
+    assert env.unwrapped.core.model.n == 6
+    for _ in range(3):
+        obs, _, term, _, _ = env.step(np.zeros(12, np.float32))
+    assert np.isfinite(obs).all() and not term
+    d = make(net_nodes=6, obs_mode="dict")
+    o, _ = d.reset(seed=0)
+    assert o["node_pos"].shape == (36, 3) and o["tension"].shape == (60,)
+    assert d.observation_space.contains(o)
+    with pytest.raises(ValueError, match="net_nodes"):
+        NetCaptureConfig(net_nodes=3)
+
+
+def test_user_debris_mesh_in_single_and_vector_envs(tmp_path):
+    import trimesh
+
+    path = tmp_path / "box.stl"
+    trimesh.creation.box(extents=(0.05, 0.13, 0.10)).export(path)
+    env = make(debris_mesh=str(path), debris_mass=0.3)
+    env.reset(seed=0)
+    core = env.unwrapped.core
+    assert len(core.model.debris.shapes) == 1
+    assert core.model.debris.mass[0] == pytest.approx(0.3)
+    env.step(np.zeros(12, np.float32))
+    venv = gym.make_vec(
+        "NetCapture-v0",
+        num_envs=2,
+        vectorization_mode="vector_entry_point",
+        debris_mesh=str(path),
+        debris_mass=0.3,
+        n_shapes=2,
+    )
+    venv.reset(seed=1)
+    assert set(venv.core.state.shape_id.tolist()) == {0}  # the one shape, whatever n_shapes
+    venv.step(np.zeros((2, 12), np.float32))
+    # Named errors, nothing built: a missing file, a missing mass, a broken file.
+    with pytest.raises(ValueError, match="debris_mesh"):
+        make(debris_mesh=str(tmp_path / "none.stl"), debris_mass=0.3)
+    with pytest.raises(ValueError, match="debris_mass"):
+        make(debris_mesh=str(path))
+    broken = tmp_path / "broken.stl"
+    broken.write_text("solid nothing\nendsolid nothing\n")
+    with pytest.raises(ValueError):
+        make(debris_mesh=str(broken), debris_mass=0.3)

@@ -24,12 +24,13 @@ on the batched observations (``act`` on the (B, 120) array; its time is kept out
 and shown separately). Why the controller itself and not random actions of its scale: the cost
 of a step depends on the thread tensions and the contacts, and those depend on *how* the net is
 driven, not only on the size of the thrust. The SMC is zero until first contact, then asks
-0.1-0.5 N of the 100 N per axis that an action of 1 means, smoothly, so that the net closes
-gently around the debris; uniform noise of +-0.0035 would have the same scale but no structure
+0.1-0.6 N of the 100 N per axis that the env's action box reaches, smoothly, so that the net closes
+gently around the debris; uniform noise of that scale would have no structure
 (it would not close the net, and it is white, so it shakes the light nodes at every control
 tick). A trained policy ought to drive the net like the SMC; random 100 N thrusts, what an
 untrained policy sends, load the threads with hundreds of newtons and are another workload:
-the ``random`` rows (uniform actions in [-1, 1]) show it, as context, and no speed-up is read
+the ``random`` rows (actions uniform over the env's box, [-10, 10] through the cubic map: 25 N
+mean thrust per axis, up to 100 N) show it, as context, and no speed-up is read
 from them as the headline.
 
 Scenarios and timing. Random scenarios (the env's default ``scenario="random"``), seeded with
@@ -395,7 +396,7 @@ def report(res: dict[str, Any]) -> str:
         )
     lines += [
         f"settings: random scenarios, reset(seed={s['seed']}); smc: {s['warmup']} untimed env "
-        f"steps then {s['steps']} timed; random (uniform [-1, 1]): 1 untimed then "
+        f"steps then {s['steps']} timed; random (uniform over the action box): 1 untimed then "
         f"{s['random_steps']} timed; env time only (the policy's is the 'policy ms' column)"
         + ("; --quick: a smoke test, not a measurement" if s["quick"] else ""),
         "",

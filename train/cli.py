@@ -6,6 +6,9 @@ Subcommands:
     paper      the paper's scenarios a-d with SMC and without control: tables beside the paper's,
                the energy bound on passive collision, plots of the critical variables
     robustness the SMC over spin rates 0-12.57 rad/s about each body axis at 4 and 10 cm gaps
+    train      PPO or SAC (stable-baselines3) on the batched env: YAML config, TensorBoard,
+               checkpoints, --resume, residual option
+    evaluate   SMC, passive, random and saved models on one seeded suite: table, CSV, JSON, plots
 """
 
 from __future__ import annotations
@@ -681,7 +684,91 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-plots", action="store_true", help="only the table")
     r.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     r.set_defaults(func=_robustness)
+
+    t = sub.add_parser("train", help="train PPO or SAC on NetCapture-v0 (stable-baselines3)")
+    t.add_argument("algo", choices=["ppo", "sac"])
+    t.add_argument("--seed", type=int, default=0, help="seed of the run (default 0)")
+    t.add_argument("--runs", type=Path, default=Path("runs"), help="parent of run folders")
+    t.add_argument("--exp", default=None, help="experiment name in the run folder (default algo)")
+    t.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override the shipped YAML (train/configs/ALGO.yaml); dotted keys for nested ones, "
+        "e.g. --set total_timesteps=50000 --set hyperparams.learning_rate=1e-4 "
+        "--set env.scenario=paper-a --set residual=true",
+    )
+    t.add_argument(
+        "--resume", type=Path, default=None, help="run folder to continue (its config, its steps)"
+    )
+    t.set_defaults(func=_train)
+
+    e = sub.add_parser("evaluate", help="compare policies on one seeded suite")
+    e.add_argument(
+        "policies",
+        nargs="+",
+        help="smc, passive, random, or a run folder / model .zip (trained with netcapture train)",
+    )
+    e.add_argument(
+        "--episodes", type=int, default=16, help="random episodes besides the paper's four"
+    )
+    e.add_argument("--seed", type=int, default=0, help="seed of the suite (default 0)")
+    e.add_argument("--out", type=Path, default=Path("evaluation"), help="output folder")
+    e.add_argument(
+        "--env",
+        dest="env_kwargs",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="NetCapture-v0 keyword argument for every episode (e.g. max_episode_steps=40)",
+    )
+    e.add_argument("--json", action="store_true", help="print the JSON instead of the table")
+    e.add_argument("--no-plots", action="store_true", help="no evaluation.png")
+    e.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    e.set_defaults(func=_evaluate)
     return p
+
+
+def _train(args: argparse.Namespace) -> int:
+    from train.rl import train_command
+
+    return train_command(
+        args.algo,
+        runs=args.runs,
+        exp=args.exp,
+        seed=args.seed,
+        overrides=args.overrides,
+        resume=args.resume,
+    )
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    from train.rl import evaluate_command
+
+    return evaluate_command(
+        args.policies,
+        episodes=args.episodes,
+        seed=args.seed,
+        out=args.out,
+        as_json=args.json,
+        plots=not args.no_plots,
+        progress=not args.no_progress,
+        env_kwargs=_key_values(args.env_kwargs),
+    )
+
+
+def _key_values(items: list[str]) -> dict[str, Any]:
+    import yaml
+
+    out: dict[str, Any] = {}
+    for item in items:
+        if "=" not in item:
+            raise ValueError(f"--env: expected KEY=VALUE, got {item!r}")
+        key, text = item.split("=", 1)
+        out[key] = yaml.safe_load(text)
+    return out
 
 
 def _paper(args: argparse.Namespace) -> int:

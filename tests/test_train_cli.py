@@ -1,0 +1,140 @@
+"""``netcapture train`` and ``netcapture evaluate`` as a user runs them: the CLI in a subprocess.
+
+Short PPO and SAC runs (2 envs, a few hundred steps) train, save, resume and load; a run sent
+SIGTERM leaves a loadable checkpoint; ``evaluate`` gives one row per policy per suite and the same
+numbers for the same seed. Those three are in the slow set (about 100 s together); the argument
+checks run by default.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("stable_baselines3")
+pytest.importorskip("yaml")
+
+REPO = Path(__file__).resolve().parents[1]
+SMALL = [
+    "--set", "n_envs=2", "--set", "checkpoint_every=128",
+    "--set", "env.max_episode_steps=40",
+]  # fmt: skip
+PPO_SMALL = [*SMALL, "--set", "hyperparams.n_steps=64", "--set", "hyperparams.batch_size=64"]
+SAC_SMALL = [*SMALL, "--set", "hyperparams.batch_size=32", "--set", "hyperparams.buffer_size=2000"]
+
+
+def _cli(*args: str, **kw) -> subprocess.CompletedProcess[str]:  # type: ignore[no-untyped-def]
+    return subprocess.run(
+        [sys.executable, "-m", "train.cli", *args],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        check=False,
+        **kw,
+    )
+
+
+def _run_folder(stdout: str) -> Path:
+    return Path(stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.slow
+def test_train_ppo_saves_resumes_and_evaluates(tmp_path: Path) -> None:
+    from stable_baselines3 import PPO
+
+    r = _cli("train", "ppo", "--runs", str(tmp_path), *PPO_SMALL, "--set", "total_timesteps=128")
+    assert r.returncode == 0, r.stderr
+    run = _run_folder(r.stdout)
+    assert run.name.startswith("NetCapture-v0__ppo__0__")
+    cfg = (run / "config.yaml").read_text()
+    assert "n_steps: 64" in cfg and "seed: 0" in cfg
+    assert PPO.load(str(run / "model.zip"), device="cpu").num_timesteps == 128
+    assert any((run / "tb_0").iterdir())  # TensorBoard events
+    # --resume continues the step count.
+    r = _cli("train", "ppo", "--resume", str(run), "--set", "total_timesteps=256")
+    assert r.returncode == 0, r.stderr
+    assert PPO.load(str(run / "model.zip"), device="cpu").num_timesteps == 256
+    assert (run / "checkpoints" / "model_256_steps.zip").is_file()
+    bad = _cli("train", "ppo", "--resume", str(run), "--set", "hyperparams.gamma=0.5")
+    assert bad.returncode == 2 and "resume" in bad.stderr
+    # evaluate: one row per policy and suite, the same numbers for the same seed.
+    outs = []
+    for k in range(2):
+        out = tmp_path / f"eval{k}"
+        e = _cli(
+            "evaluate", "smc", "random", str(run), "--episodes", "2", "--seed", "3",
+            "--env", "max_episode_steps=20", "--out", str(out), "--json", "--no-progress",
+            "--no-plots",
+        )  # fmt: skip
+        assert e.returncode == 0, e.stderr
+        outs.append(json.loads(e.stdout))
+    rows = outs[0]["summary"]
+    assert [(x["policy"], x["suite"]) for x in rows] == [
+        (p, s) for s in ("paper", "random") for p in ("smc", "random", run.name)
+    ]
+    assert all(x["episodes"] == (4 if x["suite"] == "paper" else 2) for x in rows)
+    assert outs[0]["summary"] == outs[1]["summary"]
+    assert (tmp_path / "eval0" / "summary.csv").is_file()
+    assert (tmp_path / "eval0" / "episodes.csv").read_text().count("\n") == 1 + 3 * 6
+
+
+@pytest.mark.slow
+def test_train_sac_residual_trains_and_evaluates(tmp_path: Path) -> None:
+    r = _cli(
+        "train", "sac", "--runs", str(tmp_path), "--exp", "res", *SAC_SMALL,
+        "--set", "total_timesteps=64", "--set", "residual=true",
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    run = _run_folder(r.stdout)
+    assert run.name.startswith("NetCapture-v0__res__0__")
+    e = _cli(
+        "evaluate", str(run), "--episodes", "1", "--env", "max_episode_steps=20",
+        "--out", str(tmp_path / "ev"), "--json", "--no-progress",
+    )  # fmt: skip
+    assert e.returncode == 0, e.stderr
+    data = json.loads(e.stdout)
+    assert data["summary"][0]["policy"] == run.name + " (residual)"
+    assert (tmp_path / "ev" / "evaluation.png").is_file()
+
+
+@pytest.mark.slow
+def test_sigterm_leaves_a_loadable_checkpoint(tmp_path: Path) -> None:
+    from stable_baselines3 import PPO
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "train.cli", "train", "ppo", "--runs", str(tmp_path), *PPO_SMALL],
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ},
+    )
+    # Wait until training has started (the run folder and its config exist), then stop it.
+    deadline = time.time() + 120
+    while time.time() < deadline and not list(tmp_path.glob("*/config.yaml")):
+        time.sleep(0.5)
+    time.sleep(8.0)
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    run = _run_folder(out)
+    assert "stopped" in err
+    model = PPO.load(str(run / "model.zip"), device="cpu")
+    assert 0 < model.num_timesteps < 200_000
+    assert (run / "checkpoints" / f"model_{model.num_timesteps}_steps.zip").is_file()
+
+
+def test_train_rejects_bad_config(tmp_path: Path) -> None:
+    r = _cli("train", "ppo", "--runs", str(tmp_path), "--set", "n_envs=0")
+    assert r.returncode == 2 and "n_envs" in r.stderr
+    r = _cli("train", "ppo", "--runs", str(tmp_path), "--set", "learning_rate=1")
+    assert r.returncode == 2 and "hyperparams" in r.stderr
+    r = _cli("evaluate", "not-a-model", "--out", str(tmp_path / "e"))
+    assert r.returncode == 2 and "not-a-model" in r.stderr

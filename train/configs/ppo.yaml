@@ -1,0 +1,21 @@
+# PPO on NetCapture-v0 (rl-zoo style: one file per algorithm; every key can be overridden with
+# `netcapture train ppo --set key=value`, e.g. --set learning_rate=1e-4 --set env.scenario=paper-a).
+algo: ppo
+env_id: NetCapture-v0
+n_envs: 16            # one batched NetCaptureVectorEnv, no subprocesses
+total_timesteps: 200000
+residual: false       # true: the policy's thrust is added to the SMC's (clipped together at 100 N)
+checkpoint_every: 20000   # env steps between checkpoints (all envs together)
+env: {}               # NetCapture-v0 keyword arguments (netcapture_env.NetCaptureConfig fields)
+hyperparams:
+  policy: MlpPolicy
+  n_steps: 256        # per env: 16 x 256 = 4096 steps per update (20 s of simulated capture each)
+  batch_size: 256
+  n_epochs: 10
+  learning_rate: 3.0e-4
+  gamma: 0.99
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.0
+  policy_kwargs:
+    net_arch: [128, 128]

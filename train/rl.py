@@ -1,0 +1,552 @@
+"""``netcapture train {ppo,sac}`` and ``netcapture evaluate``: SB3 on the batched env, and one
+seeded suite on which the SMC, the baselines and learned policies are compared.
+
+Training (rl-zoo / CleanRL conventions). Hyperparameters come from one YAML per algorithm shipped
+in ``train/configs`` and are overridden with ``--set key=value`` (dotted keys reach nested ones:
+``--set env.scenario=paper-a``, ``--set hyperparams.learning_rate=1e-4``). The run folder is
+``{runs}/{env}__{exp}__{seed}__{unix time}`` and holds ``config.yaml`` (the resolved config),
+TensorBoard logs (SB3's scalars plus the env's: success rate, envelopment, max tension, max
+contact force, opening area, fuel and the termination reasons, per finished episode),
+``checkpoints/`` and ``model.zip``. The env is ``agents.SB3NetCaptureVecEnv`` over one
+``NetCaptureVectorEnv`` (all envs in one numpy step, no subprocesses). ``--resume RUN`` loads the
+run's last model and continues its step count to the config's ``total_timesteps``. Ctrl-C or
+SIGTERM stops at the next env step, saves a checkpoint and the model, and exits with 0.
+
+Residual policies (``residual: true``): the learned action is added to the SMC's as thrust,
+``clip(F_smc + F_policy, -100 N, 100 N)`` per axis (``ResidualSMCVecEnv``), and the same wrapper
+evaluates them.
+
+Evaluation. The suite is the paper's four scenarios plus ``--episodes`` random ones (seeded:
+random episode i is ``reset(seed=seed + i)`` of the registered env), the same episodes for every
+policy. Per episode: success (``info["is_success"]`` at its end), time to envelop (first
+envelopment >= 0.7), max tension, max contact force, final opening area, residual spin, fuel
+(sum of |thrust| dt [N s]) and how it ended.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import json
+import signal
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "ALGOS",
+    "EvalResult",
+    "evaluate_command",
+    "load_config",
+    "train_command",
+]
+
+ALGOS = ("ppo", "sac")
+CONFIG_DIR = Path(__file__).parent / "configs"
+ENV_METRICS = ("envelopment", "max_tension", "max_contact_force", "open_area")
+RESUMABLE = ("total_timesteps", "checkpoint_every")
+"""Config keys that ``--set`` may change on ``--resume`` (to train a run further)."""
+
+
+# --- config --------------------------------------------------------------------------------------
+def _parse_value(text: str) -> Any:
+    import yaml
+
+    return yaml.safe_load(text)
+
+
+def load_config(algo: str, overrides: list[str] | None = None) -> dict[str, Any]:
+    """The shipped YAML of ``algo`` with ``key=value`` overrides (dotted keys for nested ones)."""
+    import yaml
+
+    if algo not in ALGOS:
+        raise ValueError(f"algo: must be one of {list(ALGOS)}, got {algo!r}")
+    cfg = yaml.safe_load((CONFIG_DIR / f"{algo}.yaml").read_text())
+    for item in overrides or []:
+        if "=" not in item:
+            raise ValueError(f"--set: expected key=value, got {item!r}")
+        key, text = item.split("=", 1)
+        parts = key.split(".")
+        node = cfg
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                raise ValueError(f"--set: {key!r} goes through a value that is not a mapping")
+        if parts[-1] not in node and len(parts) == 1:
+            raise ValueError(
+                f"--set: unknown key {key!r}; top-level keys are {sorted(cfg)} "
+                "(hyperparameters go under hyperparams.)"
+            )
+        node[parts[-1]] = _parse_value(text)
+    for name in ("n_envs", "total_timesteps", "checkpoint_every"):
+        v = cfg.get(name)
+        if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+            raise ValueError(f"{name}: must be an integer >= 1, got {v!r}")
+    return cfg
+
+
+# --- envs ----------------------------------------------------------------------------------------
+def make_vec_env(cfg: dict[str, Any], *, seed: int):  # type: ignore[no-untyped-def]
+    """The SB3 VecEnv of a config: the batched env, wrapped for residual policies."""
+    import gymnasium as gym
+
+    import netcapture_env  # noqa: F401  (registers the env)
+    from agents import SB3NetCaptureVecEnv
+
+    vec = gym.make_vec(
+        cfg["env_id"],
+        num_envs=cfg["n_envs"],
+        vectorization_mode="vector_entry_point",
+        **cfg.get("env", {}),
+    )
+    venv = SB3NetCaptureVecEnv(vec)
+    venv.seed(seed)
+    if cfg.get("residual"):
+        venv = ResidualSMCVecEnv(venv)
+    return venv
+
+
+def _residual_class():  # type: ignore[no-untyped-def]
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+
+    class _Residual(VecEnvWrapper):
+        """The policy's thrust added to the SMC's: clip(F_smc + F_policy, +-100 N) per axis.
+
+        The SMC (``agents.SMCPolicy``, the env's action map) reads the same observations; its
+        per-env memory is reset with each finished episode.
+        """
+
+        def __init__(self, venv):  # type: ignore[no-untyped-def]
+            super().__init__(venv)
+            from agents import SMCPolicy
+
+            amap = venv.get_attr("config")[0].actions if hasattr(venv, "get_attr") else None
+            self.smc = SMCPolicy(action_map=amap)
+            self.amap = self.smc.action_map
+            self._obs: np.ndarray | None = None
+
+        def reset(self):  # type: ignore[no-untyped-def]
+            self.smc.reset()
+            self._obs = self.venv.reset()
+            return self._obs
+
+        def step_async(self, actions):  # type: ignore[no-untyped-def]
+            assert self._obs is not None, "reset() first"
+            base = self.amap.thrust(self.smc.act(self._obs))
+            own = self.amap.thrust(np.asarray(actions))
+            total = np.clip(base + own, -self.amap.max_thrust, self.amap.max_thrust)
+            self.venv.step_async(self.amap.action(total))
+
+        def step_wait(self):  # type: ignore[no-untyped-def]
+            obs, rew, dones, infos = self.venv.step_wait()
+            if dones.any():
+                self.smc.reset(dones)
+            self._obs = obs
+            return obs, rew, dones, infos
+
+    return _Residual
+
+
+def ResidualSMCVecEnv(venv):  # type: ignore[no-untyped-def]
+    """Wrap an SB3 VecEnv of NetCapture-v0 so that actions are corrections to the SMC's thrust."""
+    return _residual_class()(venv)
+
+
+# --- train ---------------------------------------------------------------------------------------
+def _callbacks(run: Path, cfg: dict[str, Any], total: int, start: int, stop: dict[str, bool]):  # type: ignore[no-untyped-def]
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
+    from tqdm.auto import tqdm
+
+    class EnvMetrics(BaseCallback):
+        """The env's figures per finished episode, averaged over each rollout, to TensorBoard;
+        a tqdm bar; stops learning when asked (signal)."""
+
+        def _on_training_start(self) -> None:
+            n = self.training_env.num_envs
+            self.fuel = np.zeros(n)
+            self.first_env = np.full(n, np.nan)
+            self.finished: list[dict[str, Any]] = []
+            self.bar = tqdm(total=total, initial=start, desc="train", unit="step")
+            self.dt = float(self.training_env.get_attr("config")[0].control_period)
+
+        def _on_step(self) -> bool:
+            infos = self.locals.get("infos", [])
+            dones = self.locals.get("dones", np.zeros(len(infos), bool))
+            for i, info in enumerate(infos):
+                th = info.get("thrust")
+                if th is not None:
+                    self.fuel[i] += float(np.abs(th).sum()) * self.dt
+                if bool(dones[i]):
+                    ep: dict[str, Any] = {k: float(info.get(k, np.nan)) for k in ENV_METRICS}
+                    ep["success"] = float(bool(info.get("is_success", False)))
+                    ep["fuel"] = self.fuel[i]
+                    ep["reason"] = info.get("termination_reason") or "time_limit"
+                    self.finished.append(ep)
+                    self.fuel[i] = 0.0
+            self.bar.update(len(infos))
+            return not stop["now"]
+
+        def _on_rollout_end(self) -> None:
+            if not self.finished:
+                return
+            for k in (*ENV_METRICS, "success", "fuel"):
+                self.logger.record(f"env/{k}", float(np.mean([e[k] for e in self.finished])))
+            reasons: dict[str, int] = {}
+            for e in self.finished:
+                reasons[e["reason"]] = reasons.get(e["reason"], 0) + 1
+            for r, c in reasons.items():
+                self.logger.record(f"env/ended_{r}", c / len(self.finished))
+            self.finished = []
+
+        def _on_training_end(self) -> None:
+            self.bar.close()
+
+    every = max(1, cfg["checkpoint_every"] // cfg["n_envs"])
+    ckpt = CheckpointCallback(every, str(run / "checkpoints"), name_prefix="model")
+    return CallbackList([EnvMetrics(), ckpt])
+
+
+def train_command(
+    algo: str,
+    *,
+    runs: Path,
+    exp: str | None,
+    seed: int,
+    overrides: list[str],
+    resume: Path | None,
+    progress: bool = True,
+) -> int:
+    """Train (or resume) a run; returns 0, also when stopped by Ctrl-C / SIGTERM."""
+    import yaml
+    from stable_baselines3 import PPO, SAC
+
+    algos: dict[str, Any] = {"ppo": PPO, "sac": SAC}
+    if resume is not None:
+        run = Path(resume)
+        if not (run / "config.yaml").is_file():
+            raise ValueError(f"resume: {run} is not a run folder (no config.yaml)")
+        cfg = yaml.safe_load((run / "config.yaml").read_text())
+        for item in overrides:
+            key, _, text = item.partition("=")
+            if key not in RESUMABLE:
+                raise ValueError(
+                    f"--set: with --resume only {list(RESUMABLE)} may change, got {item!r}"
+                )
+            cfg[key] = _parse_value(text)
+        if overrides:
+            (run / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+        algo, seed = cfg["algo"], int(cfg["seed"])
+    else:
+        cfg = load_config(algo, overrides)
+        cfg["seed"] = seed
+        name = f"{cfg['env_id']}__{exp or algo}__{seed}__{int(time.time())}"
+        run = Path(runs) / name
+        run.mkdir(parents=True, exist_ok=False)
+        cfg["run"] = str(run)
+        (run / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    venv = make_vec_env(cfg, seed=seed)
+    cls = algos[algo]
+    if resume is not None:
+        last = _last_model(run)
+        model = cls.load(str(last), env=venv, device="cpu")
+        model.set_random_seed(seed)
+    else:
+        hp = copy.deepcopy(cfg["hyperparams"])
+        policy = hp.pop("policy")
+        model = cls(policy, venv, seed=seed, device="cpu", tensorboard_log=str(run), **hp)
+    total = int(cfg["total_timesteps"])
+    start = int(model.num_timesteps)
+    stop = {"now": False}
+
+    def handler(signum, frame):  # type: ignore[no-untyped-def]
+        stop["now"] = True
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        if start < total:
+            model.learn(
+                total_timesteps=total - start,
+                callback=_callbacks(run, cfg, total, start, stop),
+                reset_num_timesteps=False,
+                tb_log_name="tb",
+                progress_bar=False,
+            )
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    ckpt = run / "checkpoints" / f"model_{model.num_timesteps}_steps.zip"
+    ckpt.parent.mkdir(exist_ok=True)
+    model.save(str(ckpt))
+    model.save(str(run / "model.zip"))
+    venv.close()
+    state = "stopped" if stop["now"] else "done"
+    print(f"train: {state} at {model.num_timesteps} steps; run folder {run}", file=sys.stderr)
+    print(str(run))
+    return 0
+
+
+def _last_model(run: Path) -> Path:
+    cks = sorted(
+        (run / "checkpoints").glob("model_*_steps.zip"),
+        key=lambda p: int(p.stem.split("_")[1]),
+    )
+    if cks:
+        return cks[-1]
+    if (run / "model.zip").is_file():
+        return run / "model.zip"
+    raise ValueError(f"resume: no model in {run} (checkpoints/ or model.zip)")
+
+
+# --- evaluate ------------------------------------------------------------------------------------
+@dataclass
+class EvalResult:
+    """Per-episode figures of one policy on the suite."""
+
+    policy: str
+    episodes: list[dict[str, Any]] = field(default_factory=list)
+
+
+def _actor(spec: str, seed: int):  # type: ignore[no-untyped-def]
+    """(name, act(obs) -> env action, reset(mask), residual) for a policy spec: smc, passive,
+    random, or a model path (a run folder or a .zip; residual if its run's config says so)."""
+    from agents import make_policy
+
+    if spec in ("smc", "passive", "random"):
+        pol = make_policy(spec, seed=seed)
+        return spec, pol.act, pol.reset, False
+    path = Path(spec)
+    cfg_path = path / "config.yaml" if path.is_dir() else path.parent / "config.yaml"
+    if path.is_dir():
+        path = _last_model(path) if not (path / "model.zip").is_file() else path / "model.zip"
+    if not path.is_file():
+        raise ValueError(f"policy: {spec!r} is neither smc, passive, random nor a saved model")
+    algo, residual = None, False
+    if cfg_path.is_file():
+        import yaml
+
+        c = yaml.safe_load(cfg_path.read_text())
+        algo, residual = c.get("algo"), bool(c.get("residual"))
+    from stable_baselines3 import PPO, SAC
+
+    known: dict[str, Any] = {"ppo": PPO, "sac": SAC}
+    cls = known.get(algo or "")
+    model: Any = None
+    candidates: list[Any] = [cls] if cls else [PPO, SAC]
+    for candidate in candidates:
+        try:
+            model = candidate.load(str(path), device="cpu")
+            break
+        except Exception:  # a zip of the other algorithm: try the next
+            continue
+    if model is None:
+        raise ValueError(f"policy: could not load {path} as a PPO or SAC model")
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        a, _ = model.predict(obs, deterministic=True)
+        return np.asarray(a)
+
+    label = spec.rstrip("/").split("/")[-1]
+    return label + (" (residual)" if residual else ""), act, (lambda mask=None: None), residual
+
+
+def _merged(info: dict[str, Any], done: np.ndarray, key: str) -> np.ndarray:
+    """A step figure per env: the finished episodes' from ``final_info`` (same-step autoreset)."""
+    v = np.asarray(info[key])
+    if not done.any():
+        return v
+    fin = np.asarray(info["final_info"][key])
+    shape = (-1,) + (1,) * (v.ndim - 1)
+    return np.where(done.reshape(shape), fin, v)
+
+
+def _run_suite(spec: str, *, episodes: int, seed: int, env_kwargs: dict[str, Any]) -> EvalResult:
+    """One policy on the suite: the paper's four scenarios, then ``episodes`` random ones."""
+    import gymnasium as gym
+
+    import netcapture_env  # noqa: F401  (registers the env)
+    from agents import SMCPolicy
+    from netcapture_env import OBS_SLICES
+
+    name, act, reset, residual = _actor(spec, seed)
+    result = EvalResult(name)
+    suites: list[tuple[str, dict[str, Any], int]] = [
+        (p, {"scenario": p}, 1) for p in ("paper-a", "paper-b", "paper-c", "paper-d")
+    ]
+    if episodes:
+        suites.append(("random", {}, episodes))
+    for label, kw, n in suites:
+        vec: Any = gym.make_vec(
+            "NetCapture-v0", num_envs=n, vectorization_mode="vector_entry_point", **env_kwargs, **kw
+        )
+        cfg = vec.config
+        amap = cfg.actions
+        smc = SMCPolicy(action_map=amap) if residual else None
+        obs, _ = vec.reset(seed=[seed + i for i in range(n)])
+        reset()
+        live = np.ones(n, bool)  # only each env's first episode counts
+        fuel = np.zeros(n)
+        t_env = np.full(n, np.nan)
+        max_t = np.zeros(n)
+        max_f = np.zeros(n)
+        eps: list[dict[str, Any] | None] = [None] * n
+        for _ in range(cfg.episode_steps):
+            a = np.asarray(act(obs), dtype=np.float64).reshape(n, 12)
+            if smc is not None:
+                total = amap.thrust(smc.act(obs)) + amap.thrust(a)
+                a = amap.action(np.clip(total, -amap.max_thrust, amap.max_thrust))
+            obs, _, term, trunc, info = vec.step(a.astype(np.float32))
+            done = term | trunc
+            fuel += np.where(live, np.abs(_merged(info, done, "thrust")).sum(axis=(1, 2)), 0.0)
+            max_t = np.where(live, np.maximum(max_t, _merged(info, done, "max_tension")), max_t)
+            mf = _merged(info, done, "max_contact_force")
+            max_f = np.where(live, np.maximum(max_f, mf), max_f)
+            envl = _merged(info, done, "envelopment")
+            hit = live & np.isnan(t_env) & (envl >= cfg.enveloped_threshold)
+            t_env[hit] = _merged(info, done, "time")[hit]
+            for i in np.flatnonzero(done & live):
+                fin = info["final_info"]
+                omega = np.asarray(info["final_obs"][i])[OBS_SLICES["debris_omega"]]
+                eps[i] = {
+                    "suite": label,
+                    "episode": label if n == 1 else f"{label}-{seed + i}",
+                    "success": bool(fin["is_success"][i]),
+                    "time_to_envelop_s": float(t_env[i]),
+                    "max_tension_N": float(max_t[i]),
+                    "max_contact_force_N": float(max_f[i]),
+                    "final_open_area_cm2": float(fin["open_area"][i]) * 1e4,
+                    "residual_spin_rad_s": float(np.linalg.norm(omega)),
+                    "fuel_Ns": float(fuel[i] * cfg.control_period),
+                    "ended": fin["termination_reason"][i] or "time_limit",
+                }
+            live &= ~done
+            if not live.any():
+                break
+        vec.close()
+        result.episodes += [e for e in eps if e is not None]
+    return result
+
+
+FIGURES = (
+    ("success", "success rate"),
+    ("time_to_envelop_s", "time to envelop [s]"),
+    ("max_tension_N", "max tension [N]"),
+    ("max_contact_force_N", "max contact force [N]"),
+    ("final_open_area_cm2", "final opening area [cm^2]"),
+    ("residual_spin_rad_s", "residual spin [rad/s]"),
+    ("fuel_Ns", "fuel [N s]"),
+)
+
+
+def _summary(res: EvalResult, suite: str) -> dict[str, Any]:
+    eps = [e for e in res.episodes if (e["suite"] == "random") == (suite == "random")]
+    out: dict[str, Any] = {"policy": res.policy, "suite": suite, "episodes": len(eps)}
+    for key, _ in FIGURES:
+        v = np.array([float(e[key]) for e in eps], dtype=float)
+        v = v[np.isfinite(v)]
+        out[key] = float(v.mean()) if v.size else None
+        out[key + "_std"] = float(v.std()) if v.size else None
+    reasons: dict[str, int] = {}
+    for e in eps:
+        if not e["success"]:
+            reasons[e["ended"]] = reasons.get(e["ended"], 0) + 1
+    out["failures"] = reasons
+    return out
+
+
+def evaluate_command(
+    policies: list[str],
+    *,
+    episodes: int,
+    seed: int,
+    out: Path,
+    as_json: bool,
+    plots: bool,
+    env_kwargs: dict[str, Any] | None = None,
+    progress: bool = True,
+) -> int:
+    """Evaluate each policy on the same seeded suite; table on stdout (or JSON), CSV, JSON and
+    plots in ``out``."""
+    from tqdm.auto import tqdm
+
+    if not policies:
+        raise ValueError("policies: give at least one (smc, passive, random or a model path)")
+    if episodes < 0:
+        raise ValueError(f"episodes: must be >= 0, got {episodes}")
+    out.mkdir(parents=True, exist_ok=True)
+    results = []
+    for spec in tqdm(policies, desc="evaluate", unit="policy", disable=not progress):
+        results.append(_run_suite(spec, episodes=episodes, seed=seed, env_kwargs=env_kwargs or {}))
+    suites = ["paper"] + (["random"] if episodes else [])
+    rows = [_summary(r, s) for s in suites for r in results]
+    with open(out / "episodes.csv", "w", newline="") as fh:
+        keys = ["policy", *results[0].episodes[0].keys()]
+        w = csv.DictWriter(fh, fieldnames=keys)
+        w.writeheader()
+        for r in results:
+            for e in r.episodes:
+                w.writerow({"policy": r.policy, **e})
+    with open(out / "summary.csv", "w", newline="") as fh:
+        keys = [k for k in rows[0] if k != "failures"] + ["failures"]
+        w = csv.DictWriter(fh, fieldnames=keys)
+        w.writeheader()
+        for row in rows:
+            w.writerow({**row, "failures": json.dumps(row["failures"], sort_keys=True)})
+    data = {
+        "seed": seed,
+        "episodes_random": episodes,
+        "command": " ".join(sys.argv),
+        "summary": rows,
+        "episodes": {r.policy: r.episodes for r in results},
+    }
+    (out / "evaluation.json").write_text(json.dumps(data, indent=2, default=float))
+    table = _eval_table(rows)
+    (out / "evaluation.md").write_text(table + "\n")
+    if plots:
+        _eval_plots(out, rows, suites)
+    if as_json:
+        print(json.dumps(data, indent=2, default=float))
+    else:
+        print(table)
+        print(f"evaluate: wrote evaluation.md, evaluation.json, summary.csv, episodes.csv to {out}")
+    return 0
+
+
+def _eval_table(rows: list[dict[str, Any]]) -> str:
+    head = ["policy", "suite", "episodes"] + [label for _, label in FIGURES] + ["failures"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        cells = [r["policy"], r["suite"], str(r["episodes"])]
+        for key, _ in FIGURES:
+            m, sd = r[key], r[key + "_std"]
+            cells.append("-" if m is None else f"{m:.3g} +- {sd:.2g}")
+        fails = ", ".join(f"{k} {v}" for k, v in sorted(r["failures"].items())) or "-"
+        lines.append("| " + " | ".join([*cells, fails]) + " |")
+    return "\n".join(lines)
+
+
+def _eval_plots(out: Path, rows: list[dict[str, Any]], suites: list[str]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axs = plt.subplots(
+        len(suites), len(FIGURES), figsize=(3.0 * len(FIGURES), 3.2 * len(suites)), squeeze=False
+    )
+    for si, suite in enumerate(suites):
+        sub = [r for r in rows if r["suite"] == suite]
+        names = [r["policy"] for r in sub]
+        for fi, (key, label) in enumerate(FIGURES):
+            ax = axs[si, fi]
+            m = [np.nan if r[key] is None else r[key] for r in sub]
+            sd = [0.0 if r[key + "_std"] is None else r[key + "_std"] for r in sub]
+            ax.bar(range(len(sub)), m, yerr=sd, color=[f"C{i}" for i in range(len(sub))])
+            ax.set_xticks(range(len(sub)), names, rotation=30, ha="right", fontsize=7)
+            ax.set_title(f"{label}\n({suite})", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "evaluation.png", dpi=100)
+    plt.close(fig)
