@@ -138,3 +138,16 @@ def test_train_rejects_bad_config(tmp_path: Path) -> None:
     assert r.returncode == 2 and "hyperparams" in r.stderr
     r = _cli("evaluate", "not-a-model", "--out", str(tmp_path / "e"))
     assert r.returncode == 2 and "not-a-model" in r.stderr
+
+
+def test_the_shipped_policy_loads_and_evaluates(tmp_path: Path) -> None:
+    from train.rl import SHIPPED
+
+    assert (SHIPPED / "model.zip").is_file() and (SHIPPED / "config.yaml").is_file()
+    e = _cli(
+        "evaluate", "shipped", "smc", "--episodes", "1", "--env", "max_episode_steps=20",
+        "--out", str(tmp_path / "ev"), "--json", "--no-progress", "--no-plots",
+    )  # fmt: skip
+    assert e.returncode == 0, e.stderr
+    rows = json.loads(e.stdout)["summary"]
+    assert [r["policy"] for r in rows] == ["shipped (residual)", "smc"] * 2

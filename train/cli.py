@@ -709,7 +709,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument(
         "policies",
         nargs="+",
-        help="smc, passive, random, or a run folder / model .zip (trained with netcapture train)",
+        help="smc, passive, random, shipped (the packaged PPO residual policy), or a run folder / "
+        "model .zip (trained with netcapture train)",
     )
     e.add_argument(
         "--episodes", type=int, default=16, help="random episodes besides the paper's four"

@@ -47,6 +47,8 @@ __all__ = [
 
 ALGOS = ("ppo", "sac")
 CONFIG_DIR = Path(__file__).parent / "configs"
+SHIPPED = Path(__file__).parent / "models" / "ppo_residual"
+"""The shipped policy (``netcapture evaluate shipped``): a run folder (config.yaml, model.zip)."""
 ENV_METRICS = ("envelopment", "max_tension", "max_contact_force", "open_area")
 RESUMABLE = ("total_timesteps", "checkpoint_every")
 """Config keys that ``--set`` may change on ``--resume`` (to train a run further)."""
@@ -103,11 +105,14 @@ def make_vec_env(cfg: dict[str, Any], *, seed: int):  # type: ignore[no-untyped-
         vectorization_mode="vector_entry_point",
         **cfg.get("env", {}),
     )
+    from stable_baselines3.common.vec_env import VecMonitor
+
     venv = SB3NetCaptureVecEnv(vec)
     venv.seed(seed)
     if cfg.get("residual"):
         venv = ResidualSMCVecEnv(venv)
-    return venv
+    # Episode returns and lengths for SB3's rollout/ep_rew_mean and ep_len_mean.
+    return VecMonitor(venv)
 
 
 def _residual_class():  # type: ignore[no-untyped-def]
@@ -283,10 +288,60 @@ def train_command(
     model.save(str(ckpt))
     model.save(str(run / "model.zip"))
     venv.close()
+    learning_curve(run)
     state = "stopped" if stop["now"] else "done"
     print(f"train: {state} at {model.num_timesteps} steps; run folder {run}", file=sys.stderr)
     print(str(run))
     return 0
+
+
+CURVE_TAGS = (
+    ("rollout/ep_rew_mean", "episode return"),
+    ("env/success", "success rate (training episodes)"),
+    ("env/envelopment", "final envelopment"),
+    ("env/max_tension", "max tension [N]"),
+)
+
+
+def learning_curve(run: Path) -> list[str]:
+    """``learning_curve.csv`` and ``learning_curve.png`` of a run from its TensorBoard events:
+    the env's per-episode figures and SB3's episode return against the env steps."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    series: dict[str, list[tuple[int, float]]] = {tag: [] for tag, _ in CURVE_TAGS}
+    for events in sorted(run.glob("tb_*")):
+        acc = EventAccumulator(str(events))
+        acc.Reload()
+        have = set(acc.Tags().get("scalars", []))
+        for tag in series:
+            if tag in have:
+                series[tag] += [(e.step, e.value) for e in acc.Scalars(tag)]
+    tags = [(tag, label) for tag, label in CURVE_TAGS if series[tag]]
+    if not tags:
+        return []
+    with open(run / "learning_curve.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["tag", "step", "value"])
+        for tag, pts in series.items():
+            for step, value in sorted(pts):
+                w.writerow([tag, step, value])
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axs = plt.subplots(1, len(tags), figsize=(4.0 * len(tags), 3.2), squeeze=False)
+    for ax, (tag, label) in zip(axs[0], tags, strict=True):
+        pts = sorted(series[tag])
+        if pts:
+            ax.plot([p[0] for p in pts], [p[1] for p in pts])
+        ax.set(xlabel="env steps", title=label)
+        ax.grid(alpha=0.3)
+    fig.suptitle(run.name, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(run / "learning_curve.png", dpi=100)
+    plt.close(fig)
+    return ["learning_curve.csv", "learning_curve.png"]
 
 
 def _last_model(run: Path) -> Path:
@@ -318,7 +373,7 @@ def _actor(spec: str, seed: int):  # type: ignore[no-untyped-def]
     if spec in ("smc", "passive", "random"):
         pol = make_policy(spec, seed=seed)
         return spec, pol.act, pol.reset, False
-    path = Path(spec)
+    path = SHIPPED if spec == "shipped" else Path(spec)
     cfg_path = path / "config.yaml" if path.is_dir() else path.parent / "config.yaml"
     if path.is_dir():
         path = _last_model(path) if not (path / "model.zip").is_file() else path / "model.zip"
@@ -349,7 +404,7 @@ def _actor(spec: str, seed: int):  # type: ignore[no-untyped-def]
         a, _ = model.predict(obs, deterministic=True)
         return np.asarray(a)
 
-    label = spec.rstrip("/").split("/")[-1]
+    label = "shipped" if spec == "shipped" else spec.rstrip("/").split("/")[-1]
     return label + (" (residual)" if residual else ""), act, (lambda mask=None: None), residual
 
 

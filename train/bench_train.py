@@ -1,0 +1,86 @@
+"""Training throughput: SB3 PPO on the batched env against SB3's SubprocVecEnv of single envs.
+
+``python -m train.bench_train [--n-envs 16] [--steps 4096]`` trains PPO (the shipped
+``train/configs/ppo.yaml`` hyperparameters, ``n_steps`` cut to fit ``--steps``) for the same number
+of env steps on
+
+* ``batched``: ``agents.SB3NetCaptureVecEnv`` over one ``NetCaptureVectorEnv`` (all envs in one
+  numpy step, in process), what ``netcapture train`` uses;
+* ``subproc``: ``stable_baselines3.common.vec_env.SubprocVecEnv`` of ``n_envs`` single
+  ``gym.make("NetCapture-v0")`` envs, one process each,
+
+and prints training steps per second (env steps, PPO updates included) with the machine and the
+command. Compare the two within one run: absolute rates vary with the machine and its load.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from typing import Any
+
+__all__ = ["main"]
+
+
+def _single() -> Any:
+    import gymnasium as gym
+
+    import netcapture_env  # noqa: F401
+
+    return gym.make("NetCapture-v0")
+
+
+def _measure(kind: str, n_envs: int, steps: int, seed: int) -> float:
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    import netcapture_env  # noqa: F401
+    from agents import SB3NetCaptureVecEnv
+    from train.rl import load_config
+
+    cfg = load_config("ppo")
+    hp = dict(cfg["hyperparams"])
+    policy = hp.pop("policy")
+    hp["n_steps"] = max(8, min(int(hp["n_steps"]), steps // n_envs))
+    hp["batch_size"] = min(int(hp["batch_size"]), hp["n_steps"] * n_envs)
+    if kind == "batched":
+        venv: Any = SB3NetCaptureVecEnv(
+            gym.make_vec("NetCapture-v0", num_envs=n_envs, vectorization_mode="vector_entry_point")
+        )
+    else:
+        venv = SubprocVecEnv([_single for _ in range(n_envs)])
+    venv.seed(seed)
+    model = PPO(policy, venv, seed=seed, device="cpu", **hp)
+    venv.reset()  # builds each process's model (debris SDFs) outside the timed part
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=steps)
+    wall = time.perf_counter() - t0
+    venv.close()
+    return model.num_timesteps / wall
+
+
+def main(argv: list[str] | None = None) -> int:
+    from physics.bench import command_line, machine_info
+
+    p = argparse.ArgumentParser(prog="python -m train.bench_train", description=__doc__)
+    p.add_argument("--n-envs", type=int, default=16, help="envs in both (default 16)")
+    p.add_argument("--steps", type=int, default=4096, help="env steps per measurement")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--kinds", nargs="+", default=["batched", "subproc"])
+    args = p.parse_args(argv)
+    if args.n_envs < 1 or args.steps < args.n_envs:
+        raise SystemExit("bench_train: --n-envs must be >= 1 and --steps >= --n-envs")
+    print(f"machine: {machine_info()}")
+    print(f"command: {command_line()}")
+    rates = {}
+    for kind in args.kinds:
+        rates[kind] = _measure(kind, args.n_envs, args.steps, args.seed)
+        print(f"{kind:8s} n_envs={args.n_envs} steps={args.steps}: {rates[kind]:.1f} steps/s")
+    if "batched" in rates and "subproc" in rates:
+        print(f"batched / subproc: {rates['batched'] / rates['subproc']:.2f}x")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

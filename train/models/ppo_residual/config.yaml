@@ -1,0 +1,22 @@
+algo: ppo
+env_id: NetCapture-v0
+n_envs: 16
+total_timesteps: 100000
+residual: true
+checkpoint_every: 20000
+env: {}
+hyperparams:
+  policy: MlpPolicy
+  n_steps: 256
+  batch_size: 256
+  n_epochs: 10
+  learning_rate: 0.0003
+  gamma: 0.99
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.0
+  policy_kwargs:
+    net_arch:
+    - 128
+    - 128
+seed: 0
