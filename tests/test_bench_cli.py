@@ -7,6 +7,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 
 def _run(*args: str) -> str:
     out = subprocess.run(
@@ -19,6 +21,7 @@ def _run(*args: str) -> str:
     return out.stdout
 
 
+@pytest.mark.slow  # a few seconds of simulation in a subprocess
 def test_physics_bench_quick_json_has_baseline_default_rows_and_speedups():
     rows = json.loads(_run("physics.bench", "--quick", "--json"))
     assert isinstance(rows, list) and rows

@@ -6,7 +6,10 @@ import json
 import subprocess
 import sys
 
+import pytest
 
+
+@pytest.mark.slow  # a few seconds of simulation in a subprocess
 def test_bench_env_quick_json_has_both_configs_and_speedups():
     out = subprocess.run(
         [

@@ -134,6 +134,7 @@ def test_bad_arguments_exit_2(tmp_path: Path, args: list[str], field: str) -> No
     assert field in r.stderr
 
 
+@pytest.mark.slow  # a few seconds of simulation in a subprocess
 def test_demo_writes_table_plots_and_animation(tmp_path: Path) -> None:
     out = tmp_path / "demo"
     r = cli("demo", "--out", str(out), "--duration", "1.3", "--frames", "4", "--no-progress")

@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from agents import PolicyController, SMCPolicy
 from physics import build_model, initial_state, paper_scenario
@@ -55,6 +56,7 @@ def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
     )
 
 
+@pytest.mark.slow  # two 20 s captures (about 15 s)
 def test_paper_command_writes_the_tables_and_time_series(tmp_path: Path) -> None:
     repo = Path(__file__).resolve().parents[1]
     out = tmp_path / "paper"

@@ -21,6 +21,8 @@ import pytest
 pytest.importorskip("stable_baselines3")
 pytest.importorskip("yaml")
 
+from train.rl import load_config
+
 REPO = Path(__file__).resolve().parents[1]
 SMALL = [
     "--set", "n_envs=2", "--set", "checkpoint_every=128",
@@ -132,14 +134,21 @@ def test_sigterm_leaves_a_loadable_checkpoint(tmp_path: Path) -> None:
 
 
 def test_train_rejects_bad_config(tmp_path: Path) -> None:
-    r = _cli("train", "ppo", "--runs", str(tmp_path), "--set", "n_envs=0")
-    assert r.returncode == 2 and "n_envs" in r.stderr
-    r = _cli("train", "ppo", "--runs", str(tmp_path), "--set", "learning_rate=1")
-    assert r.returncode == 2 and "hyperparams" in r.stderr
-    r = _cli("evaluate", "not-a-model", "--out", str(tmp_path / "e"))
-    assert r.returncode == 2 and "not-a-model" in r.stderr
+    from train.cli import main
+
+    with pytest.raises(ValueError, match="n_envs"):
+        load_config("ppo", ["n_envs=0"])
+    with pytest.raises(ValueError, match="hyperparams"):
+        load_config("ppo", ["learning_rate=1"])
+    with pytest.raises(ValueError, match="algo"):
+        load_config("td3")
+    assert load_config("sac", ["hyperparams.tau=0.01", "env.net_nodes=6"])["env"] == {
+        "net_nodes": 6
+    }
+    assert main(["evaluate", "not-a-model", "--out", str(tmp_path / "e"), "--no-progress"]) == 2
 
 
+@pytest.mark.slow  # loads torch and runs eight short episodes (about 9 s)
 def test_the_shipped_policy_loads_and_evaluates(tmp_path: Path) -> None:
     from train.rl import SHIPPED
 
