@@ -1,7 +1,7 @@
 algo: ppo
 env_id: NetCapture-v0
 n_envs: 16
-total_timesteps: 100000
+total_timesteps: 350000
 residual: true
 checkpoint_every: 20000
 env: {}
