@@ -244,7 +244,7 @@ class _SMCMemory:
 
 
 class SMCPolicy(Policy):
-    """The paper's sliding-mode controller (eqs. 12-16) with straight-line trajectories.
+    """The paper's sliding-mode controller (eqs. 12-16) on a close-then-drag trajectory.
 
     Zero thrust until the observation reports first contact (``time_since_contact >= 0``); then,
     per env, it remembers where each actuator is and when, and tracks the desired trajectory from
