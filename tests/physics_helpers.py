@@ -1,11 +1,30 @@
-"""Small builders shared by the physics tests."""
+"""Small builders shared by the tests: physics states and models, and the CLI in a subprocess."""
 
 from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 
 from physics import NetParams, State, box_debris, build_model
 from physics.model import Model
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run_cli(*args: str, timeout: float = 600) -> subprocess.CompletedProcess[str]:
+    """``python -m train.cli ARGS`` from the repository root, as a user runs ``netcapture``."""
+    return subprocess.run(
+        [sys.executable, "-m", "train.cli", *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
+    )
+
 
 FAR = np.array([10.0, 10.0, 10.0])  # a debris position that no node can reach [m]
 

@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from physics_helpers import run_cli
 
-ROOT = Path(__file__).resolve().parents[1]
 # What both `simulate`'s summary and each run of the demo's table report.
 CAPTURE_KEYS = {
     "first_contact_s",
@@ -37,13 +36,7 @@ SUMMARY_KEYS = CAPTURE_KEYS | {
 
 
 def cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "train.cli", *args],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-    )
+    return run_cli(*args, timeout=timeout)
 
 
 def test_simulate_passive_writes_summary(tmp_path: Path) -> None:

@@ -11,12 +11,11 @@ one shows up here and the list gets shorter.
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from physics_helpers import run_cli
 
 from agents import PolicyController, SMCPolicy
 from physics import build_model, initial_state, paper_scenario
@@ -46,23 +45,13 @@ def test_smc_captures_paper_d_at_the_default_physics() -> None:
     assert np.abs(rec.series["thrust_N"]).max() < 100.0
 
 
-def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "train.cli", *args],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        check=False,
-    )
+_cli = run_cli
 
 
 @pytest.mark.slow  # two 20 s captures (about 15 s)
 def test_paper_command_writes_the_tables_and_time_series(tmp_path: Path) -> None:
-    repo = Path(__file__).resolve().parents[1]
     out = tmp_path / "paper"
-    r = _cli(
-        "paper", "--scenario", "paper-a", "--no-plots", "--no-progress", "--out", str(out), cwd=repo
-    )
+    r = _cli("paper", "--scenario", "paper-a", "--no-plots", "--no-progress", "--out", str(out))
     assert r.returncode == 0, r.stderr
     md = (out / "summary.md").read_text()
     assert "| paper-a | 1.0" in md and "(13.70)" in md  # ours (the paper's) first contact
@@ -73,16 +62,15 @@ def test_paper_command_writes_the_tables_and_time_series(tmp_path: Path) -> None
     assert set(data["summaries"]["paper-a"]) == {"smc", "passive"}
     with np.load(out / "paper-a" / "timeseries.npz") as z:
         assert "smc/envelopment" in z.files and "passive/envelopment" in z.files
-    bad = _cli("paper", "--scenario", "paper-e", "--out", str(out), cwd=repo)
+    bad = _cli("paper", "--scenario", "paper-e", "--out", str(out))
     assert bad.returncode != 0 and "paper-e" in bad.stderr
 
 
 def test_robustness_command_covers_axes_gaps_and_rates(tmp_path: Path) -> None:
-    repo = Path(__file__).resolve().parents[1]
     out = tmp_path / "rob"
     r = _cli(
         "robustness", "--rates", "2", "--duration", "1.5", "--no-plots", "--no-progress",
-        "--out", str(out), cwd=repo,
+        "--out", str(out)
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
     data = json.loads((out / "robustness.json").read_text())
@@ -92,5 +80,5 @@ def test_robustness_command_covers_axes_gaps_and_rates(tmp_path: Path) -> None:
         (g, a, w) for g in (0.04, 0.10) for a in "xyz" for w in (0.0, 4 * np.pi)
     }
     assert set(data["largest"]) == {f"{a}@{g}" for a in "xyz" for g in (0.04, 0.1)}
-    bad = _cli("robustness", "--rates", "1", "--out", str(out), cwd=repo)
+    bad = _cli("robustness", "--rates", "1", "--out", str(out))
     assert bad.returncode == 2 and "rates" in bad.stderr

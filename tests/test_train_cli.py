@@ -21,6 +21,8 @@ import pytest
 pytest.importorskip("stable_baselines3")
 pytest.importorskip("yaml")
 
+from physics_helpers import run_cli
+
 from train.rl import load_config
 
 REPO = Path(__file__).resolve().parents[1]
@@ -32,15 +34,7 @@ PPO_SMALL = [*SMALL, "--set", "hyperparams.n_steps=64", "--set", "hyperparams.ba
 SAC_SMALL = [*SMALL, "--set", "hyperparams.batch_size=32", "--set", "hyperparams.buffer_size=2000"]
 
 
-def _cli(*args: str, **kw) -> subprocess.CompletedProcess[str]:  # type: ignore[no-untyped-def]
-    return subprocess.run(
-        [sys.executable, "-m", "train.cli", *args],
-        capture_output=True,
-        text=True,
-        cwd=REPO,
-        check=False,
-        **kw,
-    )
+_cli = run_cli
 
 
 def _run_folder(stdout: str) -> Path:

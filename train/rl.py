@@ -115,6 +115,13 @@ def make_vec_env(cfg: dict[str, Any], *, seed: int):  # type: ignore[no-untyped-
     return VecMonitor(venv)
 
 
+def residual_action(amap: Any, smc_action: np.ndarray, own_action: np.ndarray) -> np.ndarray:
+    """The env action of a residual policy: clip(F_smc + F_policy, +-max_thrust) per axis, both
+    actions through the env's action map ``amap`` (``netcapture_env.ActionMap``)."""
+    total = amap.thrust(smc_action) + amap.thrust(own_action)
+    return amap.action(np.clip(total, -amap.max_thrust, amap.max_thrust))
+
+
 def _residual_class():  # type: ignore[no-untyped-def]
     from stable_baselines3.common.vec_env import VecEnvWrapper
 
@@ -141,10 +148,8 @@ def _residual_class():  # type: ignore[no-untyped-def]
 
         def step_async(self, actions):  # type: ignore[no-untyped-def]
             assert self._obs is not None, "reset() first"
-            base = self.amap.thrust(self.smc.act(self._obs))
-            own = self.amap.thrust(np.asarray(actions))
-            total = np.clip(base + own, -self.amap.max_thrust, self.amap.max_thrust)
-            self.venv.step_async(self.amap.action(total))
+            own = np.asarray(actions)
+            self.venv.step_async(residual_action(self.amap, self.smc.act(self._obs), own))
 
         def step_wait(self):  # type: ignore[no-untyped-def]
             obs, rew, dones, infos = self.venv.step_wait()
@@ -451,8 +456,7 @@ def _run_suite(spec: str, *, episodes: int, seed: int, env_kwargs: dict[str, Any
         for _ in range(cfg.episode_steps):
             a = np.asarray(act(obs), dtype=np.float64).reshape(n, 12)
             if smc is not None:
-                total = amap.thrust(smc.act(obs)) + amap.thrust(a)
-                a = amap.action(np.clip(total, -amap.max_thrust, amap.max_thrust))
+                a = residual_action(amap, smc.act(obs), a)
             obs, _, term, trunc, info = vec.step(a.astype(np.float32))
             done = term | trunc
             fuel += np.where(live, np.abs(_merged(info, done, "thrust")).sum(axis=(1, 2)), 0.0)
