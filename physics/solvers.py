@@ -392,32 +392,50 @@ def _solve_threads(
     alpha = 1.0 / (model.stiffness * dt * dt)
     tol = THREAD_TOLERANCE * l0
     w = model.inv_mass.reshape(n, n, 1)
-    grid = x.reshape(bsz, n, n, 3)
+    grid_all = x.reshape(bsz, n, n, 3)
     # Where the threads' projection starts, for the fallback below (not needed when a failed
     # step is redone in halves instead).
-    x_hat = grid.copy() if fallback else None
+    x_hat = grid_all.copy() if fallback else None
     d0 = _thread_vectors(x_start.reshape(bsz, n, n, 3))
     u0 = d0 / np.sqrt(np.einsum("...i,...i->...", d0, d0))[..., None]
     implicit = tension_start > shake_tension_limit(model, dt)
     # The threads taut in the last step start in the taut set: most stay taut, and the set
     # would otherwise grow by a few threads per iteration.
     was_taut = tension_start > 0.0
-    sim_implicit = implicit.any(axis=1)
-    any_implicit = bool(sim_implicit.any())
-    coupling0: np.ndarray | None = None
+    any_implicit = bool(implicit.any())
     diag = band.diag + alpha
+    mu_out = np.zeros((bsz, nt))
+    taken_out = np.zeros(bsz, dtype=np.int64)
+    residual_out = np.zeros(bsz)
+    # The working set: the simulations still iterating (global indices ``sims``). Most
+    # converge within a few iterations and a few take ten; the working arrays are narrowed to
+    # the unfinished ones as they finish (every operation here is per simulation, so a
+    # simulation's result does not depend on which others are in the set, bit for bit).
+    sims = np.arange(bsz)
+    grid = grid_all
     mu = np.zeros((bsz, nt))
     released = np.zeros((bsz, nt), dtype=bool)
     todo = np.ones(bsz, dtype=bool)
     taken = np.zeros(bsz, dtype=np.int64)
-    sol = np.zeros((bsz, nt))
     # Per simulation: the factorisation of its taut threads' system, and those threads (in
     # band order) as the factorisation's rows.
     factors: list[tuple[np.ndarray, np.ndarray] | None] = [None] * bsz
     factored = np.zeros((bsz, nt), dtype=bool)
     chord = np.zeros(bsz, dtype=bool)
     last_residual = np.full(bsz, np.inf)
+    coupling0: np.ndarray | None = None
     dirs = u0
+    residual = np.zeros(bsz)
+
+    def finish(done: np.ndarray) -> None:
+        """Write the working simulations ``done`` (bool) back to the outputs."""
+        g = sims[done]
+        if grid is not grid_all:
+            grid_all[g] = grid[done]
+        mu_out[g] = mu[done]
+        taken_out[g] = taken[done]
+        residual_out[g] = residual[done]
+
     for it in range(max_iterations + 1):
         d = _thread_vectors(grid)
         length = np.sqrt(np.einsum("...i,...i->...", d, d))
@@ -428,6 +446,18 @@ def _solve_threads(
         todo &= residual > tol
         if it == max_iterations or not todo.any():
             break
+        if todo.sum() <= _NARROW * todo.size:
+            finish(~todo)
+            keep = np.flatnonzero(todo)
+            sims, grid, u0 = sims[keep], grid[keep], u0[keep]
+            implicit, was_taut = implicit[keep], was_taut[keep]
+            mu, released, todo, taken = mu[keep], released[keep], todo[keep], taken[keep]
+            factored, chord, last_residual = factored[keep], chord[keep], last_residual[keep]
+            d, length, active, target = d[keep], length[keep], active[keep], target[keep]
+            residual = residual[keep]
+            factors = [factors[k] for k in keep]
+            if coupling0 is not None:
+                coupling0 = coupling0[keep]
         taken += todo
         # A thread that has turned by more than ~11 degrees since the start of the step (an
         # actuator sweeping past a light node) is corrected along its current direction too: a
@@ -435,11 +465,12 @@ def _solve_threads(
         turned = np.einsum("...i,...i->...", d, u0) < _SHAKE_MIN_COS * length
         if turned.any():
             implicit |= turned
-            sim_implicit = implicit.any(axis=1)
             any_implicit = True
+        sim_implicit = np.asarray(implicit.any(axis=1))
+        coupling: np.ndarray | None
         if any_implicit:
             dirs = np.where(implicit[..., None], d / length[..., None], u0)
-            coupling = band.pair_coef * _pair_dots(dirs, n)
+            coupling = None  # computed below for the simulations that refactorise
         else:
             if coupling0 is None:
                 coupling0 = band.pair_coef * _pair_dots(u0, n)
@@ -450,9 +481,10 @@ def _solve_threads(
         # chord (simplified Newton) iteration; it is kept while it converges fast.
         slow = chord & (residual > _CHORD_RATE * last_residual)
         reuse = ~(active != factored).any(axis=1) & ~slow
-        chord = np.array(sim_implicit, copy=True)
+        chord = sim_implicit
         last_residual = residual
         pending = todo.copy()
+        sol = np.zeros(mu.shape)
         for attempt in range(_RELEASE_ROUNDS + 1):
             sol[pending] = 0.0
             fresh = pending.copy()
@@ -467,9 +499,13 @@ def _solve_threads(
                     sol[b, f[1]] = x_c  # info != 0 only for an invalid argument
             idx = np.flatnonzero(fresh)
             if idx.size:
+                if coupling is None:
+                    c_idx = band.pair_coef * _pair_dots(dirs[idx], n)
+                else:
+                    c_idx = coupling[idx]
                 for b, f, x_c, ok in zip(
                     idx,
-                    *_factor_taut(band, active[idx], coupling[idx], diag, target[idx]),
+                    *_factor_taut(band, active[idx], c_idx, diag, target[idx]),
                     strict=True,
                 ):
                     # Not positive definite: only a non-finite state gets here, and it stays
@@ -496,8 +532,8 @@ def _solve_threads(
         new_mu = np.maximum(mu + dmu, 0.0)
         corr = dirs * (new_mu - mu)[..., None]
         mu = new_mu
-        ch = corr[:, :nh].reshape(bsz, n, n - 1, 3)
-        cv = corr[:, nh:].reshape(bsz, n - 1, n, 3)
+        ch = corr[:, :nh].reshape(-1, n, n - 1, 3)
+        cv = corr[:, nh:].reshape(-1, n - 1, n, 3)
         grid[:, :, :-1] += w[:, :-1] * ch
         grid[:, :, 1:] -= w[:, 1:] * ch
         grid[:, :-1] += w[:-1] * cv
@@ -514,7 +550,8 @@ def _solve_threads(
         stretch = np.sqrt(np.einsum("...i,...i->...", d, d)) - l0
         left = np.where(mu > 0.0, np.abs(stretch - alpha * mu), np.maximum(stretch, 0.0))
         residual = np.where(todo, left.max(axis=1), residual)
-    failed = np.flatnonzero(todo & (residual > _FALLBACK_STRAIN * l0))
+    failed = sims[todo & (residual > _FALLBACK_STRAIN * l0)]
+    finish(np.ones(sims.size, dtype=bool))
     if fallback and failed.size:
         # The Newton iterations failed: nodes whipped at metres per second (random 100 N
         # thrusts) move a quarter of a thread per step, beyond what a linearisation of the
@@ -524,10 +561,10 @@ def _solve_threads(
         assert x_hat is not None
         xs = x_hat[failed].reshape(failed.size, n * n, 3)
         tension, strain = _sweep_threads(model, xs, x_start[failed], dt, 1)
-        grid[failed] = xs.reshape(failed.size, n, n, 3)
-        mu[failed] = tension * (dt * dt)
-        residual[failed] = strain * l0
-    return mu / (dt * dt), taken, residual / l0
+        grid_all[failed] = xs.reshape(failed.size, n, n, 3)
+        mu_out[failed] = tension * (dt * dt)
+        residual_out[failed] = strain * l0
+    return mu_out / (dt * dt), taken_out, residual_out / l0
 
 
 def _factor_taut(
@@ -573,14 +610,17 @@ def _factor_taut(
     kd = np.where(both, gap, 0).max(axis=1, initial=0)
     # One zero-padded block for all: simulation j's band is block[j, :count_j, :kd_j + 1].
     rows, width = int(count.max(initial=0)), int(kd.max(initial=0)) + 1
-    block = np.zeros(nsim * rows * width)
+    size = nsim * rows * width
+    # Entries of slack threads go to one spare slot past the end (cheaper than selecting the
+    # taut ones first).
+    block = np.zeros(size + 1)
     row = rank + (np.arange(nsim) * rows)[:, None]  # each thread's row in the stacked block
-    block[(row[:, band.pair_f] * width + gap)[both]] = coupling[both]
-    block[row[active] * width] = np.broadcast_to(diag, active.shape)[active]
-    rhs = np.zeros(nsim * rows)
-    rhs[row[active]] = target[active]
-    block = block.reshape(nsim, rows, width)
-    rhs = rhs.reshape(nsim, rows)
+    block[np.where(both, row[:, band.pair_f] * width + gap, size)] = coupling
+    block[np.where(active, row * width, size)] = diag
+    rhs = np.zeros(nsim * rows + 1)
+    rhs[np.where(active, row, nsim * rows)] = target
+    block = block[:size].reshape(nsim, rows, width)
+    rhs = rhs[:-1].reshape(nsim, rows)
     factors, solutions, ok = [], [], []
     for j in range(nsim):
         m, k = int(count[j]), int(kd[j])
@@ -592,6 +632,9 @@ def _factor_taut(
 
 
 _CLEANUP_SWEEPS = 4
+_NARROW = 0.75
+"""The thread solve's working arrays are narrowed to the unfinished simulations once at most
+this fraction of them is left (each narrowing copies them)."""
 _CHORD_RATE = 0.25
 """A reused factorisation whose directions have changed (a chord iteration) is kept while each
 iteration cuts the residual at least to this fraction of the last; slower, it is refactorised."""

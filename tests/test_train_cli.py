@@ -142,6 +142,36 @@ def test_train_rejects_bad_config(tmp_path: Path) -> None:
     assert main(["evaluate", "not-a-model", "--out", str(tmp_path / "e"), "--no-progress"]) == 2
 
 
+def test_evaluate_summary_reports_the_largest_spin_captured() -> None:
+    from train.rl import EvalResult, _eval_table, _summary
+
+    def ep(spin: float, success: bool, suite: str = "random") -> dict[str, object]:
+        figures = {
+            "time_to_envelop_s": 4.0,
+            "max_tension_N": 1.0,
+            "max_contact_force_N": 1.0,
+            "final_open_area_cm2": 800.0,
+            "residual_spin_rad_s": 0.5,
+            "fuel_Ns": 12.0,
+        }
+        return {
+            "suite": suite,
+            "success": success,
+            "initial_spin_rad_s": spin,
+            **figures,
+            "ended": "time_limit",
+        }
+
+    res = EvalResult("p", [ep(3.0, True), ep(5.0, False), ep(2.0, True), ep(9.0, False, "paper-d")])
+    random_row, paper_row = _summary(res, "random"), _summary(res, "paper")
+    # The fastest success, not the fastest episode: the 5 rad/s one failed.
+    assert random_row["largest_spin_captured_rad_s"] == 3.0
+    assert random_row["success"] == pytest.approx(2 / 3)
+    assert paper_row["largest_spin_captured_rad_s"] is None
+    table = _eval_table([random_row, paper_row])
+    assert "largest spin captured [rad/s]" in table and "| 3 |" in table
+
+
 @pytest.mark.slow  # loads torch and runs eight short episodes (about 9 s)
 def test_the_shipped_policy_loads_and_evaluates(tmp_path: Path) -> None:
     from train.rl import SHIPPED

@@ -20,7 +20,9 @@ Evaluation. The suite is the paper's four scenarios plus ``--episodes`` random o
 random episode i is ``reset(seed=seed + i)`` of the registered env), the same episodes for every
 policy. Per episode: success (``info["is_success"]`` at its end), time to envelop (first
 envelopment >= 0.7), max tension, max contact force, final opening area, residual spin, fuel
-(sum of |thrust| dt [N s]) and how it ended.
+(sum of |thrust| dt [N s]), the debris' initial spin and how it ended. Per policy and suite:
+each figure's mean and spread, the largest initial spin among the successes ("largest spin
+captured") and the failures by reason.
 """
 
 from __future__ import annotations
@@ -446,6 +448,7 @@ def _run_suite(spec: str, *, episodes: int, seed: int, env_kwargs: dict[str, Any
         amap = cfg.actions
         smc = SMCPolicy(action_map=amap) if residual else None
         obs, _ = vec.reset(seed=[seed + i for i in range(n)])
+        spin0 = np.linalg.norm(np.asarray(obs)[:, OBS_SLICES["debris_omega"]], axis=1)
         reset()
         live = np.ones(n, bool)  # only each env's first episode counts
         fuel = np.zeros(n)
@@ -473,6 +476,7 @@ def _run_suite(spec: str, *, episodes: int, seed: int, env_kwargs: dict[str, Any
                     "suite": label,
                     "episode": label if n == 1 else f"{label}-{seed + i}",
                     "success": bool(fin["is_success"][i]),
+                    "initial_spin_rad_s": float(spin0[i]),
                     "time_to_envelop_s": float(t_env[i]),
                     "max_tension_N": float(max_t[i]),
                     "max_contact_force_N": float(max_f[i]),
@@ -508,6 +512,10 @@ def _summary(res: EvalResult, suite: str) -> dict[str, Any]:
         v = v[np.isfinite(v)]
         out[key] = float(v.mean()) if v.size else None
         out[key + "_std"] = float(v.std()) if v.size else None
+    # The fastest debris captured (the training issue's "largest spin captured"): the largest
+    # initial spin among the suite's successful episodes, None if none succeeded.
+    won = [float(e["initial_spin_rad_s"]) for e in eps if e["success"]]
+    out["largest_spin_captured_rad_s"] = max(won) if won else None
     reasons: dict[str, int] = {}
     for e in eps:
         if not e["success"]:
@@ -575,13 +583,16 @@ def evaluate_command(
 
 
 def _eval_table(rows: list[dict[str, Any]]) -> str:
-    head = ["policy", "suite", "episodes"] + [label for _, label in FIGURES] + ["failures"]
+    head = ["policy", "suite", "episodes"] + [label for _, label in FIGURES]
+    head += ["largest spin captured [rad/s]", "failures"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         cells = [r["policy"], r["suite"], str(r["episodes"])]
         for key, _ in FIGURES:
             m, sd = r[key], r[key + "_std"]
             cells.append("-" if m is None else f"{m:.3g} +- {sd:.2g}")
+        top = r["largest_spin_captured_rad_s"]
+        cells.append("-" if top is None else f"{top:.3g}")
         fails = ", ".join(f"{k} {v}" for k, v in sorted(r["failures"].items())) or "-"
         lines.append("| " + " | ".join([*cells, fails]) + " |")
     return "\n".join(lines)
