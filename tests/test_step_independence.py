@@ -15,12 +15,20 @@ thread solver. Every figure that ``netcapture simulate`` reports is compared:
   drops the threads' rebound, e = ``thread_restitution(0.5)`` = 0.30; exact for single snaps,
   ``tests/test_physics_peaks.py``), so two steps' estimates agree within a factor 1 + e.
   The largest single window (the run's maximum, an extreme of the snaps' random arrival
-  speeds) is not held to this: it is reported in the README's accuracy table. None of the four
-  comparisons is held yet (``OPEN``, expected failures): the medians are not reproducible
-  enough for a single run to test the bound (below).
+  speeds) is not held to this: it is reported in the README's accuracy table.
+
+Why an ensemble for the peaks: the snaps' arrival speeds are chaotic (a change of the SMC's
+actions by 1e-7 relative moved one 1 ms run's median by 40 %), so one run per step cannot test a
+factor 1.3. Each scenario runs as a batch of ``MEMBERS`` captures: the scenario itself (member 0,
+which the other figures use: a batch equals single runs bit for bit) and copies with the net's
+offset moved by 0.5 mm, below every figure's resolution; the peaks are compared as medians over
+all members' windows in contact. Three of the four comparisons fail by more than the
+estimate's error, each the same way in every member (``OPEN``, asserted to still fail).
 """
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -32,15 +40,27 @@ from physics.simulate import run
 
 DURATION = 2.5
 REL = 0.10
+MEMBERS = 8
+OFFSET = 5e-4  # [m], the perturbation of the ensemble's members 1..7
 
 
 def _run(name: str, dt: float):
     sc = paper_scenario(name)
     model = build_model(sc.debris())
-    state = initial_state(model, [sc], [0])
+    members = [sc] + [
+        replace(
+            sc,
+            offset=(
+                sc.offset[0] + OFFSET * np.cos(2 * np.pi * k / (MEMBERS - 1)),
+                sc.offset[1] + OFFSET * np.sin(2 * np.pi * k / (MEMBERS - 1)),
+            ),
+        )
+        for k in range(MEMBERS - 1)
+    ]
+    state = initial_state(model, members, [0] * MEMBERS)
     ctrl = PolicyController(make_policy("smc"), model, np.asarray(sc.targets))
     rec = run(model, state, duration=DURATION, dt=dt, controller=ctrl, progress=False)
-    return model, rec.summary[0], {k: v[0] for k, v in rec.series.items()}
+    return model, rec.summary[0], rec.series
 
 
 # Paper-d (the 6.28 rad/s debris, the hard case) in the default run; paper-a behind ``slow``.
@@ -73,44 +93,47 @@ def test_figures_agree_within_ten_percent(pair):
         assert s["max_strain"] <= 1e-4
 
 
-def _peaks_agree(pair, key: str) -> None:
-    name, _, (_, sa), (_, sb) = pair
-    factor = 1.0 + float(thread_restitution(0.5))
-    touching = (sa["contact_count"] > 0) & (sb["contact_count"] > 0)
-    a = np.median(sa[key][touching])
-    b = np.median(sb[key][touching])
+def _peak_ratio(pair, key: str) -> tuple[float, float]:
+    """Median of the 50 ms window peaks in contact, over all members: (baseline, default).
+
+    Each run's own windows in contact: the members' trajectories diverge, so the windows in
+    which a baseline member and its default twin both touch are a chance subset of either."""
+    _, _, (_, sa), (_, sb) = pair
+    a = float(np.median(sa[key][sa["contact_count"] > 0]))
+    b = float(np.median(sb[key][sb["contact_count"] > 0]))
     assert a > 0 and b > 0, key
-    assert 1.0 / factor <= b / a <= factor, f"{name} {key}: baseline {a:.4g}, default {b:.4g}"
+    return a, b
 
 
 OPEN = {
-    # Open: reported as expected failures (xfail, not strict). Medians of the 50 ms window
-    # peaks during contact, 1 ms against 25 ms.
-    # paper-d's tension agreed (10.83 against 9.03 N, x 0.83) until a change of the SMC's
-    # actions by 1e-7 relative (their float32 cube-root round trip through the env's action
-    # map) moved it to 6.71 against 8.97 N (x 1.34): the 1 ms run's own median moved by 40 %, so
-    # one run per step cannot test a factor 1.3; an ensemble of runs would.
+    # Medians of the 50 ms window peaks during contact over the ensemble, 1 ms against 25 ms
+    # (baseline, default, ratio; the causes are likely ones, not isolated by a measurement).
+    # paper-d tension 12.4 against 6.53 N (x 0.53), every member low (x 0.45-0.71): the snaps'
+    # arrival speeds are read from the step's start, and at 25 ms the light nodes move with the
+    # step-averaged velocity of the implicit solve, without the node-scale flutter that drives
+    # the 1 ms run's snaps.
     ("paper-d", "max_tension_N"),
-    # paper-a tension 0.820 against 1.145 N (x 1.40): a thread slack at the start of a long
-    # step carries load after its snap for the rest of the step, which the effective mass
-    # J / dv of ``thread_peak_tension`` counts as arrested mass;
+    # paper-a tension 0.624 against 0.973 N (x 1.56), every member high (x 1.07-2.18): a thread
+    # slack at the start of a long step carries load after its snap for the rest of the step,
+    # which the effective mass J / dv of ``thread_peak_tension`` counts as arrested mass.
     ("paper-a", "max_tension_N"),
-    # contact 0.0394 against 0.0266 N (x 0.67) on paper-a and 4.66 against 2.15 N (x 0.46) on
-    # paper-d: a 25 ms step puts several points of a node inside the debris at once, and
-    # ``contacts.scale`` shares the pulse among them where the reference's first point takes
-    # it alone. Without that sharing paper-d agreed but paper-a came out at x 1.55 (0.087
-    # against 0.056 N, with the sustained part unchanged), so the sharing is not all of it.
-    ("paper-a", "max_contact_force_N"),
+    # paper-d contact 4.14 against 1.32 N (x 0.32), every member low (x 0.21-0.55): a 25 ms step
+    # puts several points of a node inside the debris at once and ``contacts.scale`` shares the
+    # pulse among them, where the 1 ms step's first point takes it alone; and the arrival
+    # speeds are low as for the tension.
     ("paper-d", "max_contact_force_N"),
 }
+# Held: paper-a contact, 0.0347 against 0.0377 N (x 1.09; its members scatter from x 0.18 to
+# x 3.2, the pooled median agrees).
 
 
 @pytest.mark.parametrize("key", ["max_tension_N", "max_contact_force_N"])
 def test_resolved_peaks_agree_within_the_estimates_error(pair, key):
+    factor = 1.0 + float(thread_restitution(0.5))
+    a, b = _peak_ratio(pair, key)
+    agree = 1.0 / factor <= b / a <= factor
+    msg = f"{pair[0]} {key}: baseline {a:.4g}, default {b:.4g} (x {b / a:.3g})"
     if (pair[0], key) in OPEN:
-        try:
-            _peaks_agree(pair, key)
-        except AssertionError as exc:
-            pytest.xfail(f"open (see OPEN): {exc}")
-        return  # agreed this time; chaotic, so not taken as fixed
-    _peaks_agree(pair, key)
+        assert not agree, f"now within a factor {factor:.3f}: take it out of OPEN ({msg})"
+        pytest.xfail(f"open (see OPEN): {msg}")
+    assert agree, msg

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -98,6 +99,16 @@ def test_train_sac_residual_trains_and_evaluates(tmp_path: Path) -> None:
     data = json.loads(e.stdout)
     assert data["summary"][0]["policy"] == run.name + " (residual)"
     assert (tmp_path / "ev" / "evaluation.png").is_file()
+    # A checkpoint of a residual run is evaluated as residual too (its config is a folder up).
+    ckpt = run / "checkpoints" / "model_64_steps.zip"
+    ckpt.parent.mkdir(exist_ok=True)
+    shutil.copy(run / "model.zip", ckpt)
+    e = _cli(
+        "evaluate", str(ckpt), "--episodes", "0", "--env", "max_episode_steps=5",
+        "--out", str(tmp_path / "ev2"), "--json", "--no-progress", "--no-plots",
+    )  # fmt: skip
+    assert e.returncode == 0, e.stderr
+    assert json.loads(e.stdout)["summary"][0]["policy"] == "model_64_steps.zip (residual)"
 
 
 @pytest.mark.slow

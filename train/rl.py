@@ -200,6 +200,9 @@ def _callbacks(run: Path, cfg: dict[str, Any], total: int, start: int, stop: dic
                     self.finished.append(ep)
                     self.fuel[i] = 0.0
             self.bar.update(len(infos))
+            if self.bar.n > self.bar.total:
+                # PPO ends on a whole rollout (n_steps x n_envs), past total_timesteps.
+                self.bar.total = self.bar.n
             return not stop["now"]
 
         def _on_rollout_end(self) -> None:
@@ -381,7 +384,11 @@ def _actor(spec: str, seed: int):  # type: ignore[no-untyped-def]
         pol = make_policy(spec, seed=seed)
         return spec, pol.act, pol.reset, False
     path = SHIPPED if spec == "shipped" else Path(spec)
+    # The run's config says whether it is residual: beside model.zip, or one folder up for a
+    # checkpoint (run/checkpoints/model_N_steps.zip).
     cfg_path = path / "config.yaml" if path.is_dir() else path.parent / "config.yaml"
+    if not path.is_dir() and path.parent.name == "checkpoints":
+        cfg_path = path.parent.parent / "config.yaml"
     if path.is_dir():
         path = _last_model(path) if not (path / "model.zip").is_file() else path / "model.zip"
     if not path.is_file():
