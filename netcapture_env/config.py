@@ -115,8 +115,18 @@ class NetCaptureConfig:
     corners sit 0.20 m off the axis and the net's corner-to-centre line is at most 0.42 m
     (half its diagonal), so the bag is at most sqrt(0.42^2 - 0.20^2) = 0.37 m deep, and the
     debris centre sits about its 5 cm half-height above the bottom: 0.32 m below the targets."""
-    success_radius: float = 0.10
-    """Success: enveloped and the debris centre within this of the drag target [m]."""
+    success_radius: float | None = None
+    """Success is the capture: enveloped (E >= ``enveloped_threshold``) with no failure, the
+    criterion of ``netcapture paper`` and ``netcapture robustness``. A radius [m] adds a towing
+    goal: the debris centre within it of the drag target as well.
+
+    Why no radius by default: the close-and-drag SMC keeps the net moving to hold the debris
+    (a net that stops lets the debris drift out through the mouth), and enveloped debris does
+    not sit at the drag target. Measured with the SMC over 16 random episodes at the end of
+    12 s (seeds 0-15 / 1000-1015): 7 / 4 enveloped with no failure, of which 4 / 1 within
+    0.10 m of the drag target; the enveloped ones sat 0.02-0.27 m from it. With 0.10 m (the old
+    default) success measured where in the bag the debris sat at 12 s, not whether it was
+    caught."""
     terminate_on_success: bool = False
     """End the episode (reason ``"success"``) at the first successful step."""
 
@@ -178,11 +188,12 @@ class NetCaptureConfig:
             "max_time",
             "envelopment_reach",
             "escape_margin",
-            "success_radius",
             "area_min",
             "area_max",
         ):
             _pos(name, getattr(self, name))
+        if self.success_radius is not None:
+            _pos("success_radius", self.success_radius)
         _nonneg("max_spin", self.max_spin)
         _nonneg("max_offset", self.max_offset)
         _nonneg("actuator_collision", self.actuator_collision)

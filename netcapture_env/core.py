@@ -515,7 +515,9 @@ class NetCaptureCore:
         collided = ~dead & (dmin < cfg.actuator_collision)
         escaped = ~dead & (nearest > radius + cfg.escape_margin)
         failed = dead | broke | collided | escaped
-        success = ~failed & enveloped & (dist <= cfg.success_radius)
+        success = ~failed & enveloped
+        if cfg.success_radius is not None:
+            success &= dist <= cfg.success_radius
         terminated = failed | (success & cfg.terminate_on_success)
         reason = np.full(b, None, dtype=object)
         for name, mask in (

@@ -568,3 +568,25 @@ def test_user_debris_mesh_in_single_and_vector_envs(tmp_path):
     broken.write_text("solid nothing\nendsolid nothing\n")
     with pytest.raises(ValueError):
         make(debris_mesh=str(broken), debris_mass=0.3)
+
+
+def test_success_is_the_capture_and_a_radius_adds_a_towing_goal():
+    """Paper-a with the SMC is enveloped by 4.5 s (``netcapture paper``: at 3.8-3.9 s): that is a
+    success; with a 1 mm success radius (the debris centre that close to the drag target, which
+    it is not) the same step is not."""
+    from agents import SMCPolicy
+
+    runs = {}
+    for radius in (None, 1e-3):
+        env = make(scenario="paper-a", success_radius=radius, max_episode_steps=100)
+        obs, _ = env.reset(seed=0)
+        smc = SMCPolicy(action_map=env.unwrapped.config.actions)
+        for _ in range(90):
+            obs, _, term, trunc, info = env.step(smc.act(obs))
+            assert not (term or trunc)
+        runs[radius] = info
+    assert runs[None]["envelopment"] >= 0.7 and runs[None]["distance_to_target"] > 1e-3
+    assert runs[None]["is_success"] and not runs[1e-3]["is_success"]
+    assert runs[None]["envelopment"] == runs[1e-3]["envelopment"]  # the same physics
+    with pytest.raises(ValueError, match="success_radius"):
+        make(success_radius=0.0)
