@@ -116,17 +116,19 @@ class NetCaptureConfig:
     (half its diagonal), so the bag is at most sqrt(0.42^2 - 0.20^2) = 0.37 m deep, and the
     debris centre sits about its 5 cm half-height above the bottom: 0.32 m below the targets."""
     success_radius: float | None = None
-    """Success is the capture: enveloped (E >= ``enveloped_threshold``) with no failure, the
-    criterion of ``netcapture paper`` and ``netcapture robustness``. A radius [m] adds a towing
-    goal: the debris centre within it of the drag target as well.
+    """Success is the capture: wrapped (E >= ``enveloped_threshold``) with the mouth closed
+    (open area <= ``area_max``) and no failure, as ``netcapture robustness`` counts a capture
+    plus the closed mouth (piercing is not tracked by the env). A radius [m] adds a towing goal:
+    the debris centre within it of the drag target as well.
 
-    Why no radius by default: the close-and-drag SMC keeps the net moving to hold the debris
-    (a net that stops lets the debris drift out through the mouth), and enveloped debris does
-    not sit at the drag target. Measured with the SMC over 16 random episodes at the end of
-    12 s (seeds 0-15 / 1000-1015): 7 / 4 enveloped with no failure, of which 4 / 1 within
-    0.10 m of the drag target; the enveloped ones sat 0.02-0.27 m from it. With 0.10 m (the old
-    default) success measured where in the bag the debris sat at 12 s, not whether it was
-    caught."""
+    Why the closed mouth: a passive net ends wrapped about the debris with its mouth open, and
+    that is not a capture. Why no radius by default: the close-and-drag SMC keeps the net
+    moving to hold the debris (a net that stops lets it drift out through the mouth), and
+    captured debris does not sit at the drag target. Measured at the end of 12 s over 16 random
+    episodes (seeds 0-15 / 1000-1015): the SMC wrapped 7 / 4 with the mouth at 798 cm^2, of
+    which 4 / 1 lay within 0.10 m of the drag target (all of them within 0.04-0.29 m); the
+    passive net wrapped 9 / 10 with the mouth at 2778-3213 cm^2. With 0.10 m (the old default)
+    success measured where in the bag the debris sat at 12 s, not whether it was caught."""
     terminate_on_success: bool = False
     """End the episode (reason ``"success"``) at the first successful step."""
 

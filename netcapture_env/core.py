@@ -515,7 +515,9 @@ class NetCaptureCore:
         collided = ~dead & (dmin < cfg.actuator_collision)
         escaped = ~dead & (nearest > radius + cfg.escape_margin)
         failed = dead | broke | collided | escaped
-        success = ~failed & enveloped
+        # The capture: wrapped, with the mouth closed (a passive net ends wrapped about the
+        # debris with its mouth open at 3100 cm^2; the SMC's closes to 800).
+        success = ~failed & enveloped & (area3 <= cfg.area_max)
         if cfg.success_radius is not None:
             success &= dist <= cfg.success_radius
         terminated = failed | (success & cfg.terminate_on_success)

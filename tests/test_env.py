@@ -571,22 +571,29 @@ def test_user_debris_mesh_in_single_and_vector_envs(tmp_path):
 
 
 def test_success_is_the_capture_and_a_radius_adds_a_towing_goal():
-    """Paper-a with the SMC is enveloped by 4.5 s (``netcapture paper``: at 3.8-3.9 s): that is a
-    success; with a 1 mm success radius (the debris centre that close to the drag target, which
-    it is not) the same step is not."""
+    """Paper-a with the SMC is wrapped with its mouth closed by 4.5 s (``netcapture paper``:
+    enveloped at 3.8-3.9 s): that is a success. The same step is not with a 1 mm success radius
+    (the debris centre is farther than that from the drag target), nor with ``area_max`` below
+    its open area (the mouth counted as open)."""
     from agents import SMCPolicy
 
     runs = {}
-    for radius in (None, 1e-3):
-        env = make(scenario="paper-a", success_radius=radius, max_episode_steps=100)
+    for name, kw in (("default", {}), ("radius", {"success_radius": 1e-3}), ("area", {})):
+        if name == "area":
+            kw = {"area_max": 0.5 * runs["default"]["open_area"]}
+        env = make(scenario="paper-a", max_episode_steps=100, **kw)
         obs, _ = env.reset(seed=0)
         smc = SMCPolicy(action_map=env.unwrapped.config.actions)
         for _ in range(90):
             obs, _, term, trunc, info = env.step(smc.act(obs))
             assert not (term or trunc)
-        runs[radius] = info
-    assert runs[None]["envelopment"] >= 0.7 and runs[None]["distance_to_target"] > 1e-3
-    assert runs[None]["is_success"] and not runs[1e-3]["is_success"]
-    assert runs[None]["envelopment"] == runs[1e-3]["envelopment"]  # the same physics
+        runs[name] = info
+    base = runs["default"]
+    assert base["envelopment"] >= 0.7 and base["open_area"] <= 0.12
+    assert base["distance_to_target"] > 1e-3
+    assert base["is_success"]
+    assert not runs["radius"]["is_success"] and not runs["area"]["is_success"]
+    for other in ("radius", "area"):  # the same physics
+        assert runs[other]["envelopment"] == base["envelopment"]
     with pytest.raises(ValueError, match="success_radius"):
         make(success_radius=0.0)
