@@ -123,15 +123,19 @@ def ray_hits(
     # d.(a x b) all share the sign of a.(b x c).
     bc, ca, ab = np.cross(b, c), np.cross(c, a), np.cross(a, b)
     det = np.einsum("bfi,bfi->bf", a, bc)
-    sub = "di" if dirs.ndim == 2 else "bdi"
-    wa = np.einsum(f"bfi,{sub}->bfd", bc, dirs) * det[..., None]
-    wb = np.einsum(f"bfi,{sub}->bfd", ca, dirs) * det[..., None]
-    wc = np.einsum(f"bfi,{sub}->bfd", ab, dirs) * det[..., None]
-    inside = (wa >= 0) & (wb >= 0) & (wc >= 0) & (det[..., None] != 0)
     # Distance along d to the triangle's plane: (a . m) / (d . m), m the plane normal.
     m = np.cross(b - a, c - a)
+    # The four projections of every ray onto (b x c, c x a, a x b, m) in one matrix product
+    # (four einsums over (B, F, D) took most of this function's time).
+    vecs = np.stack([bc, ca, ab, m], axis=2)  # (B, F, 4, 3)
+    if dirs.ndim == 2:
+        proj = vecs @ dirs.T  # (B, F, 4, D)
+    else:
+        proj = vecs @ dirs.transpose(0, 2, 1)[:, None]
+    det_d = det[..., None]
+    wa, wb, wc, den = (proj[:, :, k] for k in range(4))
+    inside = (wa * det_d >= 0) & (wb * det_d >= 0) & (wc * det_d >= 0) & (det_d != 0)
     num = np.einsum("bfi,bfi->bf", a, m)[..., None]
-    den = np.einsum(f"bfi,{sub}->bfd", m, dirs)
     with np.errstate(divide="ignore", invalid="ignore"):
         s = num / den
     md = max_dist[:, None, None] if max_dist.ndim == 1 else max_dist[:, None, :]
