@@ -147,6 +147,10 @@ class NetCaptureConfig:
     w_drag: float = 10.0
     """Weight of the drag progress [1/m] (decrease of the debris' distance to the drag target,
     after first contact)."""
+    w_spin: float = 0.0
+    """Weight of the despin progress [1/(rad/s)] (decrease of the debris' spin rate, after first
+    contact). 0 by default: the paper's task has no such term; it is there for training a policy
+    on the residual spin, which no other term rewards."""
     w_effort: float = 0.01
     """Weight of the control effort penalty ``-mean((thrust / 100 N)^2)`` (per axis)."""
     failure_penalty: float = 10.0
@@ -233,7 +237,7 @@ class NetCaptureConfig:
             raise ValueError(
                 f"drag_target_offset: must be 3 finite numbers [m], got {self.drag_target_offset}"
             )
-        for name in ("w_envelopment", "w_tension", "w_area", "w_drag", "w_effort"):
+        for name in ("w_envelopment", "w_tension", "w_area", "w_drag", "w_spin", "w_effort"):
             _nonneg(name, getattr(self, name))
         _nonneg("failure_penalty", self.failure_penalty)
         if self.area_min >= self.area_max:

@@ -83,7 +83,15 @@ OBS_DIM: int = sum(p[1] for p in _OBS_PARTS)
 OBS_LOW = np.concatenate([np.full(s, lo, np.float32) for _, s, lo, _ in _OBS_PARTS])
 OBS_HIGH = np.concatenate([np.full(s, hi, np.float32) for _, s, _, hi in _OBS_PARTS])
 
-REWARD_TERMS: tuple[str, ...] = ("envelopment", "tension", "area", "drag", "effort", "failure")
+REWARD_TERMS: tuple[str, ...] = (
+    "envelopment",
+    "tension",
+    "area",
+    "drag",
+    "spin",
+    "effort",
+    "failure",
+)
 """Reward terms, in the order they are summed."""
 TERMINATION_REASONS: tuple[str, ...] = (
     "nonfinite",
@@ -207,6 +215,7 @@ class NetCaptureCore:
         self.first_contact = np.full(b, np.nan)
         self.prev_envelopment = np.zeros(b)
         self.prev_distance = np.zeros(b)
+        self.prev_spin = np.zeros(b)
         self.steps = np.zeros(b, dtype=np.int64)
         self.tension = np.zeros((b, 0))
         self.max_tension = np.zeros(b)
@@ -316,6 +325,7 @@ class NetCaptureCore:
         self.prev_distance[idx] = np.sqrt(
             np.sum((st.debris_pos - self.drag_target[idx]) ** 2, axis=1)
         )
+        self.prev_spin[idx] = np.sqrt(np.sum(st.debris_omega**2, axis=1))
         parts = self._parts(idx, st, env)
         if not self.parts:
             self.parts = {k: np.zeros((self.num_envs, *v.shape[1:])) for k, v in parts.items()}
@@ -507,6 +517,8 @@ class NetCaptureCore:
         env = np.where(dead, self.prev_envelopment, env)
         area3 = np.where(dead, 0.0, area3)
         dist = np.where(dead, self.prev_distance, dist)
+        spin = np.sqrt(np.sum(state.debris_omega**2, axis=1))
+        spin = np.where(dead | ~np.isfinite(spin), self.prev_spin, spin)
         self.envelopment = env
 
         contacted = ~np.isnan(self.first_contact)
@@ -541,6 +553,7 @@ class NetCaptureCore:
             "tension": np.where(live, -cfg.w_tension * ratio * ratio, 0.0),
             "area": np.where(live, -cfg.w_area * (below + above), 0.0),
             "drag": np.where(live & contacted, cfg.w_drag * (self.prev_distance - dist), 0.0),
+            "spin": np.where(live & contacted, cfg.w_spin * (self.prev_spin - spin), 0.0),
             "effort": -cfg.w_effort * np.mean(u * u, axis=1),
             "failure": np.where(failed, -cfg.failure_penalty, 0.0),
         }
@@ -549,6 +562,7 @@ class NetCaptureCore:
             reward = reward + terms[k]
         self.prev_envelopment = env
         self.prev_distance = dist
+        self.prev_spin = spin
         return {
             "reward": reward,
             "terminated": terminated,

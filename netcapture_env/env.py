@@ -111,6 +111,8 @@ class NetCaptureEnv(Env):
       / area_max))``, A the open area; the second part only once E >= ``enveloped_threshold``.
     - ``drag``: after first contact, ``w_drag * (d_{t-1} - d_t)``, d the distance [m] from the
       debris centre to the drag target (mean of the targets + ``drag_target_offset``).
+    - ``spin``: after first contact, ``w_spin * (w_{t-1} - w_t)``, w the debris' spin rate
+      [rad/s]; ``w_spin`` is 0 by default (for training on the residual spin).
     - ``effort``: ``-w_effort * mean((thrust / 100 N)^2)``.
     - ``failure``: ``-failure_penalty`` on the step that ends the episode in failure.
 

@@ -597,3 +597,36 @@ def test_success_is_the_capture_and_a_radius_adds_a_towing_goal():
         assert runs[other]["envelopment"] == base["envelopment"]
     with pytest.raises(ValueError, match="success_radius"):
         make(success_radius=0.0)
+
+
+def test_spin_term_rewards_the_despin_after_first_contact():
+    """``spin`` = w_spin (w_{t-1} - w_t), w the debris' spin rate, from first contact on; 0
+    before it and by default (w_spin = 0)."""
+    from agents import SMCPolicy
+    from netcapture_env import OBS_SLICES
+
+    env = make(scenario="paper-d", w_spin=2.0, max_episode_steps=40)
+    obs, _ = env.reset(seed=0)
+    smc = SMCPolicy(action_map=env.unwrapped.config.actions)
+    om = OBS_SLICES["debris_omega"]
+    prev = float(np.linalg.norm(obs[om].astype(float)))
+    seen = 0
+    for _ in range(40):
+        obs, _, term, trunc, info = env.step(smc.act(obs))
+        spin = float(np.linalg.norm(obs[om].astype(float)))
+        term_spin = info["reward_terms"]["spin"]
+        if info["first_contact_time"] < 0:
+            assert term_spin == 0.0
+        else:
+            seen += 1
+            # The observation is float32: its rounding (6e-8 relative of ~6 rad/s) bounds the
+            # difference.
+            assert term_spin == pytest.approx(2.0 * (prev - spin), abs=2.0 * 2 * 6.3 * 2**-23)
+        prev = spin
+        if term or trunc:
+            break
+    assert seen > 5
+    env = make(scenario="paper-d")
+    obs, _ = env.reset(seed=0)
+    _, _, _, _, info = env.step(np.zeros(12, np.float32))
+    assert info["reward_terms"]["spin"] == 0.0
