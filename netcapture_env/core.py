@@ -507,9 +507,10 @@ class NetCaptureCore:
             nearest = np.sqrt(np.min(np.sum(rel * rel, axis=2), axis=1))
             radius = model.debris.bounding_radius[state.shape_id]
             dist = np.sqrt(np.sum((state.debris_pos - self.drag_target) ** 2, axis=1))
+            spin = np.sqrt(np.sum(state.debris_omega**2, axis=1))
             parts = self._parts(all_idx, state, env)
         # A state that is finite can still give a non-finite measure (overflow): treat as failed.
-        ok = ~dead & np.isfinite(env) & np.isfinite(area3) & np.isfinite(dist)
+        ok = ~dead & np.isfinite(env) & np.isfinite(area3) & np.isfinite(dist) & np.isfinite(spin)
         ok &= np.isfinite(parts["tether_force"]).all(axis=(1, 2)) & np.isfinite(nearest)
         dead = ~ok
         for k, v in parts.items():
@@ -517,8 +518,7 @@ class NetCaptureCore:
         env = np.where(dead, self.prev_envelopment, env)
         area3 = np.where(dead, 0.0, area3)
         dist = np.where(dead, self.prev_distance, dist)
-        spin = np.sqrt(np.sum(state.debris_omega**2, axis=1))
-        spin = np.where(dead | ~np.isfinite(spin), self.prev_spin, spin)
+        spin = np.where(dead, self.prev_spin, spin)
         self.envelopment = env
 
         contacted = ~np.isnan(self.first_contact)

@@ -425,7 +425,6 @@ def _solve_threads(
     last_residual = np.full(bsz, np.inf)
     coupling0: np.ndarray | None = None
     dirs = u0
-    residual = np.zeros(bsz)
 
     def finish(done: np.ndarray) -> None:
         """Write the working simulations ``done`` (bool) back to the outputs."""
