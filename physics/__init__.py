@@ -27,6 +27,7 @@ from physics.scenarios import (
 )
 from physics.solvers import (
     BASELINE_DT,
+    CONTACT_ITERATIONS,
     DEFAULT_DT,
     Integrator,
     StepInfo,
@@ -37,6 +38,7 @@ from physics.solvers import (
 
 __all__ = [
     "BASELINE_DT",
+    "CONTACT_ITERATIONS",
     "DEFAULT_DT",
     "PAPER_SCENARIOS",
     "PAPER_TARGETS",

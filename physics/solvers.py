@@ -19,9 +19,10 @@ Body Simulation with XPBD", 2020). Why XPBD rather than implicit Euler:
   step, so the paper's restitution 0.5 holds at any step, and static friction is enforced at the
   position level.
 
-One step of size dt is one XPBD substep ("small steps"): predict, one contact pass (Jacobi over
-contacts, averaged per node, see ``physics.contact``), the threads, update velocities, one velocity
-pass (restitution, dynamic friction). The threads (``ThreadSolver``):
+One step of size dt is one XPBD substep ("small steps"): predict, ``CONTACT_ITERATIONS`` contact
+position passes (Jacobi over the contacts found at the step's start, averaged per node, see
+``physics.contact``), the threads, update velocities, one velocity pass (restitution, dynamic
+friction). The threads (``ThreadSolver``):
 
 * ``DIRECT`` (default) solves all threads together to ``THREAD_TOLERANCE`` (1e-7 strain) with
   Newton iterations on a banded Cholesky factorisation of the taut threads' rows
@@ -71,6 +72,7 @@ from physics.rigid import free_rotate, quat_to_matrix, rotate_quat_world
 
 __all__ = [
     "BASELINE_DT",
+    "CONTACT_ITERATIONS",
     "DEFAULT_DT",
     "SPLIT_GROSS",
     "SPLIT_MIN_DT",
@@ -630,6 +632,18 @@ def _factor_taut(
     return factors, solutions, ok
 
 
+CONTACT_ITERATIONS = 4
+"""Jacobi passes of the contact position constraints per XPBD step, on the points found at the
+step's start (the first one also settles static friction). Why more than one: a point's
+correction is shared among the points on its nodes (``Contacts.scale``: a node's own point and
+the three points of each of its threads, up to 13), so one pass removes only part of the depth
+(89 % on a flat patch, ``tests/test_physics_contact.py``; less where the normals differ), and at
+25 ms the threads, projected after the contacts, then pull the net into the debris. Measured
+over 32 random SMC captures, 6 s at 25 ms: with one pass the deepest point was 6.6 mm inside,
+1.2 mm at the 90th percentile of the steps in contact (none at 1 ms); four passes left 3.8 mm
+and 0.2 mm, and seven or eleven no less (what is left is the threads' pull, not the contacts'
+convergence). A pass costs one distance query of the contact points, a few per cent of the
+step."""
 _CLEANUP_SWEEPS = 4
 _NARROW = 0.75
 """The thread solve's working arrays are narrowed to the unfinished simulations once at most
@@ -1019,7 +1033,9 @@ def _xpbd_contacts(
 
     Position pass: each contact point is pushed out along the debris normal (compliance of the
     soft-sphere stiffness, eq. 5) and, where that takes less than mu_s times the normal
-    multiplier, its tangential slip over the step is undone (static friction). Velocities follow
+    multiplier, its tangential slip over the step is undone (static friction); then
+    ``CONTACT_ITERATIONS - 1`` more normal-only passes on the same points at their new depths
+    (the normal multipliers add up, and dynamic friction below uses their sum). Velocities follow
     from positions. Velocity pass: the relative normal velocity is set to -e times its value
     before the step (restitution; zero for approach speeds below the threshold), and dynamic
     friction removes tangential relative velocity up to mu_d |f_n| dt. The debris takes every
@@ -1046,20 +1062,24 @@ def _xpbd_contacts(
     w_to_a = (1.0 - tc) * model.inv_mass[con.a][:, None]
     w_to_b = (tc * model.inv_mass[con.b][:, None])[inner]
     ib_in = ib[inner]
+    sid_c = state.shape_id[env]
 
     def gen_mass(d: np.ndarray) -> np.ndarray:
         """Point plus debris inverse mass along unit directions d (C, 3) [1/kg]."""
         rd = _cross(r, d)
         return con.w + inv_md_c + _dot(rd, _inv_inertia_world(rd, rot_c, inv_i_c))
 
-    def apply(flat: np.ndarray, imp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Impulse on each point (C, 3) to its nodes; its sum and moment per simulation."""
+    def apply(
+        flat: np.ndarray, imp: np.ndarray, lever: np.ndarray = r
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Impulse on each point (C, 3) to its nodes; its sum and its moment about the debris'
+        centre through ``lever`` [m] (C, 3) per simulation."""
         np.add.at(flat, ia, w_to_a * imp)
         np.add.at(flat, ib_in, w_to_b * imp[inner])
         total = np.zeros((bsz, 3))
         moment = np.zeros((bsz, 3))
         np.add.at(total, env, imp)
-        np.add.at(moment, env, _cross(r, imp))
+        np.add.at(moment, env, _cross(lever, imp))
         return total, moment
 
     # Start-of-step kinematics of each point and of the debris material point under it.
@@ -1087,21 +1107,40 @@ def _xpbd_contacts(
     dlam_t = con.scale * slip_len / gen_mass(tang)
     dlam_t = np.where(dlam_t < cp.mu_static * dlam_n, dlam_t, 0.0)
     imp = dlam_n[:, None] * nrm - dlam_t[:, None] * tang
-    total, moment = apply(x.reshape(bsz * nn, 3), imp)
-    # The debris takes the opposite impulse: its velocity is the free-flight prediction plus
-    # the correction over the step.
-    dpos = dpos - total * inv_m_deb[:, None]
-    dvel = dvel - total * (inv_m_deb / dt)[:, None]
-    dtheta = -_inv_inertia_world(moment, rot, inv_inertia)
+    xf = x.reshape(bsz * nn, 3)
     # Only where there was contact: renormalising an untouched attitude would change its last
     # bit, and a simulation must not depend on what else is in the batch.
     touched = np.bincount(env, minlength=bsz) > 0
-    quat = np.where(touched[:, None], rotate_quat_world(quat, dtheta), quat)
-    omega_b = omega_b + world_to_body(dtheta / dt, rot)
     inv_dt2 = 1.0 / (dt * dt)
-    force = imp * inv_dt2
-    debris_force -= total * inv_dt2
-    debris_torque -= moment * inv_dt2
+    force = np.zeros((con.env.shape[0], 3))
+    lever, rot_now = r, rot
+    for it in range(CONTACT_ITERATIONS):
+        if it:
+            # Jacobi again on the same points, normal only (static friction was settled by
+            # the first pass): each point's correction is shared among the points on its
+            # nodes (``Contacts.scale``), so one pass leaves part of the depth.
+            rot_now = quat_to_matrix(quat)
+            rot_it = rot_now[env]
+            lever = xf[ia] * (1.0 - tc) + xf[ib] * tc - dpos[env]
+            phi, grad = model.debris.query(sid_c, world_to_body(lever, rot_it))
+            nrm_it = body_to_world(grad, rot_it)
+            rd = _cross(lever, nrm_it)
+            w_it = con.w + inv_md_c + _dot(rd, _inv_inertia_world(rd, rot_it, inv_i_c))
+            depth = np.maximum(model.kappa - phi, 0.0)
+            dlam = con.scale * depth / (w_it + con.w / (model.omega_contact * dt) ** 2)
+            dlam_n = dlam_n + dlam
+            imp = dlam[:, None] * nrm_it
+        total, moment = apply(xf, imp, lever)
+        # The debris takes the opposite impulse: its velocity is the free-flight prediction
+        # plus the correction over the step.
+        dpos = dpos - total * inv_m_deb[:, None]
+        dvel = dvel - total * (inv_m_deb / dt)[:, None]
+        dtheta = -_inv_inertia_world(moment, rot_now, inv_inertia)
+        quat = np.where(touched[:, None], rotate_quat_world(quat, dtheta), quat)
+        omega_b = omega_b + world_to_body(dtheta / dt, rot_now)
+        force += imp * inv_dt2
+        debris_force -= total * inv_dt2
+        debris_torque -= moment * inv_dt2
     tension = solve_net()  # the net's projection sits between the two contact passes
     v = (x - state.x) / dt
 

@@ -189,20 +189,23 @@ def test_smc_rejects_a_constant_net_pull_and_supports_xi_and_duration() -> None:
     assert np.abs(out["xs"][k] - PAPER_TARGETS).max() < 0.02
 
 
-def test_smc_close_and_drag_closes_xy_and_drags_at_the_approach_speed() -> None:
-    # The default trajectory on four free 10 kg actuators (contact at 1 s): (x, y) reach the
-    # targets' within the close time, z moves at the drag speed throughout, so it passes the
-    # targets' z at 1 s + (0.45 - 0.04) / 0.04 = 11.25 s; the thrust stays far below the limit.
+def test_smc_close_and_drag_closes_xy_and_drags_at_the_drag_speed() -> None:
+    # The default trajectory on four free 10 kg actuators (contact at 1 s, at z = 0.04 m after
+    # the 0.04 m/s approach): (x, y) reach the targets' within the close time, z moves at the
+    # drag speed from contact on, so it passes the targets' z at 1 s + (0.45 - 0.04) / drag_speed
+    # (9.2 s at 0.05 m/s); the thrust stays far below the limit.
     g = SMCGains()
     assert g.trajectory is SMCTrajectory.CLOSE_AND_DRAG
     out = _double_integrator(g, duration=15.0)
     t, xs = out["t"], out["xs"]
     k = np.searchsorted(t, 1.0 + g.close_time + 0.5)
-    # The loop's only error source is the 0.05 s zero-order hold of a 1 rad/s loop.
+    # The loop's only error source is the 0.05 s zero-order hold of a 1 rad/s loop (and the
+    # step from the approach speed to the drag speed at contact, which has decayed by
+    # exp(-t) t 0.01 m/s = 1e-5 m when z passes the targets).
     np.testing.assert_allclose(
         xs[k:, :, :2], np.broadcast_to(PAPER_TARGETS[:, :2], xs[k:, :, :2].shape), atol=1e-3
     )
-    k_z = np.searchsorted(t, 11.25)
+    k_z = np.searchsorted(t, 1.0 + (0.45 - 0.04) / g.drag_speed)
     np.testing.assert_allclose(xs[k_z, :, 2], PAPER_TARGETS[:, 2], atol=1e-3)
     np.testing.assert_allclose(out["v"][:, 2], g.drag_speed, atol=1e-4)
     np.testing.assert_allclose(out["v"][:, :2], 0.0, atol=1e-4)

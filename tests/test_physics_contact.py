@@ -8,12 +8,14 @@ import trimesh
 from physics_helpers import four_node_model, state_for
 
 from physics import (
+    CONTACT_ITERATIONS,
     DEFAULT_DT,
     ContactParams,
     Integrator,
     box_debris,
     build_model,
     debris_from_mesh,
+    detect,
     step,
 )
 from physics.rigid import quat_to_matrix
@@ -245,3 +247,35 @@ def test_a_sharp_edge_pushed_into_a_cell_is_stopped_by_the_threads():
     assert _push_wedge_into_a_cell(s) < bound
     # Node contact alone lets the same edge through the cell (the check can fail).
     assert _push_wedge_into_a_cell(0) > 2 * bound
+
+
+@pytest.mark.parametrize("passes", [1, CONTACT_ITERATIONS])
+def test_the_contact_passes_push_a_sunk_patch_out_at_the_jacobi_rate(monkeypatch, passes):
+    """A flat 2 x 2 net at rest, sunk 2 mm into the anvil's top face, after one 25 ms step.
+
+    Every point of the patch has the same depth and normal, so each position pass moves the
+    patch as a whole by a fixed fraction of the depth. A corner node carries its own point and
+    the 3 points of each of its 2 threads, 7 in all, and every point's correction is shared by
+    ``Contacts.scale`` = 1 / 7. A node point moves its node by 1/7 of the depth; a thread point
+    at t moves its end a by (1 - t) / ((1 - t)^2 + t^2) / 7 (its correction along its
+    generalised mass), which sums to (1.2 + 1 + 0.4) / 7 over t = 1/4, 1/2, 3/4. A pass thus
+    removes f = (1 + 2 x 2.6) / 7 of the depth and leaves (1 - f) = 0.8 / 7, so after P passes
+    (1 - f)^P of it is left. The threads stay at their rest length and do nothing.
+    """
+    import physics.solvers as solvers
+
+    monkeypatch.setattr(solvers, "CONTACT_ITERATIONS", passes)
+    model = four_node_model(node_mass=1e-3, debris=ANVIL, **FRICTION)
+    assert model.contact.samples_per_thread == 3
+    depth0 = 2e-3
+    x = model.rest_positions.copy()
+    x[:, 2] = TOP + KAPPA - depth0
+    state = state_for(model, x, debris_pos=np.zeros(3))
+    state, _ = step(model, state, None, DEFAULT_DT)
+    rot = quat_to_matrix(state.debris_quat)
+    con = detect(model, state.x, state.debris_pos, rot, state.shape_id)
+    expected = depth0 * (0.8 / 7.0) ** passes
+    # The anvil's share of each correction (w_box / w_node = 1e-9) and the contact compliance,
+    # 1 / (omega_c dt)^2 = 6e-7 of it, are what separates the passes from the ratio.
+    assert con.depth.max() == pytest.approx(expected, rel=1e-4)
+    assert con.depth.min() == pytest.approx(expected, rel=1e-4)
