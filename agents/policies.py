@@ -150,35 +150,31 @@ class SMCGains:
       final envelopment 0.77 / 0.36 / 0.73 in a / b / c, and in d the debris, thrown out of the
       wide-open bag when the net winds round it (at 4 s, area still 2700 cm^2), escapes.
     * ``CLOSE_AND_DRAG`` (default): the corners close in (x, y) to the targets over
-      ``close_time`` while z goes on along the approach at the drag speed, so the bag's bottom keeps
+      ``close_time`` while z keeps the approach speed as the drag speed, so the bag's bottom keeps
       pushing the debris and the mouth is small (1500 cm^2 at 4 s, 798 cm^2 from 5 s) before the
       debris, despun by the wrap, is thrown. A first sweep, on single runs of paper a-d (20 s,
       25 ms steps, close_time in {4, 6, 8, 10.25} s, drag_speed in {0.03, 0.04, 0.05} m/s): a drag
       slower than the approach (0.03) lets the bag's bottom fall back from the debris in b (final
-      envelopment 0 at all four close times). Single runs are chaotic, though (paper-d at 4 s and
-      0.04 m/s, with one contact pass, was captured in 2 of 8 copies with the net's offset moved
-      by 0.5 mm), so the
-      choice was remade on such ensembles of 8 per scenario (the scenario and 7 copies, as in
-      ``tests/test_step_independence.py``), with the contact passes of
-      ``physics.solvers.CONTACT_ITERATIONS``, counting captures at the end of the paper's run
-      length (enveloped, no escape, collision or piercing, net intact):
+      envelopment 0 at all four close times). Single runs are chaotic, though, so the choice
+      was checked on ensembles of 8 per scenario (the scenario and 7 copies with the net's offset
+      moved by 0.5 mm, as in ``tests/test_step_independence.py``), counting captures at the end
+      of the paper's run length (enveloped, no escape, collision or piercing, net intact), with
+      the contact passes of ``physics.solvers.CONTACT_ITERATIONS``:
 
       ==================  ===  ===  ===  ===
       close, drag          a    b    c    d
       ==================  ===  ===  ===  ===
-      4 s, 0.04 m/s        8    8    8    1
-      4 s, 0.05 m/s        8    8    8    7
-      4 s, 0.06 m/s        8    7    7    0
-      3 s, 0.05 m/s        8    8    8    2
+      4 s, 0.04 m/s        8    8    8    6
+      4 s, 0.05 m/s        8    8    8    3
       ==================  ===  ===  ===  ===
 
-      d alone: 2 of 8 at 4 s and 0.045 or 0.055 m/s, 5 at 4.5 s and 3 at 5 s (0.05 m/s). So the
-      default, 4 s at 0.05 m/s, is the best of the sweep but a narrow optimum for d: the
-      debris, thrown up as the net winds round it, has to stay ahead of the bag's bottom. The
-      drag is 0.01 m/s faster than the approach, a step of the desired z velocity at the start
-      of control that asks m (alpha + rho2) 0.01 m/s = 0.2 N. No setting brought the residual
-      spin to the paper's ~0.1 rad/s in all four scenarios (median over d's ensemble 0.57 rad/s
-      at the default): see the README.
+      d's rate is a coin toss that moves with every detail: with the position passes alone (no
+      velocity passes yet) the same two settings gave 1 and 7 of 8, and 4 s at 0.045, 0.055 and
+      0.06 m/s, 3 s and 5 s at 0.05 m/s gave 2, 2, 0, 2 and 3. So the drag stays at the approach
+      speed, which keeps the desired velocity continuous at the start of control, rather than at
+      whichever speed won the last sweep. No setting brought the residual spin to the paper's
+      ~0.1 rad/s in all four scenarios (medians over the ensembles at the default: 0.36 / 0.18 /
+      0.34 / 0.59 rad/s in a / b / c / d): see the README.
     """
 
     alpha: float = 1.0
@@ -210,8 +206,8 @@ class SMCGains:
     close_time and drag_speed CLOSE_AND_DRAG's."""
     close_time: float = 4.0
     """CLOSE_AND_DRAG: time to close each actuator's (x, y) onto its target's [s]."""
-    drag_speed: float = 0.05
-    """CLOSE_AND_DRAG: speed along +z from first contact on [m/s] (the approach is at 0.04)."""
+    drag_speed: float = 0.04
+    """CLOSE_AND_DRAG: speed along +z from first contact on [m/s] (the approach speed)."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.trajectory, SMCTrajectory):

@@ -21,8 +21,8 @@ Body Simulation with XPBD", 2020). Why XPBD rather than implicit Euler:
 
 One step of size dt is one XPBD substep ("small steps"): predict, ``CONTACT_ITERATIONS`` contact
 position passes (Jacobi over the contacts found at the step's start, averaged per node, see
-``physics.contact``), the threads, update velocities, one velocity pass (restitution, dynamic
-friction). The threads (``ThreadSolver``):
+``physics.contact``), the threads, update velocities, as many velocity passes (restitution,
+dynamic friction). The threads (``ThreadSolver``):
 
 * ``DIRECT`` (default) solves all threads together to ``THREAD_TOLERANCE`` (1e-7 strain) with
   Newton iterations on a banded Cholesky factorisation of the taut threads' rows
@@ -633,17 +633,24 @@ def _factor_taut(
 
 
 CONTACT_ITERATIONS = 4
-"""Jacobi passes of the contact position constraints per XPBD step, on the points found at the
-step's start (the first one also settles static friction). Why more than one: a point's
-correction is shared among the points on its nodes (``Contacts.scale``: a node's own point and
-the three points of each of its threads, up to 13), so one pass removes only part of the depth
-(89 % on a flat patch, ``tests/test_physics_contact.py``; less where the normals differ), and at
-25 ms the threads, projected after the contacts, then pull the net into the debris. Measured
-over 32 random SMC captures, 6 s at 25 ms: with one pass the deepest point was 6.6 mm inside,
-1.2 mm at the 90th percentile of the steps in contact (none at 1 ms); four passes left 3.8 mm
-and 0.2 mm, and seven or eleven no less (what is left is the threads' pull, not the contacts'
-convergence). A pass costs one distance query of the contact points, a few per cent of the
-step."""
+"""Jacobi passes of the contact constraints per XPBD step, on the points found at the step's
+start: as many position passes (the first also settles static friction) and as many velocity
+passes (the first also applies dynamic friction). Why more than one: a point's correction is
+shared among the points on its nodes (``Contacts.scale``: a node's own point and the three
+points of each of its threads, up to 13), so one pass removes only part of the depth (89 % on a
+flat patch, ``tests/test_physics_contact.py``; less where the normals differ), and at 25 ms the
+threads, projected after the contacts, then pull the net into the debris. Measured over 32
+random SMC captures at 25 ms (100 steps of 50 ms each, from 1 s on), the depth of each
+simulation's deepest point: with one pass of each kind 0.69 mm at the 90th percentile, 3.8 mm at
+the 99th, 7.3 % of the steps above 1 mm, 6.6 mm at most; with four 0, 1.75 mm, 2.1 % and
+6.1 mm (at 1 ms nothing goes inside, with one pass or four). Seven or eleven position passes did
+no better than four (measured before the velocity passes): what is left is the threads' pull,
+not the contacts' convergence. The velocity passes match the position ones: with one, part of
+the position passes' push-out stayed as outward velocity of light nodes, and over 60 env steps
+of 64 SMC captures (dragging at 0.05 m/s) the thread solve diverged (``SPLIT_GROSS``) in 16
+steps against none with one pass of each, and in 3 with four of each (2 with the default SMC).
+A position pass costs one distance
+query of the contact points; the passes together cost 5-15 % of the env's step at B = 64."""
 _CLEANUP_SWEEPS = 4
 _NARROW = 0.75
 """The thread solve's working arrays are narrowed to the unfinished simulations once at most
@@ -1038,7 +1045,8 @@ def _xpbd_contacts(
     (the normal multipliers add up, and dynamic friction below uses their sum). Velocities follow
     from positions. Velocity pass: the relative normal velocity is set to -e times its value
     before the step (restitution; zero for approach speeds below the threshold), and dynamic
-    friction removes tangential relative velocity up to mu_d |f_n| dt. The debris takes every
+    friction removes tangential relative velocity up to mu_d |f_n| dt; then
+    ``CONTACT_ITERATIONS - 1`` more normal-only velocity passes. The debris takes every
     impulse with the opposite sign. Nodes move in place in ``x``; ``debris_force`` and
     ``debris_torque`` accumulate in place.
 
@@ -1147,24 +1155,32 @@ def _xpbd_contacts(
     # Velocity pass: restitution and dynamic friction (the attitude change of the position pass
     # is far below a degree, so the predicted frame is kept for the lever arms).
     vf = v.reshape(bsz * nn, 3)
-    omega_w = body_to_world(omega_b, rot)
-    v_rel = vf[ia] * (1.0 - tc) + vf[ib] * tc - dvel[env] - _cross(omega_w[env], r)
-    vn = _dot(v_rel, nrm)
     target = np.where(vn0 < -cp.restitution_threshold, -cp.restitution * vn0, 0.0)
-    jn = con.scale * (target - vn) / w_n
-    vt = v_rel - vn[:, None] * nrm
-    vt_len = np.sqrt(_dot(vt, vt))
-    tang = vt / np.where(vt_len > 0.0, vt_len, 1.0)[:, None]
-    fn = np.maximum(dlam_n * inv_dt2, 0.0)
-    jt = np.minimum(cp.mu_dynamic * fn * dt, con.scale * vt_len / gen_mass(tang))
-    imp = jn[:, None] * nrm - jt[:, None] * tang
-    total, moment = apply(vf, imp)
-    dvel -= total * inv_m_deb[:, None]
-    omega_b -= world_to_body(_inv_inertia_world(moment, rot, inv_inertia), rot)
-    # The velocity pass's impulses act over the step: reported as forces, with the same sign.
-    force += imp / dt
-    debris_force -= total / dt
-    debris_torque -= moment / dt
+    for it in range(CONTACT_ITERATIONS):
+        omega_w = body_to_world(omega_b, rot)
+        v_rel = vf[ia] * (1.0 - tc) + vf[ib] * tc - dvel[env] - _cross(omega_w[env], r)
+        vn = _dot(v_rel, nrm)
+        jn = con.scale * (target - vn) / w_n
+        if it == 0:
+            vt = v_rel - vn[:, None] * nrm
+            vt_len = np.sqrt(_dot(vt, vt))
+            tang = vt / np.where(vt_len > 0.0, vt_len, 1.0)[:, None]
+            fn = np.maximum(dlam_n * inv_dt2, 0.0)
+            jt = np.minimum(cp.mu_dynamic * fn * dt, con.scale * vt_len / gen_mass(tang))
+            imp = jn[:, None] * nrm - jt[:, None] * tang
+        else:
+            # As many normal passes as the position level had, for the same reason: one
+            # shared pass leaves part of the normal velocity, here of the position passes'
+            # own push-out, which then flings the light nodes off the debris.
+            imp = jn[:, None] * nrm
+        total, moment = apply(vf, imp)
+        dvel -= total * inv_m_deb[:, None]
+        omega_b -= world_to_body(_inv_inertia_world(moment, rot, inv_inertia), rot)
+        # The velocity pass's impulses act over the step: reported as forces, with the same
+        # sign.
+        force += imp / dt
+        debris_force -= total / dt
+        debris_torque -= moment / dt
     return v, dpos, dvel, quat, omega_b, force, tension
 
 

@@ -23,9 +23,9 @@ from physics.simulate import run
 from train.paper import CRITERIA, PAPER, success
 
 OPEN = {"spin", "tension", "contact"}
-"""Targets not reached in paper-d (20 s, default physics): residual spin 0.15 rad/s, peak
-thread tension 44 N and peak contact force 6.4 N when the net winds round the 6.28 rad/s debris.
-(Enveloped at the end is met here, and by 7 of 8 copies of d with the net's offset moved by
+"""Targets not reached in paper-d (20 s, default physics): residual spin 0.32 rad/s, peak
+thread tension 22 N and peak contact force 7.4 N when the net winds round the 6.28 rad/s debris.
+(Enveloped at the end is met here, and by 6 of 8 copies of d with the net's offset moved by
 0.5 mm: see ``agents.SMCGains``.)"""
 
 

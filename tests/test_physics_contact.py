@@ -260,7 +260,9 @@ def test_the_contact_passes_push_a_sunk_patch_out_at_the_jacobi_rate(monkeypatch
     at t moves its end a by (1 - t) / ((1 - t)^2 + t^2) / 7 (its correction along its
     generalised mass), which sums to (1.2 + 1 + 0.4) / 7 over t = 1/4, 1/2, 3/4. A pass thus
     removes f = (1 + 2 x 2.6) / 7 of the depth and leaves (1 - f) = 0.8 / 7, so after P passes
-    (1 - f)^P of it is left. The threads stay at their rest length and do nothing.
+    (1 - f)^P of it is left. The threads stay at their rest length and do nothing. The velocity
+    pass makes as many normal passes at the same rate: the push-out, depth0 (1 - (1 - f)^P) / dt
+    outward, is left as (1 - f)^P of itself (the target is 0: the patch was at rest).
     """
     import physics.solvers as solvers
 
@@ -279,3 +281,6 @@ def test_the_contact_passes_push_a_sunk_patch_out_at_the_jacobi_rate(monkeypatch
     # 1 / (omega_c dt)^2 = 6e-7 of it, are what separates the passes from the ratio.
     assert con.depth.max() == pytest.approx(expected, rel=1e-4)
     assert con.depth.min() == pytest.approx(expected, rel=1e-4)
+    left = (0.8 / 7.0) ** passes
+    v_out = left * (depth0 - expected) / DEFAULT_DT
+    np.testing.assert_allclose(state.v[0, :, 2], v_out, rtol=1e-4)
