@@ -650,7 +650,9 @@ the position passes' push-out stayed as outward velocity of light nodes, and ove
 of 64 SMC captures (dragging at 0.05 m/s) the thread solve diverged (``SPLIT_GROSS``) in 16
 steps against none with one pass of each, and in 3 with four of each (2 with the default SMC).
 A position pass costs one distance
-query of the contact points; the passes together cost 5-15 % of the env's step at B = 64."""
+query of the contact points. Cost, the env at B = 64 with the SMC, one pass against four
+alternately in one sitting: 281 against 271 env steps/s at the default (three runs each, +-10 %
+from run to run), 28.2 against 28.5 at the 1 ms baseline."""
 _CLEANUP_SWEEPS = 4
 _NARROW = 0.75
 """The thread solve's working arrays are narrowed to the unfinished simulations once at most
