@@ -1,7 +1,7 @@
 algo: ppo
 env_id: NetCapture-v0
 n_envs: 16
-total_timesteps: 350000
+total_timesteps: 250000
 residual: true
 checkpoint_every: 20000
 env: {}
@@ -20,3 +20,4 @@ hyperparams:
     - 128
     - 128
 seed: 0
+run: /tmp/w/runs3/NetCapture-v0__residual__0__1797423085
