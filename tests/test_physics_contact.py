@@ -278,9 +278,11 @@ def test_the_contact_passes_push_a_sunk_patch_out_at_the_jacobi_rate(monkeypatch
     con = detect(model, state.x, state.debris_pos, rot, state.shape_id)
     expected = depth0 * (0.8 / 7.0) ** passes
     # The anvil's share of each correction (w_box / w_node = 1e-9) and the contact compliance,
-    # 1 / (omega_c dt)^2 = 6e-7 of it, are what separates the passes from the ratio.
-    assert con.depth.max() == pytest.approx(expected, rel=1e-4)
-    assert con.depth.min() == pytest.approx(expected, rel=1e-4)
+    # 1 / (omega_c dt)^2 = 6e-7 of it, are what separates the passes from the ratio: per pass a
+    # relative 6e-7 of the fraction removed, so (1 - f)^P moves by at most P x 6e-7 / (1 - f)
+    # relative, 2.1e-5 at P = 4; held at 3e-5.
+    assert con.depth.max() == pytest.approx(expected, rel=3e-5)
+    assert con.depth.min() == pytest.approx(expected, rel=3e-5)
     left = (0.8 / 7.0) ** passes
     v_out = left * (depth0 - expected) / DEFAULT_DT
-    np.testing.assert_allclose(state.v[0, :, 2], v_out, rtol=1e-4)
+    np.testing.assert_allclose(state.v[0, :, 2], v_out, rtol=6e-5)  # both passes' errors
