@@ -153,6 +153,13 @@ class NetCaptureConfig:
     on the residual spin, which no other term rewards."""
     w_effort: float = 0.01
     """Weight of the control effort penalty ``-mean((thrust / 100 N)^2)`` (per axis)."""
+    w_fuel: float = 0.0
+    """Weight of the fuel penalty [1/(N s)]: ``-w_fuel * sum(|thrust|) * control_period``, the
+    step's share of the fuel that ``netcapture evaluate`` reports (the sum over the 12 axes of
+    |thrust| [N], times the step [s]). 0 by default: the paper's task has none, and the effort
+    term above is quadratic in thrust / 100 N, 1e-5 of a 0.3 N thrust, so it does not see the
+    SMC's fuel at all; it is there for training a policy on the fuel (the SMC spends 12 N s
+    in an episode, nearly all of it while closing the net)."""
     failure_penalty: float = 10.0
     """Reward subtracted once when the episode ends in failure (any termination but success)."""
 
@@ -237,7 +244,15 @@ class NetCaptureConfig:
             raise ValueError(
                 f"drag_target_offset: must be 3 finite numbers [m], got {self.drag_target_offset}"
             )
-        for name in ("w_envelopment", "w_tension", "w_area", "w_drag", "w_spin", "w_effort"):
+        for name in (
+            "w_envelopment",
+            "w_tension",
+            "w_area",
+            "w_drag",
+            "w_spin",
+            "w_effort",
+            "w_fuel",
+        ):
             _nonneg(name, getattr(self, name))
         _nonneg("failure_penalty", self.failure_penalty)
         if self.area_min >= self.area_max:

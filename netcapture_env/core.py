@@ -90,6 +90,7 @@ REWARD_TERMS: tuple[str, ...] = (
     "drag",
     "spin",
     "effort",
+    "fuel",
     "failure",
 )
 """Reward terms, in the order they are summed."""
@@ -555,6 +556,7 @@ class NetCaptureCore:
             "drag": np.where(live & contacted, cfg.w_drag * (self.prev_distance - dist), 0.0),
             "spin": np.where(live & contacted, cfg.w_spin * (self.prev_spin - spin), 0.0),
             "effort": -cfg.w_effort * np.mean(u * u, axis=1),
+            "fuel": -cfg.w_fuel * np.abs(thrust).sum(axis=(1, 2)) * cfg.control_period,
             "failure": np.where(failed, -cfg.failure_penalty, 0.0),
         }
         reward = np.zeros(b)

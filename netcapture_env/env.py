@@ -114,6 +114,8 @@ class NetCaptureEnv(Env):
     - ``spin``: after first contact, ``w_spin * (w_{t-1} - w_t)``, w the debris' spin rate
       [rad/s]; ``w_spin`` is 0 by default (for training on the residual spin).
     - ``effort``: ``-w_effort * mean((thrust / 100 N)^2)``.
+    - ``fuel``: ``-w_fuel * sum(|thrust|) * control_period``, the step's fuel [N s] (the sum over
+      the 12 axes); ``w_fuel`` is 0 by default (for training on the fuel).
     - ``failure``: ``-failure_penalty`` on the step that ends the episode in failure.
 
     ## Starting State

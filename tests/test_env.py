@@ -599,6 +599,35 @@ def test_success_is_the_capture_and_a_radius_adds_a_towing_goal():
         make(success_radius=0.0)
 
 
+def test_fuel_term_charges_the_fuel_that_evaluate_reports():
+    """``fuel`` = -w_fuel sum(|thrust|) control_period: over an episode its sum is -w_fuel times
+    the fuel [N s] that ``netcapture evaluate`` reports; 0 by default (w_fuel = 0)."""
+    from agents import SMCPolicy
+
+    env = make(scenario="paper-a", w_fuel=0.5, max_episode_steps=60)
+    obs, _ = env.reset(seed=0)
+    smc = SMCPolicy(action_map=env.unwrapped.config.actions)
+    period = env.unwrapped.config.control_period
+    fuel = charged = 0.0
+    for _ in range(60):
+        obs, reward, term, trunc, info = env.step(smc.act(obs))
+        step_fuel = float(np.abs(info["thrust"]).sum()) * period
+        assert info["reward_terms"]["fuel"] == pytest.approx(-0.5 * step_fuel, rel=1e-12)
+        assert sum(info["reward_terms"].values()) == reward
+        fuel += step_fuel
+        charged += info["reward_terms"]["fuel"]
+        if term or trunc:
+            break
+    assert fuel > 1.0  # the SMC closes the net from first contact (about 1 s) on
+    assert charged == pytest.approx(-0.5 * fuel, rel=1e-12)
+    env = make(scenario="paper-a")
+    obs, _ = env.reset(seed=0)
+    _, _, _, _, info = env.step(np.full(12, 3.0, np.float32))
+    assert info["reward_terms"]["fuel"] == 0.0
+    with pytest.raises(ValueError, match="w_fuel"):
+        make(w_fuel=-1.0)
+
+
 def test_spin_term_rewards_the_despin_after_first_contact():
     """``spin`` = w_spin (w_{t-1} - w_t), w the debris' spin rate, from first contact on; 0
     before it and by default (w_spin = 0)."""
