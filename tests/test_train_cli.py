@@ -195,3 +195,57 @@ def test_the_shipped_policy_loads_and_evaluates(tmp_path: Path) -> None:
     assert e.returncode == 0, e.stderr
     rows = json.loads(e.stdout)["summary"]
     assert [r["policy"] for r in rows] == ["shipped (residual)", "smc"] * 2
+
+
+@pytest.mark.slow  # loads torch, builds a PPO model and runs five short episodes (about 10 s)
+def test_evaluate_applies_a_model_through_its_own_action_map(tmp_path: Path, monkeypatch) -> None:
+    """A model trained with ``env.action_map=linear`` is evaluated for the thrust it asks for:
+    its actions go through its own map, then into the suite's env as that env's action."""
+    import gymnasium as gym
+    import numpy as np
+    import yaml
+    from stable_baselines3 import PPO
+
+    import netcapture_env.vector as vector
+    from agents import SB3NetCaptureVecEnv
+    from netcapture_env import ActionMap
+    from train import rl
+
+    own = {"action_map": "linear", "action_limit": 1000.0, "net_nodes": 6}
+    vec = gym.make_vec("NetCapture-v0", num_envs=1, vectorization_mode="vector_entry_point", **own)
+    model = PPO("MlpPolicy", SB3NetCaptureVecEnv(vec), seed=0, device="cpu")
+    run = tmp_path / "run"
+    run.mkdir()
+    model.save(str(run / "model.zip"))
+    (run / "config.yaml").write_text(yaml.safe_dump({"algo": "ppo", "residual": False, "env": own}))
+    _, act, _, residual, amap = rl._actor(str(run), 0)
+    assert amap == ActionMap("linear", 1000.0) and not residual
+
+    sent: list[tuple[np.ndarray, np.ndarray]] = []
+    original = vector.NetCaptureVectorEnv.step
+
+    def record(self, actions):  # type: ignore[no-untyped-def]
+        out = original(self, actions)
+        sent.append((np.asarray(self._last_obs_for_test), np.asarray(actions)))
+        self._last_obs_for_test = out[0]
+        return out
+
+    original_reset = vector.NetCaptureVectorEnv.reset
+
+    def reset(self, *a, **k):  # type: ignore[no-untyped-def]
+        out = original_reset(self, *a, **k)
+        self._last_obs_for_test = out[0]
+        return out
+
+    monkeypatch.setattr(vector.NetCaptureVectorEnv, "step", record)
+    monkeypatch.setattr(vector.NetCaptureVectorEnv, "reset", reset)
+    rl._run_suite(str(run), episodes=1, seed=0, env_kwargs={"net_nodes": 6, "max_episode_steps": 4})
+    cubic = ActionMap()
+    assert len(sent) == 5 * 4  # five suites (four paper scenarios, one random) of 4 steps
+    for obs, action in sent:
+        asked = amap.thrust(np.asarray(act(obs), dtype=np.float64))
+        # The untrained model asks for ~1e-3 N; through the cubic map unconverted, its actions
+        # would give ~1e-8 N.
+        assert np.abs(asked).max() > 1e-5
+        # The suite's env (cubic) gets the action of that thrust, to float32's rounding.
+        np.testing.assert_allclose(cubic.thrust(action), asked, rtol=1e-5, atol=1e-9)

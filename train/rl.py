@@ -376,13 +376,16 @@ class EvalResult:
 
 
 def _actor(spec: str, seed: int):  # type: ignore[no-untyped-def]
-    """(name, act(obs) -> env action, reset(mask), residual) for a policy spec: smc, passive,
-    random, or a model path (a run folder or a .zip; residual if its run's config says so)."""
+    """(name, act(obs) -> action, reset(mask), residual, action map) for a policy spec: smc,
+    passive, random, or a model path (a run folder or a .zip; residual if its run's config says
+    so). The action map is the one the model was trained with (its run's ``env.action_map`` and
+    ``env.action_limit``), None for the hand-written policies, which act for the env's."""
     from agents import make_policy
+    from netcapture_env import ActionMap
 
     if spec in ("smc", "passive", "random"):
         pol = make_policy(spec, seed=seed)
-        return spec, pol.act, pol.reset, False
+        return spec, pol.act, pol.reset, False, None
     path = SHIPPED if spec == "shipped" else Path(spec)
     # The run's config says whether it is residual: beside model.zip, or one folder up for a
     # checkpoint (run/checkpoints/model_N_steps.zip).
@@ -393,12 +396,13 @@ def _actor(spec: str, seed: int):  # type: ignore[no-untyped-def]
         path = _last_model(path) if not (path / "model.zip").is_file() else path / "model.zip"
     if not path.is_file():
         raise ValueError(f"policy: {spec!r} is neither smc, passive, random nor a saved model")
-    algo, residual = None, False
+    algo, residual, env_cfg = None, False, {}
     if cfg_path.is_file():
         import yaml
 
         c = yaml.safe_load(cfg_path.read_text())
-        algo, residual = c.get("algo"), bool(c.get("residual"))
+        algo, residual, env_cfg = c.get("algo"), bool(c.get("residual")), c.get("env") or {}
+    amap = ActionMap(env_cfg.get("action_map", "cubic"), env_cfg.get("action_limit"))
     from stable_baselines3 import PPO, SAC
 
     known: dict[str, Any] = {"ppo": PPO, "sac": SAC}
@@ -419,7 +423,8 @@ def _actor(spec: str, seed: int):  # type: ignore[no-untyped-def]
         return np.asarray(a)
 
     label = "shipped" if spec == "shipped" else spec.rstrip("/").split("/")[-1]
-    return label + (" (residual)" if residual else ""), act, (lambda mask=None: None), residual
+    name = label + (" (residual)" if residual else "")
+    return name, act, (lambda mask=None: None), residual, amap
 
 
 def _merged(info: dict[str, Any], done: np.ndarray, key: str) -> np.ndarray:
@@ -440,7 +445,7 @@ def _run_suite(spec: str, *, episodes: int, seed: int, env_kwargs: dict[str, Any
     from agents import SMCPolicy
     from netcapture_env import OBS_SLICES
 
-    name, act, reset, residual = _actor(spec, seed)
+    name, act, reset, residual, own_map = _actor(spec, seed)
     result = EvalResult(name)
     suites: list[tuple[str, dict[str, Any], int]] = [
         (p, {"scenario": p}, 1) for p in ("paper-a", "paper-b", "paper-c", "paper-d")
@@ -465,6 +470,10 @@ def _run_suite(spec: str, *, episodes: int, seed: int, env_kwargs: dict[str, Any
         eps: list[dict[str, Any] | None] = [None] * n
         for _ in range(cfg.episode_steps):
             a = np.asarray(act(obs), dtype=np.float64).reshape(n, 12)
+            if own_map is not None and own_map != amap:
+                # A model trained with another action map: the thrust it asks for, as this
+                # env's action.
+                a = amap.action(own_map.thrust(a)).astype(np.float64)
             if smc is not None:
                 a = residual_action(amap, smc.act(obs), a)
             obs, _, term, trunc, info = vec.step(a.astype(np.float32))
