@@ -175,6 +175,14 @@ class SMCGains:
       whichever speed won the last sweep. No setting brought the residual spin to the paper's
       ~0.1 rad/s in all four scenarios (medians over the ensembles at the default: 0.36 / 0.18 /
       0.34 / 0.59 rad/s in a / b / c / d): see the README.
+
+      Fuel is the price of the close: the SMC spends 12.1 N s (per-axis |thrust|, summed) in
+      paper-a, 12.0 of it in the 4 s close (four 10 kg actuators, 0.2-0.3 m each on a
+      minimum-jerk profile: about 2 m v_peak per axis and actuator, v_peak = 1.875 d / T), and
+      0.01 N s/s while it drags. A slower close spends less: on the 64 random episodes of
+      ``netcapture evaluate --seed 2000`` the close over 4 / 6 / 8 s captured 36 / 36 / 37 with
+      12.1 / 8.0 / 6.0 N s, but the 8 s close held paper-d in 4 of 8 copies (6 of 8 at 4 s) and
+      left paper-a's spin where it was (median 0.37 against 0.36 rad/s), so 4 s stays.
     """
 
     alpha: float = 1.0
