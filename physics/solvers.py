@@ -1074,10 +1074,11 @@ def _xpbd_contacts(
     ib_in = ib[inner]
     sid_c = state.shape_id[env]
 
-    def gen_mass(d: np.ndarray) -> np.ndarray:
-        """Point plus debris inverse mass along unit directions d (C, 3) [1/kg]."""
-        rd = _cross(r, d)
-        return con.w + inv_md_c + _dot(rd, _inv_inertia_world(rd, rot_c, inv_i_c))
+    def gen_mass(d: np.ndarray, lever: np.ndarray = r, rot_pt: np.ndarray = rot_c) -> np.ndarray:
+        """Point plus debris inverse mass along unit directions d (C, 3) [1/kg], with the lever
+        arm from the debris' centre [m] (C, 3) and its attitude (C, 3, 3) at each point."""
+        rd = _cross(lever, d)
+        return con.w + inv_md_c + _dot(rd, _inv_inertia_world(rd, rot_pt, inv_i_c))
 
     def apply(
         flat: np.ndarray, imp: np.ndarray, lever: np.ndarray = r
@@ -1134,8 +1135,7 @@ def _xpbd_contacts(
             lever = xf[ia] * (1.0 - tc) + xf[ib] * tc - dpos[env]
             phi, grad = model.debris.query(sid_c, world_to_body(lever, rot_it))
             nrm_it = body_to_world(grad, rot_it)
-            rd = _cross(lever, nrm_it)
-            w_it = con.w + inv_md_c + _dot(rd, _inv_inertia_world(rd, rot_it, inv_i_c))
+            w_it = gen_mass(nrm_it, lever, rot_it)
             depth = np.maximum(model.kappa - phi, 0.0)
             dlam = con.scale * depth / (w_it + con.w / (model.omega_contact * dt) ** 2)
             dlam_n = dlam_n + dlam
