@@ -93,7 +93,11 @@ def run(
     ``max_contact_force_N`` are their largest values over the run, and the series record their
     largest values over each record period (``record_period``, 50 ms by default): forces, not one
     step's impulse / dt. The step averages are kept as ``max_tension_avg_N`` and
-    ``max_contact_force_avg_N``.
+    ``max_contact_force_avg_N``. Series ``contact_count`` is the last step's number of contact
+    points, ``contact_fraction`` the fraction of the record period's steps that touched: the
+    windows "in contact" are those with ``contact_fraction > 0``, a condition that means the same
+    at any dt (the last step of a window touches in 28 % of such windows at 1 ms on paper-d, a
+    bouncing contact, against 72 % at 25 ms).
 
     Stops early for a simulation whose state goes non-finite (its summary says so); the others go
     on. Raises ValueError for a non-positive duration, dt or period.
@@ -127,6 +131,8 @@ def run(
     max_contact_avg = np.zeros(bsz)
     window_tension = np.zeros(bsz)  # largest peaks since the last record
     window_contact = np.zeros(bsz)
+    window_touch = np.zeros(bsz)  # steps in contact since the last record
+    window_steps = 0
     max_strain = np.zeros(bsz)
     collided = np.zeros(bsz, dtype=bool)
     escaped = np.zeros(bsz, dtype=bool)
@@ -171,6 +177,8 @@ def run(
         )
         con = info.contacts
         counts = np.bincount(con.env, minlength=bsz)
+        window_touch += counts > 0
+        window_steps += 1
         if con.count:
             fmag = np.zeros(bsz)
             np.maximum.at(fmag, con.env, np.sqrt(np.sum(info.contact_force**2, axis=1)))
@@ -202,6 +210,7 @@ def run(
             record("open_area_projected_cm2", areap * 1e4)
             record("envelopment", env)
             record("contact_count", counts)
+            record("contact_fraction", window_touch / window_steps)
             record("max_contact_force_N", window_contact)
             record("debris_pos_m", state.debris_pos)
             record("debris_vel_m_s", state.debris_vel)
@@ -216,6 +225,8 @@ def run(
             contact_points.append(con.p_body[sel].copy())
             window_tension = np.zeros(bsz)
             window_contact = np.zeros(bsz)
+            window_touch = np.zeros(bsz)
+            window_steps = 0
         bar.update(1)
         if not alive.any():
             break

@@ -41,10 +41,10 @@ Why 25 ms by default: the 1 ms step the direct solve was built at runs 0.63 time
 25 ms it runs 14-16 times faster per simulated second at B = 1 and 6-13 times at B = 64
 (``python -m physics.bench``), and the capture's figures stay within 10 % of the 1 ms step's
 (envelopment, opening area, spin, fuel, contact time: ``tests/test_step_independence.py``;
-its resolved peaks agree less well). At 50 ms they did not: paper-d's spin after 2.5 s was
-15 % off and its resolved peaks 4-15 times lower. Forces are reported as resolved peaks
-estimated from each step (``step(..., peak_forces=True)``, ``physics.peaks``), not as the
-step's averages.
+its resolved peak tensions within 1.3 times, its peak contact forces not: 0.46-0.68 of them).
+At 50 ms they did not: paper-d's spin after 2.5 s was 15 % off and its resolved peaks 4-15 times
+lower. Forces are reported as resolved peaks estimated from each step (``step(...,
+peak_forces=True)``, ``physics.peaks``), not as the step's averages.
 
 Its error is first order in dt and it converges to the reference as dt shrinks
 (``tests/test_convergence.py``). The thread damping of eq. 1 enters XPBD as gamma = c / (k dt),

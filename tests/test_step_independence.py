@@ -22,8 +22,9 @@ actions by 1e-7 relative moved one 1 ms run's median by 40 %), so one run per st
 factor 1.3. Each scenario runs as a batch of ``MEMBERS`` captures: the scenario itself (member 0,
 which the other figures use: a batch equals single runs bit for bit) and copies with the net's
 offset moved by 0.5 mm, below every figure's resolution; the peaks are compared as medians over
-all members' windows in contact. All four comparisons fail by more than the estimate's error
-(``OPEN``, asserted to still fail).
+all members' windows in contact (any step of the window touched). The tensions agree within
+the estimate's error; the contact forces, low at 25 ms, do not (``OPEN``, asserted to still
+fail).
 """
 
 from __future__ import annotations
@@ -97,33 +98,32 @@ def _peak_ratio(pair, key: str) -> tuple[float, float]:
     """Median of the 50 ms window peaks in contact, over all members: (baseline, default).
 
     Each run's own windows in contact: the members' trajectories diverge, so the windows in
-    which a baseline member and its default twin both touch are a chance subset of either."""
+    which a baseline member and its default twin both touch are a chance subset of either.
+    A window is in contact when any of its steps touched (``contact_fraction > 0``), which means
+    the same at both steps. (Until this version it was the window's last step, a 1 ms step at
+    the baseline and a 25 ms one at the default: on paper-d, where the net bounces on the
+    debris, that kept 52 of the baseline's 186 windows in contact and 125 of the default's 173,
+    the baseline's being those of sustained contact, with larger peaks.)"""
     _, _, (_, sa), (_, sb) = pair
-    a = float(np.median(sa[key][sa["contact_count"] > 0]))
-    b = float(np.median(sb[key][sb["contact_count"] > 0]))
+    a = float(np.median(sa[key][sa["contact_fraction"] > 0]))
+    b = float(np.median(sb[key][sb["contact_fraction"] > 0]))
     assert a > 0 and b > 0, key
     return a, b
 
 
 OPEN = {
-    # Medians of the 50 ms window peaks during contact over the ensemble, 1 ms against 25 ms
+    # Medians of the 50 ms window peaks in contact over the ensemble, 1 ms against 25 ms
     # (baseline, default, ratio; the causes are likely ones, not isolated by a measurement).
-    # paper-d tension 13.2 against 6.38 N (x 0.48): the snaps' arrival speeds are read from the
-    # step's start, and at 25 ms the light nodes move with the step-averaged velocity of the
-    # implicit solve, without the node-scale flutter that drives the 1 ms run's snaps.
-    ("paper-d", "max_tension_N"),
-    # paper-d contact 3.40 against 1.42 N (x 0.42): a 25 ms step puts several points of a node
-    # inside the debris at once and ``contacts.scale`` shares the pulse among them, where the
-    # 1 ms step's first point takes it alone; and the arrival speeds are low as for the tension.
+    # paper-d contact 3.11 against 1.43 N (x 0.46): a 25 ms step puts several points of a node
+    # inside the debris at once (a median of 4.5 points in contact against 2.4 at 1 ms over
+    # paper-a's windows) and ``contacts.scale`` shares the pulse among them, where the 1 ms
+    # step's first point takes it alone; and the arrival speeds are read from the step's start,
+    # where at 25 ms the light nodes move with the step-averaged velocity of the implicit
+    # solve, without the node-scale flutter that drives the 1 ms run's strikes.
     ("paper-d", "max_contact_force_N"),
-    # paper-a tension 0.629 against 0.864 N (x 1.37): a thread slack at the start of a long step
-    # carries load after its snap for the rest of the step, which the effective mass J / dv of
-    # ``thread_peak_tension`` counts as arrested mass.
-    ("paper-a", "max_tension_N"),
-    # paper-a contact 0.0407 against 0.0668 N (x 1.64; x 1.09 with one contact pass): in
-    # sustained contact the 25 ms step's passes (``physics.solvers.CONTACT_ITERATIONS``) hold
-    # the net out against the threads' pull of the step, T dt^2 / m per node, and that impulse
-    # counts as contact force; at 1 ms the pull is 625 times smaller.
+    # paper-a contact 0.111 against 0.0758 N (x 0.68): the same. The momentum the contacts pass
+    # agrees: the mean over those windows of the total normal force on the net is 1.28e-3
+    # against 1.30e-3 N.
     ("paper-a", "max_contact_force_N"),
 }
 

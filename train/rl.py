@@ -396,12 +396,14 @@ def _actor(spec: str, seed: int):  # type: ignore[no-untyped-def]
         path = _last_model(path) if not (path / "model.zip").is_file() else path / "model.zip"
     if not path.is_file():
         raise ValueError(f"policy: {spec!r} is neither smc, passive, random nor a saved model")
-    algo, residual, env_cfg = None, False, {}
+    algo, residual = None, False
+    env_cfg: dict[str, Any] = {}
     if cfg_path.is_file():
         import yaml
 
         c = yaml.safe_load(cfg_path.read_text())
-        algo, residual, env_cfg = c.get("algo"), bool(c.get("residual")), c.get("env") or {}
+        algo, residual = c.get("algo"), bool(c.get("residual"))
+        env_cfg = c.get("env") or {}
     amap = ActionMap(env_cfg.get("action_map", "cubic"), env_cfg.get("action_limit"))
     from stable_baselines3 import PPO, SAC
 
