@@ -201,6 +201,8 @@ def test_the_shipped_policy_loads_and_evaluates(tmp_path: Path) -> None:
 def test_evaluate_applies_a_model_through_its_own_action_map(tmp_path: Path, monkeypatch) -> None:
     """A model trained with ``env.action_map=linear`` is evaluated for the thrust it asks for:
     its actions go through its own map, then into the suite's env as that env's action."""
+    import warnings
+
     import gymnasium as gym
     import numpy as np
     import yaml
@@ -218,8 +220,8 @@ def test_evaluate_applies_a_model_through_its_own_action_map(tmp_path: Path, mon
     run.mkdir()
     model.save(str(run / "model.zip"))
     (run / "config.yaml").write_text(yaml.safe_dump({"algo": "ppo", "residual": False, "env": own}))
-    _, act, _, residual, amap = rl._actor(str(run), 0)
-    assert amap == ActionMap("linear", 1000.0) and not residual
+    _, act, _, residual, amap, trained = rl._actor(str(run), 0)
+    assert amap == ActionMap("linear", 1000.0) and not residual and trained == own
 
     sent: list[tuple[np.ndarray, np.ndarray]] = []
     original = vector.NetCaptureVectorEnv.step
@@ -239,7 +241,13 @@ def test_evaluate_applies_a_model_through_its_own_action_map(tmp_path: Path, mon
 
     monkeypatch.setattr(vector.NetCaptureVectorEnv, "step", record)
     monkeypatch.setattr(vector.NetCaptureVectorEnv, "reset", reset)
-    rl._run_suite(str(run), episodes=1, seed=0, env_kwargs={"net_nodes": 6, "max_episode_steps": 4})
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        rl._run_suite(
+            str(run), episodes=1, seed=0, env_kwargs={"net_nodes": 6, "max_episode_steps": 4}
+        )
+    assert not [w for w in seen if "trained with env" in str(w.message)]
+
     cubic = ActionMap()
     assert len(sent) == 5 * 4  # five suites (four paper scenarios, one random) of 4 steps
     for obs, action in sent:
@@ -249,3 +257,32 @@ def test_evaluate_applies_a_model_through_its_own_action_map(tmp_path: Path, mon
         assert np.abs(asked).max() > 1e-5
         # The suite's env (cubic) gets the action of that thrust, to float32's rounding.
         np.testing.assert_allclose(cubic.thrust(action), asked, rtol=1e-5, atol=1e-9)
+    # On its own 6 x 6 net (above) nothing was said; on the default 16 x 16 net it is warned.
+    with pytest.warns(UserWarning, match=r"trained with env net_nodes=6 \(the suite: 16\)"):
+        rl._run_suite(str(run), episodes=0, seed=0, env_kwargs={"max_episode_steps": 1})
+
+
+def test_evaluate_names_the_training_env_fields_the_suite_sets_otherwise() -> None:
+    """``training_env_mismatch``: physics, observation and debris fields of a model's training
+    env that differ from the suite's are named; reward weights, the action map and the suite's
+    own fields (scenario, episode length) are not."""
+    from netcapture_env import NetCaptureConfig
+    from train.rl import training_env_mismatch
+
+    suite = NetCaptureConfig()
+    trained = {
+        "net_nodes": 6,
+        "w_fuel": 1.0,
+        "failure_penalty": 3.0,
+        "action_map": "linear",
+        "action_limit": 1000,
+        "scenario": "paper-a",
+        "max_episode_steps": 40,
+        "drag_target_offset": [0.0, 0.0, -0.32],  # YAML gives a list: the same as the tuple
+        "thread_solver": "direct",
+    }
+    assert training_env_mismatch(trained, suite) == ["net_nodes=6 (the suite: 16)"]
+    assert training_env_mismatch(trained, NetCaptureConfig(net_nodes=6)) == []
+    assert training_env_mismatch({"drag_target_offset": [0, 0, -0.3]}, suite) == [
+        "drag_target_offset=[0, 0, -0.3] (the suite: (0.0, 0.0, -0.32))"
+    ]

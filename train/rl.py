@@ -33,6 +33,7 @@ import json
 import signal
 import sys
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -45,6 +46,7 @@ __all__ = [
     "evaluate_command",
     "load_config",
     "train_command",
+    "training_env_mismatch",
 ]
 
 ALGOS = ("ppo", "sac")
@@ -375,17 +377,55 @@ class EvalResult:
     episodes: list[dict[str, Any]] = field(default_factory=list)
 
 
+_NOT_COMPARED = (
+    "failure_penalty",
+    "action_map",
+    "action_limit",
+    "render_width",
+    "render_height",
+    # The suite's own: which episodes, how long, and what counts as a success.
+    "scenario",
+    "max_episode_steps",
+    "max_time",
+    "terminate_on_success",
+    "success_radius",
+)
+
+
+def training_env_mismatch(run_env: dict[str, Any], config: Any) -> list[str]:
+    """The fields of a model's training env (its run's ``env`` overrides) that the suite's env
+    (``config``, a ``netcapture_env.NetCaptureConfig``) sets otherwise, as "key=trained (the
+    suite: value)": the model is evaluated on other physics, observations or debris than it was
+    trained on. Not compared: the reward weights (``w_*``, ``failure_penalty``), the action map
+    (``evaluate`` applies the model's own), the render size and the suite's own fields (scenario,
+    episode length, success)."""
+
+    def norm(v: Any) -> Any:
+        v = getattr(v, "value", v)  # an enum as its value
+        return tuple(norm(x) for x in v) if isinstance(v, (list, tuple)) else v
+
+    out = []
+    for key, trained in sorted(run_env.items()):
+        if key.startswith("w_") or key in _NOT_COMPARED:
+            continue
+        suite = getattr(config, key, None)
+        if norm(suite) != norm(trained):
+            out.append(f"{key}={trained!r} (the suite: {suite!r})")
+    return out
+
+
 def _actor(spec: str, seed: int):  # type: ignore[no-untyped-def]
-    """(name, act(obs) -> action, reset(mask), residual, action map) for a policy spec: smc,
-    passive, random, or a model path (a run folder or a .zip; residual if its run's config says
-    so). The action map is the one the model was trained with (its run's ``env.action_map`` and
-    ``env.action_limit``), None for the hand-written policies, which act for the env's."""
+    """(name, act(obs) -> action, reset(mask), residual, action map, training env) for a policy
+    spec: smc, passive, random, or a model path (a run folder or a .zip; residual if its run's
+    config says so). The action map is the one the model was trained with (its run's
+    ``env.action_map`` and ``env.action_limit``), None for the hand-written policies, which act
+    for the env's; the training env is the run's ``env`` overrides ({} for those policies)."""
     from agents import make_policy
     from netcapture_env import ActionMap
 
     if spec in ("smc", "passive", "random"):
         pol = make_policy(spec, seed=seed)
-        return spec, pol.act, pol.reset, False, None
+        return spec, pol.act, pol.reset, False, None, {}
     path = SHIPPED if spec == "shipped" else Path(spec)
     # The run's config says whether it is residual: beside model.zip, or one folder up for a
     # checkpoint (run/checkpoints/model_N_steps.zip).
@@ -426,7 +466,7 @@ def _actor(spec: str, seed: int):  # type: ignore[no-untyped-def]
 
     label = "shipped" if spec == "shipped" else spec.rstrip("/").split("/")[-1]
     name = label + (" (residual)" if residual else "")
-    return name, act, (lambda mask=None: None), residual, amap
+    return name, act, (lambda mask=None: None), residual, amap, env_cfg
 
 
 def _merged(info: dict[str, Any], done: np.ndarray, key: str) -> np.ndarray:
@@ -447,7 +487,7 @@ def _run_suite(spec: str, *, episodes: int, seed: int, env_kwargs: dict[str, Any
     from agents import SMCPolicy
     from netcapture_env import OBS_SLICES
 
-    name, act, reset, residual, own_map = _actor(spec, seed)
+    name, act, reset, residual, own_map, trained_env = _actor(spec, seed)
     result = EvalResult(name)
     suites: list[tuple[str, dict[str, Any], int]] = [
         (p, {"scenario": p}, 1) for p in ("paper-a", "paper-b", "paper-c", "paper-d")
@@ -459,6 +499,14 @@ def _run_suite(spec: str, *, episodes: int, seed: int, env_kwargs: dict[str, Any
             "NetCapture-v0", num_envs=n, vectorization_mode="vector_entry_point", **env_kwargs, **kw
         )
         cfg = vec.config
+        if label == "paper-a" and trained_env:
+            differ = training_env_mismatch(trained_env, cfg)
+            if differ:
+                warnings.warn(
+                    f"evaluate: {name} was trained with env {', '.join(differ)}; it is evaluated "
+                    "on the suite's env (pass --env KEY=VALUE to evaluate on its own)",
+                    stacklevel=2,
+                )
         amap = cfg.actions
         smc = SMCPolicy(action_map=amap) if residual else None
         obs, _ = vec.reset(seed=[seed + i for i in range(n)])
