@@ -196,6 +196,33 @@ def _node_lands(gap: float) -> Callable[[], tuple]:
     return build
 
 
+def _spin_face(alpha0_deg: float) -> Callable[[], tuple]:
+    """A resting node of the 2 x 2 net in the mid-plane of a 5 cm, 0.3 kg box spinning at
+    6.28 rad/s (paper-d's rate) about z, 3 cm from the axis at ``alpha0_deg`` from the +x face's
+    normal: the face sweeps into it (at 29.9 degrees, after 1 ms for -29.5) at the normal speed
+    r omega sin(alpha), 0.094 m/s. In a 25 ms step the box turns 9 degrees past the touch, so
+    the approach must be read in the start-of-step geometry; the other nodes 2-3 cm further out
+    and up, their threads slack and off the box."""
+
+    def build() -> tuple[Model, State, np.ndarray]:
+        h, r = 0.025, 0.03
+        shape = box_debris((2 * h, 2 * h, 2 * h), mass=0.3, sdf_spacing=0.001)
+        net = NetParams(side=0.04, actuator_mass=3.6e-4)
+        model = build_model(shape, net=net, contact=ContactParams())
+        a = np.radians(alpha0_deg)
+        p0 = np.array([r * np.cos(a), r * np.sin(a), 0.0])
+        out = p0 / r
+        up = np.array([0.0, 0.0, 1.0])
+        x = np.array(
+            [p0, p0 + 0.02 * (out + up), p0 + 0.02 * out + 0.03 * up, p0 + 0.03 * (out + up)]
+        )
+        state = _state(model, x, np.zeros((4, 3)), pos=np.zeros(3))
+        state.debris_omega[:] = [0.0, 0.0, 6.28]
+        return model, state, np.zeros((1, 4, 3))
+
+    return build
+
+
 def _corners_pull() -> tuple[Model, State, np.ndarray]:
     """The 3 x 3 net, every thread 4 um slack (layout scaled by 1 - 1e-4), its four 10 kg
     corners leaving the centre diagonally at 0.05 m/s: the boundary threads snap first, their
@@ -254,6 +281,14 @@ CASES: tuple[Case, ...] = (
         _node_lands(2.5e-4),
         3.5e-3,
         "a node falling at 0.1 m/s lands on a 100 kg box 2.5 ms later, inside a step",
+        refine=4,
+    ),
+    Case(
+        "spin-face",
+        "contact",
+        _spin_face(-29.5),
+        3e-3,
+        "the face of a 0.3 kg box spinning at 6.28 rad/s sweeps into a resting node at 0.094 m/s",
         refine=4,
     ),
     Case(

@@ -332,9 +332,20 @@ def contact_peak_force(model: Model, state: State, info: StepInfo, dt: float) ->
     af = _free_acceleration(model, state, np.asarray(info.thrust, dtype=float)).reshape(-1, 3)
     rot = quat_to_matrix(state.debris_quat)
     omega_w = body_to_world(state.debris_omega, rot)[env]
+    # The approach is read in the start-of-step geometry: the point's own lever arm and the
+    # surface normal under it at the step's start. The contact's (``con.r``, ``con.normal``) are
+    # those of the predicted pose, after the debris has turned by omega dt (9 degrees at
+    # 6.28 rad/s and 25 ms): a face sweeping into a resting node has the normal speed
+    # r omega sin(alpha) of the angle alpha at the touch, not at the step's end (read there it
+    # was 1.25 times the reference's peak at 25 ms, ``physics.bench_peaks`` "spin-face").
+    xf = state.x.reshape(bsz * nn, 3)
+    r0 = xf[ia] * (1.0 - tc) + xf[ib] * tc - state.debris_pos[env]
+    rot_c = rot[env]
+    phi0, grad0 = model.debris.query(state.shape_id[env], world_to_body(r0, rot_c))
+    nrm0 = body_to_world(grad0, rot_c)
     v_pt = vf[ia] * (1.0 - tc) + vf[ib] * tc
-    v_rel = v_pt - state.debris_vel[env] - _cross(omega_w, con.r)
-    approach = -np.einsum("ci,ci->c", v_rel, nrm)  # > 0 approaching
+    v_rel = v_pt - state.debris_vel[env] - _cross(omega_w, r0)
+    approach = -np.einsum("ci,ci->c", v_rel, nrm0)  # > 0 approaching
     # Debris under hooks only (contact is what the pulse is): its free acceleration.
     a_deb = np.zeros((bsz, 3))
     if model.hooks.active:
@@ -342,10 +353,9 @@ def contact_peak_force(model: Model, state: State, info: StepInfo, dt: float) ->
             state.debris_pos[:, None], state.debris_vel[:, None], state.t
         )[:, 0]
     a_pt = af[ia] * (1.0 - tc) + af[ib] * tc - a_deb[env]
-    closing_accel = -np.einsum("ci,ci->c", a_pt, nrm)
-    # Start-of-step gap: the predicted depth came after a predicted normal travel.
-    travel = approach * dt + 0.5 * closing_accel * dt * dt
-    gap = travel - con.depth
+    closing_accel = -np.einsum("ci,ci->c", a_pt, nrm0)
+    # Start-of-step gap: the point's distance to the surface, less the thread radius.
+    gap = phi0 - model.kappa
     v0 = _arrival_speed(gap, approach, closing_accel, dt)
     v0 = np.where(v0 > model.contact.restitution_threshold, v0, 0.0)
     w_rel = _relative_inverse_mass(model, state, info, rot)

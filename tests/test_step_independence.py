@@ -22,9 +22,9 @@ actions by 1e-7 relative moved one 1 ms run's median by 40 %), so one run per st
 factor 1.3. Each scenario runs as a batch of ``MEMBERS`` captures: the scenario itself (member 0,
 which the other figures use: a batch equals single runs bit for bit) and copies with the net's
 offset moved by 0.5 mm, below every figure's resolution; the peaks are compared as medians over
-all members' windows in contact (any step of the window touched). The tensions agree within
-the estimate's error; the contact forces, low at 25 ms, do not (``OPEN``, asserted to still
-fail).
+all members' windows in contact (any step of the window touched). The tensions and paper-a's
+contact force agree within the estimate's error; paper-d's contact force, low at 25 ms, does not
+(``OPEN``, asserted to still fail).
 """
 
 from __future__ import annotations
@@ -114,17 +114,14 @@ def _peak_ratio(pair, key: str) -> tuple[float, float]:
 OPEN = {
     # Medians of the 50 ms window peaks in contact over the ensemble, 1 ms against 25 ms
     # (baseline, default, ratio; the causes are likely ones, not isolated by a measurement).
-    # paper-d contact 3.11 against 1.43 N (x 0.46): a 25 ms step puts several points of a node
+    # paper-d contact 3.17 against 2.00 N (x 0.63): a 25 ms step puts several points of a node
     # inside the debris at once (a median of 4.5 points in contact against 2.4 at 1 ms over
     # paper-a's windows) and ``contacts.scale`` shares the pulse among them, where the 1 ms
-    # step's first point takes it alone; and the arrival speeds are read from the step's start,
-    # where at 25 ms the light nodes move with the step-averaged velocity of the implicit
-    # solve, without the node-scale flutter that drives the 1 ms run's strikes.
+    # step's first point takes it alone; and at 25 ms the light nodes move with the
+    # step-averaged velocity of the implicit solve, without the node-scale flutter that drives
+    # the 1 ms run's strikes. (Paper-a's contact, x 0.68 with the approach read in the predicted
+    # pose's geometry, holds at x 0.81 since it is read in the start-of-step geometry.)
     ("paper-d", "max_contact_force_N"),
-    # paper-a contact 0.111 against 0.0758 N (x 0.68): the same. The momentum the contacts pass
-    # agrees: the mean over those windows of the total normal force on the net is 1.28e-3
-    # against 1.30e-3 N.
-    ("paper-a", "max_contact_force_N"),
 }
 
 
