@@ -310,10 +310,10 @@ def contact_peak_force(model: Model, state: State, info: StepInfo, dt: float) ->
 
     The approach speed v0 [m/s] is the point's normal velocity relative to the debris material
     point under it at the start of the step (velocity, angular velocity and lever arm of the
-    debris), carried to the moment of touching by the free acceleration along the normal over
-    the start-of-step gap (the gap is the step's predicted depth minus its predicted normal
-    travel). Below ``contact.restitution_threshold`` it counts as resting contact (no pulse, as
-    in XPBD). Then
+    debris, along the surface normal under the point's start-of-step position), carried to the
+    moment of touching by the free acceleration along that normal over the start-of-step gap
+    (the point's distance to the surface less the thread radius). Below
+    ``contact.restitution_threshold`` it counts as resting contact (no pulse, as in XPBD). Then
 
         peak = max(F_n,avg - scale (1 + e) m_rel v0 / dt, 0) + P v0,
 
