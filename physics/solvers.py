@@ -41,7 +41,7 @@ Why 25 ms by default: the 1 ms step the direct solve was built at runs 0.63 time
 25 ms it runs 14-16 times faster per simulated second at B = 1 and 6-13 times at B = 64
 (``python -m physics.bench``), and the capture's figures stay within 10 % of the 1 ms step's
 (envelopment, opening area, spin, fuel, contact time: ``tests/test_step_independence.py``;
-its resolved peak tensions within 1.3 times, its peak contact forces not: 0.46-0.68 of them).
+its resolved peaks within 1.3 times but paper-d's contact force, 0.63 of the 1 ms step's).
 At 50 ms they did not: paper-d's spin after 2.5 s was 15 % off and its resolved peaks 4-15 times
 lower. Forces are reported as resolved peaks estimated from each step (``step(...,
 peak_forces=True)``, ``physics.peaks``), not as the step's averages.
@@ -649,10 +649,9 @@ not the contacts' convergence. The velocity passes match the position ones: with
 the position passes' push-out stayed as outward velocity of light nodes, and over 60 env steps
 of 64 SMC captures (dragging at 0.05 m/s) the thread solve diverged (``SPLIT_GROSS``) in 16
 steps against none with one pass of each, and in 3 with four of each (2 with the default SMC).
-A position pass costs one distance
-query of the contact points. Cost, the env at B = 64 with the SMC, one pass against four
-alternately in one sitting: 281 against 271 env steps/s at the default (three runs each, +-10 %
-from run to run), 28.2 against 28.5 at the 1 ms baseline."""
+A position pass costs one distance query of the contact points. Cost, the env at B = 64 with
+the SMC, one pass against four alternately in one sitting: 281 against 271 env steps/s at the
+default (three runs each, +-10 % from run to run), 28.2 against 28.5 at the 1 ms baseline."""
 _CLEANUP_SWEEPS = 4
 _NARROW = 0.75
 """The thread solve's working arrays are narrowed to the unfinished simulations once at most

@@ -421,7 +421,7 @@ def _actor(spec: str, seed: int):  # type: ignore[no-untyped-def]
     ``env.action_map`` and ``env.action_limit``), None for the hand-written policies, which act
     for the env's; the training env is the run's ``env`` overrides ({} for those policies)."""
     from agents import make_policy
-    from netcapture_env import ActionMap
+    from netcapture_env import ActionMap, NetCaptureConfig
 
     if spec in ("smc", "passive", "random"):
         pol = make_policy(spec, seed=seed)
@@ -444,7 +444,9 @@ def _actor(spec: str, seed: int):  # type: ignore[no-untyped-def]
         c = yaml.safe_load(cfg_path.read_text())
         algo, residual = c.get("algo"), bool(c.get("residual"))
         env_cfg = c.get("env") or {}
-    amap = ActionMap(env_cfg.get("action_map", "cubic"), env_cfg.get("action_limit"))
+    amap = ActionMap(
+        env_cfg.get("action_map", NetCaptureConfig.action_map), env_cfg.get("action_limit")
+    )
     from stable_baselines3 import PPO, SAC
 
     known: dict[str, Any] = {"ppo": PPO, "sac": SAC}
@@ -494,12 +496,14 @@ def _run_suite(spec: str, *, episodes: int, seed: int, env_kwargs: dict[str, Any
     ]
     if episodes:
         suites.append(("random", {}, episodes))
+    check_env = bool(trained_env)  # once per policy, on the first suite's env
     for label, kw, n in suites:
         vec: Any = gym.make_vec(
             "NetCapture-v0", num_envs=n, vectorization_mode="vector_entry_point", **env_kwargs, **kw
         )
         cfg = vec.config
-        if label == "paper-a" and trained_env:
+        if check_env:
+            check_env = False
             differ = training_env_mismatch(trained_env, cfg)
             if differ:
                 warnings.warn(
