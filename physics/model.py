@@ -97,6 +97,8 @@ class Model:
         contact omega^2 (the threads of each direction act along one axis on an axis-aligned grid).
         Its damping ratio is zeta = 2 c / (m_min omega). Symplectic Euler on a damped oscillator is
         stable for h omega < 2 (sqrt(1 + zeta^2) - zeta) (Jury's criterion on its 2 x 2 map).
+        Static friction, a damper mu_s |F_N| / eps on the slip whose stiffness grows with the
+        load, sets no limit: the reference takes it implicitly.
         """
         m_min = float(self.mass.min())
         omega2 = 4.0 * self.stiffness / m_min + self.omega_contact**2

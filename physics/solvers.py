@@ -1242,16 +1242,26 @@ def _reference_step(
         # Coulomb friction, eq. 8, regularised: below the slip speed eps the static force grows
         # linearly with the slip rate up to mu_s |F_N| (eq. 8 as printed is discontinuous at zero
         # slip and chatters in an explicit integrator); above it, mu_d |F_N| against the slip.
+        # The static branch is a damper c = mu_s |F_N| / eps on the point's slip, which explicit
+        # Euler keeps stable only for c w dt < 2: a 0.27 g node pressed with 0.3 N is past it at
+        # 2e-6 s, and on paper-d the wrap's thread points reached c w dt = 14 (5.6 N), chattering
+        # at up to 9 eps and pumping the debris' spin into the net. It is taken implicitly
+        # (backward Euler on the slip the other forces would leave, whose fixed point, the
+        # creep F_t / c, is the explicit one's), bounded by mu_s |F_N|.
         vt = v_rel - vn[:, None] * nrm
         vt_len = np.sqrt(_dot(vt, vt))
         cp = model.contact
         eps = cp.slip_speed
-        mag = np.where(
-            vt_len <= eps,
-            cp.mu_static * np.abs(fn) / eps,
-            cp.mu_dynamic * np.abs(fn) / np.maximum(vt_len, eps),
-        )
-        contact_force = fn[:, None] * nrm - mag[:, None] * vt
+        acc = (force * model.inv_mass[None, :, None]).reshape(bsz * nn, 3)  # of the other forces
+        a_pt = acc[ia] * (1.0 - tc) + acc[ib] * tc
+        vt_next = vt + dt * (a_pt - _dot(a_pt, nrm)[:, None] * nrm)
+        c_stick = cp.mu_static * np.abs(fn) / eps
+        f_stick = (c_stick / (1.0 + c_stick * con.w * dt))[:, None] * vt_next
+        f_len = np.sqrt(_dot(f_stick, f_stick))
+        limit = cp.mu_static * np.abs(fn)
+        f_stick *= np.where(f_len > limit, limit / np.where(f_len > 0.0, f_len, 1.0), 1.0)[:, None]
+        f_slip = (cp.mu_dynamic * np.abs(fn) / np.maximum(vt_len, eps))[:, None] * vt
+        contact_force = fn[:, None] * nrm - np.where((vt_len <= eps)[:, None], f_stick, f_slip)
         ff = force.reshape(bsz * nn, 3)
         np.add.at(ff, ia, (1.0 - tc) * contact_force)
         node = con.is_node

@@ -133,6 +133,23 @@ def test_static_friction_holds_below_mu_s_times_the_load(integrator, dt, n):
         assert np.mean(vs[n // 2 :]) == pytest.approx(0.5 * eps, rel=1e-4)
 
 
+# 5 ms, as above: the second half starts 25 creep time constants in.
+def test_the_reference_holds_a_light_node_pressed_hard_at_its_creep():
+    """Eq. 8's regularised static branch is a damper c = mu_s |F_N| / eps on the slip. For a
+    0.3 g node pressed with 1 N, c w dt = 6.7 at 2e-6 s: explicit Euler (stable below 2) made it
+    chatter at up to 9 eps, a mean slip of 2.7 eps (seen on paper-d's wrap, where it pumped the
+    debris' spin into the net). Taken implicitly it creeps at the regularised law's fixed point,
+    F_t eps / (mu_s N) = eps / 2, as the 1 kg node of the test above does."""
+    m, load, dt, n = 3e-4, 1.0, 2e-6, 2500
+    model = four_node_model(node_mass=m, debris=ANVIL, **FRICTION)
+    # Explicit Euler on the static damper would be unstable here: c w dt > 2.
+    assert FRICTION["mu_static"] * load / model.contact.slip_speed * dt / m > 2.0
+    _, vs = _press(model, Integrator.REFERENCE, dt, n, tangential=0.5 * load, normal=load)
+    eps = model.contact.slip_speed
+    assert np.abs(vs[n // 2 :]).max() <= eps
+    assert np.mean(vs[n // 2 :]) == pytest.approx(0.5 * eps, rel=1e-4)
+
+
 # 5 ms: the fit starts at n / 4 = 1.25 ms, 13 ringing time constants in (the force is N to 2e-6).
 @pytest.mark.parametrize(("integrator", "dt", "n"), _cases(2500))
 def test_sliding_friction_is_mu_d_times_the_load(integrator, dt, n):
