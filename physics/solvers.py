@@ -1244,8 +1244,9 @@ def _reference_step(
         # slip and chatters in an explicit integrator); above it, mu_d |F_N| against the slip.
         # The static branch is a damper c = mu_s |F_N| / eps on the point's slip, which explicit
         # Euler keeps stable only for c w dt < 2: a 0.27 g node pressed with 0.3 N is past it at
-        # 2e-6 s, and on paper-d the wrap's thread points reached c w dt = 14 (5.6 N), chattering
-        # at up to 9 eps and pumping the debris' spin into the net. It is taken implicitly
+        # 2e-6 s (a 0.3 g node pressed with 1 N chattered at up to 9 eps), and the thread points
+        # that paper-d's spinning debris carries round in its first wrap reach c w dt = 14-17
+        # (up to 6 N, ``train.bench_despin``). It is taken implicitly
         # (backward Euler on the slip the other forces would leave, whose fixed point, the
         # creep F_t / c, is the explicit one's), bounded by mu_s |F_N|.
         vt = v_rel - vn[:, None] * nrm

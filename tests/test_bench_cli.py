@@ -96,7 +96,7 @@ def test_physics_bench_table_prints_the_machine_command_and_speedup():
 
 @pytest.mark.slow  # 20 ms of the reference (10 000 steps of two captures) in a subprocess
 def test_bench_despin_json_has_a_reference_row_and_xpbd_rows_per_scenario():
-    rows = json.loads(_run("physics.bench_despin", "--duration", "0.02", "--json", "--no-progress"))
+    rows = json.loads(_run("train.bench_despin", "--duration", "0.02", "--json", "--no-progress"))
     assert {r["scenario"] for r in rows} == {"paper-a", "paper-d"}
     for name in ("paper-a", "paper-d"):
         mine = [r for r in rows if r["scenario"] == name]
@@ -110,7 +110,7 @@ def test_bench_despin_json_has_a_reference_row_and_xpbd_rows_per_scenario():
 
 def test_bench_despin_rejects_a_window_out_of_range():
     out = subprocess.run(
-        [sys.executable, "-m", "physics.bench_despin", "--duration", "0"],
+        [sys.executable, "-m", "train.bench_despin", "--duration", "0"],
         capture_output=True,
         text=True,
         timeout=60,

@@ -66,6 +66,18 @@ def test_paper_command_writes_the_tables_and_time_series(tmp_path: Path) -> None
         assert "smc/envelopment" in z.files and "passive/envelopment" in z.files
     bad = _cli("paper", "--scenario", "paper-e", "--out", str(out))
     assert bad.returncode != 0 and "paper-e" in bad.stderr
+    assert data["dt_s"] == 0.025 and "dt = 25 ms" in md
+
+
+def test_paper_command_takes_a_finer_step_and_rejects_one_out_of_range(tmp_path: Path) -> None:
+    from train.paper import paper_command
+
+    for dt in (0.0, 0.05, float("nan")):
+        with pytest.raises(ValueError, match=r"dt: must be in \[1e-05, 0.025\] s"):
+            paper_command(tmp_path, scenarios=["paper-a"], plots=False, progress=False, dt=dt)
+    assert not any(tmp_path.iterdir())  # nothing written
+    bad = _cli("paper", "--dt", "1", "--out", str(tmp_path / "x"))
+    assert bad.returncode != 0 and "dt: must be in" in bad.stderr
 
 
 def test_robustness_command_covers_axes_gaps_and_rates(tmp_path: Path) -> None:

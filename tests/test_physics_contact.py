@@ -137,9 +137,9 @@ def test_static_friction_holds_below_mu_s_times_the_load(integrator, dt, n):
 def test_the_reference_holds_a_light_node_pressed_hard_at_its_creep():
     """Eq. 8's regularised static branch is a damper c = mu_s |F_N| / eps on the slip. For a
     0.3 g node pressed with 1 N, c w dt = 6.7 at 2e-6 s: explicit Euler (stable below 2) made it
-    chatter at up to 9 eps, a mean slip of 2.7 eps (seen on paper-d's wrap, where it pumped the
-    debris' spin into the net). Taken implicitly it creeps at the regularised law's fixed point,
-    F_t eps / (mu_s N) = eps / 2, as the 1 kg node of the test above does."""
+    chatter at up to 9 eps, a mean slip of 2.7 eps (paper-d's first wrap presses thread points
+    with up to 6 N, c w dt = 14-17). Taken implicitly it creeps at the regularised law's fixed
+    point, F_t eps / (mu_s N) = eps / 2, as the 1 kg node of the test above does."""
     m, load, dt, n = 3e-4, 1.0, 2e-6, 2500
     model = four_node_model(node_mass=m, debris=ANVIL, **FRICTION)
     # Explicit Euler on the static damper would be unstable here: c w dt > 2.

@@ -650,6 +650,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="run only this scenario (repeatable; default all four)",
     )
+    pp.add_argument(
+        "--dt",
+        type=float,
+        default=None,
+        help="XPBD step [s] (default physics.DEFAULT_DT, 0.025; down to 1e-5): a finer step "
+        "resolves the wrap's friction (python -m train.bench_despin)",
+    )
     pp.add_argument("--no-plots", action="store_true", help="only the tables and time series")
     pp.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     pp.set_defaults(func=_paper)
@@ -780,6 +787,7 @@ def _paper(args: argparse.Namespace) -> int:
         scenarios=args.scenarios or list(PAPER),
         plots=not args.no_plots,
         progress=not args.no_progress,
+        dt=args.dt,
     )
 
 

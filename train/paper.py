@@ -108,10 +108,12 @@ def success(summary: dict[str, Any], *, scenario: str, allowable: float) -> dict
     return ok
 
 
-def _run_group(names: list[str], duration: float, policy: str | None, progress: bool):  # type: ignore[no-untyped-def]
+def _run_group(  # type: ignore[no-untyped-def]
+    names: list[str], duration: float, policy: str | None, progress: bool, dt: float | None = None
+):
     """One batch of paper scenarios under one policy (None: no control)."""
     from agents import PolicyController, make_policy
-    from physics import build_model, initial_state, paper_scenario
+    from physics import DEFAULT_DT, build_model, initial_state, paper_scenario
     from physics.simulate import run
 
     scen = [paper_scenario(n) for n in names]
@@ -120,7 +122,8 @@ def _run_group(names: list[str], duration: float, policy: str | None, progress: 
     ctl = None
     if policy is not None:
         ctl = PolicyController(make_policy(policy), model, np.asarray(scen[0].targets))
-    rec = run(model, state, duration=duration, controller=ctl, progress=progress)
+    step = DEFAULT_DT if dt is None else dt
+    rec = run(model, state, duration=duration, dt=step, controller=ctl, progress=progress)
     return model, state, rec
 
 
@@ -146,9 +149,12 @@ def _table(head: list[str], rows: list[list[str]]) -> str:
     return "\n".join(lines)
 
 
-def paper_command(out: Path, *, scenarios: list[str], plots: bool, progress: bool) -> int:
+def paper_command(
+    out: Path, *, scenarios: list[str], plots: bool, progress: bool, dt: float | None = None
+) -> int:
     """Run ``scenarios`` (paper-a .. paper-d) with SMC and without control; write the tables,
-    summary.json, and per scenario timeseries.npz and the plots into ``out``."""
+    summary.json, and per scenario timeseries.npz and the plots into ``out``. ``dt`` [s] is the
+    XPBD step (default ``physics.DEFAULT_DT``; between ``1e-5`` and ``DEFAULT_DT``)."""
     from physics import DEFAULT_DT, metrics
     from physics.simulate import CaptureThresholds
     from train.cli import _machine, _plots
@@ -156,6 +162,9 @@ def paper_command(out: Path, *, scenarios: list[str], plots: bool, progress: boo
     for n in scenarios:
         if n not in PAPER:
             raise ValueError(f"scenario: must be among {sorted(PAPER)}, got {n!r}")
+    step = DEFAULT_DT if dt is None else float(dt)
+    if not (1e-5 <= step <= DEFAULT_DT):
+        raise ValueError(f"dt: must be in [1e-05, {DEFAULT_DT:g}] s, got {dt!r}")
     out.mkdir(parents=True, exist_ok=True)
     thr = CaptureThresholds()
     summaries: dict[str, dict[str, dict[str, Any]]] = {n: {} for n in scenarios}
@@ -171,7 +180,7 @@ def paper_command(out: Path, *, scenarios: list[str], plots: bool, progress: boo
             if progress:
                 label = "SMC" if policy else "no control"
                 print(f"paper: {n}, {label}, {duration:g} s", file=sys.stderr)
-            model, state0, rec = _run_group([n], duration, policy, progress)
+            model, state0, rec = _run_group([n], duration, policy, progress, step)
             allowable = model.net.allowable_tension
             if key == "passive":
                 b = metrics.collision_time_bound(model, state0, distance=thr.actuator_collision)
@@ -265,7 +274,7 @@ def paper_command(out: Path, *, scenarios: list[str], plots: bool, progress: boo
         "# netcapture paper: scenarios a-d",
         "",
         f"SMC (``agents.SMCPolicy``, defaults) from first contact; XPBD, direct threads, "
-        f"dt = {DEFAULT_DT * 1e3:g} ms; runs of the paper's length from the start of the approach "
+        f"dt = {step * 1e3:g} ms; runs of the paper's length from the start of the approach "
         "(a, d: 20 s; b, c: 22.5 s). Cells: ours (the paper's). Our first contact comes ~1-2.5 s "
         "after the start, the paper's 13.7-16.5 s: compare contact to envelopment.",
         "",
@@ -291,7 +300,7 @@ def paper_command(out: Path, *, scenarios: list[str], plots: bool, progress: boo
     data = {
         "machine": _machine(),
         "command": command,
-        "dt_s": DEFAULT_DT,
+        "dt_s": step,
         "paper": PAPER,
         "criteria": CRITERIA,
         "met": checks,

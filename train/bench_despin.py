@@ -1,4 +1,4 @@
-"""The first half second of a capture against the reference: ``python -m physics.bench_despin``.
+"""The first half second of a capture against the reference: ``python -m train.bench_despin``.
 
 What it answers. Whether XPBD's contacts pass the net's load to the debris as the model's
 equations do (eqs. 4-9: the soft-sphere normal force and Coulomb friction on every point in
@@ -17,7 +17,7 @@ its end, the despin (their difference) and its ratio to the reference's, and the
 net's contacts gave the debris over the window: normal, integral of F_n dt [N s], and
 tangential, integral of |F_t| dt [N s] (friction), from each step's contact forces (the step
 averages, ``StepInfo.contact_force``, times the step). The reference takes most of the time
-(about 3 minutes on a 2-core VM for the default window); ``--json`` prints the rows instead of
+(2 min 14 s for the default window on the 2-core machine of the README's figures); ``--json`` prints the rows instead of
 the table, with the machine and the command.
 
 How to read it. The window holds paper-d's first wrap (1.25-1.45 s), where the reference loses
@@ -36,6 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 from tqdm.auto import tqdm
 
+from agents import PolicyController, make_policy
 from physics import Integrator, build_model, initial_state, paper_scenario, step
 from physics.bench import command_line, machine_info
 
@@ -89,8 +90,6 @@ def run_window(
     progress: bool = True,
 ) -> list[DespinRow]:  # type: ignore[no-untyped-def]
     """One integrator over the window from ``start_state``: a row per scenario."""
-    from agents import PolicyController, make_policy  # agents sits above physics
-
     state = start_state
     bsz = state.batch_size
     ctrl = PolicyController(make_policy("smc"), model, targets)
@@ -165,7 +164,7 @@ def report(rows: list[DespinRow], args: argparse.Namespace, machine: dict, comma
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="python -m physics.bench_despin",
+        prog="python -m train.bench_despin",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
