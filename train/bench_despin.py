@@ -17,8 +17,8 @@ its end, the despin (their difference) and its ratio to the reference's, and the
 net's contacts gave the debris over the window: normal, integral of F_n dt [N s], and
 tangential, integral of |F_t| dt [N s] (friction), from each step's contact forces (the step
 averages, ``StepInfo.contact_force``, times the step). The reference takes most of the time
-(2 min 14 s for the default window on the 2-core machine of the README's figures); ``--json`` prints the rows instead of
-the table, with the machine and the command.
+(2 min 14 s for the default window on the 2-core machine of the README's figures); ``--json``
+prints the rows instead of the table, with the machine and the command.
 
 How to read it. The window holds paper-d's first wrap (1.25-1.45 s), where the reference loses
 2 of its 6.28 rad/s. A despin ratio well below 1 means the contacts pass too little of the net's

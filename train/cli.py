@@ -655,7 +655,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         default=None,
         help="XPBD step [s] (default physics.DEFAULT_DT, 0.025; down to 1e-5): a finer step "
-        "resolves the wrap's friction (python -m train.bench_despin)",
+        "resolves more of the wrap's despin (python -m train.bench_despin)",
     )
     pp.add_argument("--no-plots", action="store_true", help="only the tables and time series")
     pp.add_argument("--no-progress", action="store_true", help="hide the progress bars")
