@@ -25,6 +25,12 @@ offset moved by 0.5 mm, below every figure's resolution; the peaks are compared 
 all members' windows in contact (any step of the window touched). The tensions and paper-a's
 contact force agree within the estimate's error; paper-d's contact force, low at 25 ms, does not
 (``OPEN``, asserted to still fail).
+
+What agreement between the two steps cannot show: that both are right. Paper-d's spin at 2.5 s
+agrees within 10 % (5.55 against 5.97 rad/s), but both steps miss most of the despin of the first
+wrap, which the reference integrator resolves and XPBD reaches only as its step falls to 0.1 ms
+(``python -m train.bench_despin``: over 0.95-1.5 s a 1 ms step despins d by 0.17 of the
+reference's 2.23 rad/s, a 25 ms step by 0.017).
 """
 
 from __future__ import annotations
