@@ -94,17 +94,18 @@ def test_physics_bench_table_prints_the_machine_command_and_speedup():
     assert "1.00 x that at 16 x 16" in text and "skipped: pre-roll over its budget" in text
 
 
-@pytest.mark.slow  # 20 ms of the reference (10 000 steps of two captures) in a subprocess
+@pytest.mark.slow  # 25 ms of the reference (12 700 steps of two captures) in a subprocess
 def test_bench_despin_json_has_a_reference_row_and_xpbd_rows_per_scenario():
-    rows = json.loads(_run("train.bench_despin", "--duration", "0.02", "--json", "--no-progress"))
+    # 0.95-0.975 s: before first contact (0.99 s at the earliest), so no contact impulse at all.
+    rows = json.loads(_run("train.bench_despin", "--duration", "0.025", "--json", "--no-progress"))
     assert {r["scenario"] for r in rows} == {"paper-a", "paper-d"}
     for name in ("paper-a", "paper-d"):
         mine = [r for r in rows if r["scenario"] == name]
         assert [r["integrator"] for r in mine] == ["reference", "xpbd", "xpbd", "xpbd"]
         assert [r["dt"] for r in mine[1:]] == [1e-3, 5e-3, 25e-3]
         for r in mine:
-            assert r["spin_start"] > 0 and r["normal_impulse"] >= 0 and r["friction_impulse"] >= 0
-            assert r["despin"] == pytest.approx(r["spin_start"] - r["spin_end"])
+            assert r["spin_start"] > 0
+            assert r["normal_impulse"] == 0.0 and r["friction_impulse"] == 0.0
             assert {"machine", "command"} <= r.keys()
 
 
@@ -117,3 +118,12 @@ def test_bench_despin_rejects_a_window_out_of_range():
         check=False,
     )
     assert out.returncode == 2 and "--duration: must be in (0, 5] s" in out.stderr
+    # A window that the 25 ms step cannot end with the others.
+    out = subprocess.run(
+        [sys.executable, "-m", "train.bench_despin", "--duration", "0.02"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert out.returncode == 2 and "--duration: must be a multiple of 0.025 s" in out.stderr

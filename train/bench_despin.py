@@ -169,7 +169,9 @@ def main(argv: list[str] | None = None) -> int:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--start", type=float, default=0.95, help="free flight before [s]")
-    parser.add_argument("--duration", type=float, default=0.55, help="window [s]")
+    parser.add_argument(
+        "--duration", type=float, default=0.55, help="window [s], a multiple of 0.025"
+    )
     parser.add_argument("--json", action="store_true", help="print JSON rows instead of a table")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
@@ -177,6 +179,10 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--start: must be in [0, 0.95] s (before first contact), got {args.start}")
     if not (0.0 < args.duration <= 5.0):
         parser.error(f"--duration: must be in (0, 5] s, got {args.duration}")
+    # Every integrator must end the window together: a whole number of the coarsest step.
+    coarse = max(XPBD_DTS)
+    if abs(args.duration / coarse - round(args.duration / coarse)) > 1e-9:
+        parser.error(f"--duration: must be a multiple of {coarse:g} s, got {args.duration}")
     machine, command = machine_info(), command_line()
     model, start, targets = _free_flight(args.start)
     progress = not args.no_progress
