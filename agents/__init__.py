@@ -9,6 +9,7 @@ runs them in the physics loop or under Stable-Baselines3.
 ``agents.sb3_vec_env.SB3NetCaptureVecEnv`` needs stable-baselines3 and is imported lazily.
 """
 
+import dataclasses
 from typing import Any
 
 from agents.observation import (
@@ -42,6 +43,7 @@ __all__ = [
     "layout_slices",
     "make_policy",
     "obs_slices",
+    "smc_gains",
     "tether_force",
 ]
 
@@ -49,7 +51,14 @@ __all__ = [
 def make_policy(name: str, *, seed: int | None = 0, action_map: Any = None) -> Policy:
     """``smc``, ``passive`` or ``random``, acting through ``action_map`` (a
     ``netcapture_env.ActionMap``; None: the env's default); ValueError names the choices
-    otherwise."""
+    otherwise.
+
+    ``smc:KEY=VALUE,...`` is the SMC with those ``SMCGains`` fields changed, e.g.
+    ``smc:drag_speed=0.06`` (numbers, ``true``/``false`` for ``cancel_tether``, a
+    ``SMCTrajectory`` value for ``trajectory``); an unknown field or a value out of its range
+    raises a ValueError naming it."""
+    if name.startswith("smc:"):
+        return SMCPolicy(gains=smc_gains(name[len("smc:") :]), action_map=action_map)
     if name == "smc":
         return SMCPolicy(action_map=action_map)
     if name == "passive":
@@ -57,6 +66,34 @@ def make_policy(name: str, *, seed: int | None = 0, action_map: Any = None) -> P
     if name == "random":
         return RandomPolicy(seed, action_map)
     raise ValueError(f"policy: must be one of ['passive', 'random', 'smc'], got {name!r}")
+
+
+def smc_gains(spec: str) -> SMCGains:
+    """``SMCGains`` with the fields of ``spec``, ``"KEY=VALUE,KEY=VALUE"``, changed from the
+    defaults (see :func:`make_policy`)."""
+    fields = {f.name: f for f in dataclasses.fields(SMCGains)}
+    changes: dict[str, Any] = {}
+    for item in spec.split(","):
+        key, eq, text = (part.strip() for part in item.partition("="))
+        if not eq or key not in fields:
+            raise ValueError(
+                f"policy: smc:{spec}: {item.strip()!r} is not KEY=VALUE with KEY one of "
+                f"{sorted(fields)}"
+            )
+        if key == "trajectory":
+            changes[key] = text
+        elif key == "traj_duration" and text.lower() == "none":
+            changes[key] = None
+        elif key == "cancel_tether":
+            if text.lower() not in ("true", "false"):
+                raise ValueError(f"policy: smc:{key}: must be true or false, got {text!r}")
+            changes[key] = text.lower() == "true"
+        else:
+            try:
+                changes[key] = float(text)
+            except ValueError:
+                raise ValueError(f"policy: smc:{key}: must be a number, got {text!r}") from None
+    return dataclasses.replace(SMCGains(), **changes)  # SMCGains checks each range
 
 
 def __getattr__(name: str):  # type: ignore[no-untyped-def]

@@ -183,6 +183,20 @@ class SMCGains:
       ``netcapture evaluate --seed 2000`` the close over 4 / 6 / 8 s captured 36 / 36 / 37 with
       12.1 / 8.0 / 6.0 N s, but the 8 s close held paper-d in 4 of 8 copies (6 of 8 at 4 s) and
       left paper-a's spin where it was (median 0.37 against 0.36 rad/s), so 4 s stays.
+
+      The drag speed is a trade between the paper's d and everything else. On the random suites
+      of ``netcapture evaluate`` (``smc:drag_speed=V`` evaluates another speed) a faster drag
+      captures more and leaves less spin: 0.04 / 0.06 m/s captured 36 / 48 of the 64 episodes of
+      ``--seed 2000`` (0.05: 42), 8 / 12 of the 16 of ``--seed 0`` and 6 / 12 of ``--seed 1000``,
+      with the mean residual spin 1.48 / 1.15, 1.43 / 1.03 and 1.84 / 1.22 rad/s, for 13.1
+      against 12.1 N s and harder snaps (mean peak tension 46 against 27 N on ``--seed 2000``,
+      where one thread broke at 0.06 m/s). On the paper's scenarios (ensembles of 8, 20 s)
+      0.06 m/s held a, b and c in 8 of 8 each, as 0.04 does (median spin 0.47 / 0.13 / 0.095
+      against 0.36 / 0.18 / 0.34 rad/s), but paper-d in 3 of 8 against 6 of 8, the scenario
+      itself not among them, with its median peak tension at 34 against 23 N; over the evaluate
+      suite's 12 s episodes the four scenarios kept more spin (mean 0.76 against 0.43 rad/s).
+      The default stays at the approach speed for the paper's d; for random debris
+      ``SMCGains(drag_speed=0.06)`` is the stronger baseline.
     """
 
     alpha: float = 1.0

@@ -241,6 +241,29 @@ def test_smc_gains_are_validated() -> None:
         SMCGains(xi=-1.0)
 
 
+def test_make_policy_takes_smc_gains_by_name() -> None:
+    # "smc:KEY=VALUE,..." reaches the controller: on the free actuators the drag runs at the
+    # given speed from contact on (the trajectory test above, at 0.06 m/s).
+    pol = make_policy("smc:drag_speed=0.06, close_time=3")
+    assert isinstance(pol, SMCPolicy)
+    assert pol.gains == SMCGains(drag_speed=0.06, close_time=3.0)
+    out = _double_integrator(pol.gains, duration=8.0)
+    np.testing.assert_allclose(out["v"][:, 2], 0.06, atol=1e-4)
+    assert make_policy("smc:cancel_tether=false,traj_duration=none").gains == SMCGains(
+        cancel_tether=False
+    )
+    for spec, field in (
+        ("smc:drag=0.06", "is not KEY=VALUE"),
+        ("smc:", "is not KEY=VALUE"),
+        ("smc:drag_speed=fast", "drag_speed: must be a number"),
+        ("smc:drag_speed=-0.01", "drag_speed: must be finite and >= 0"),
+        ("smc:cancel_tether=maybe", "cancel_tether: must be true or false"),
+        ("smc:trajectory=spiral", "trajectory: must be one of"),
+    ):
+        with pytest.raises(ValueError, match=field):
+            make_policy(spec)
+
+
 # --- baselines -----------------------------------------------------------------------------------
 def test_passive_and_random() -> None:
     obs1, obsb = make_obs(1)[0], make_obs(7)

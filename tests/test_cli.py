@@ -93,6 +93,16 @@ def test_simulate_random_policy(tmp_path: Path) -> None:
     assert s["control"] == "random" and s["fuel_Ns"] > 0.0
 
 
+def test_simulate_takes_the_smc_with_changed_gains(tmp_path: Path) -> None:
+    out = tmp_path / "smc"
+    r = cli(
+        "simulate", "--out", str(out), "--duration", "0.2", "--policy", "smc:drag_speed=0.06",
+        "--no-progress",
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert json.loads((out / "summary.json").read_text())["control"] == "smc:drag_speed=0.06"
+
+
 def test_bad_debris_mesh_exits_2_naming_the_field(tmp_path: Path) -> None:
     bad = tmp_path / "broken.stl"
     bad.write_text("solid broken\n  facet normal 0 0 1\nendsolid\n")
@@ -118,6 +128,8 @@ def test_bad_debris_mesh_exits_2_naming_the_field(tmp_path: Path) -> None:
         (["--duration", "-1"], "duration"),
         (["--dt", "nan"], "dt"),
         (["--policy", "pid"], "policy"),
+        (["--policy", "smc:drag_speed=-1"], "drag_speed"),
+        (["--policy", "smc:gain=1"], "KEY=VALUE"),
         (["--scenario", "paper-z"], "scenario"),
     ],
 )

@@ -25,7 +25,7 @@ The sum is the tolerance. The light nodes (0.3 g) of slack parts of the net flut
 and slack and are compared through the centroid.
 
 What it does not show: the order. Measured (ending together), the actuators differ from the
-reference by 2.5-2.8e-5 m and the debris by 1.9-4.5e-5 m at every step from 20 ms to 0.5 ms:
+reference by 1.3-2.8e-5 m and the debris by 1.7-4.4e-5 m at every step from 25 ms to 0.5 ms:
 the floor of the two contact models' difference (a rebound that differs by 0.2 %, from how the
 penalty forces and the restitution pass share an impact among a node's contact points) is above
 XPBD's own first-order error here, so the error does not shrink with the step; it is bounded.

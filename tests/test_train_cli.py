@@ -153,6 +153,26 @@ def test_train_rejects_bad_config(tmp_path: Path) -> None:
     assert main(["evaluate", "not-a-model", "--out", str(tmp_path / "e"), "--no-progress"]) == 2
 
 
+def test_evaluate_takes_the_smc_with_changed_gains(tmp_path: Path) -> None:
+    # Two SMCs on the same 2 s episodes (first contact at about 1 s): the same until contact,
+    # then the faster drag asks for more thrust along +z, so it spends more fuel.
+    from train.rl import evaluate_command
+
+    evaluate_command(
+        ["smc", "smc:drag_speed=0.08"], episodes=1, seed=0, out=tmp_path, as_json=True,
+        plots=False, env_kwargs={"max_episode_steps": 40}, progress=False,
+    )  # fmt: skip
+    data = json.loads((tmp_path / "evaluation.json").read_text())
+    rows = {(r["policy"], r["suite"]): r for r in data["summary"]}
+    policies = ("smc", "smc:drag_speed=0.08")
+    assert set(rows) == {(p, s) for p in policies for s in ("paper", "random")}
+    for suite in ("paper", "random"):
+        assert rows["smc:drag_speed=0.08", suite]["fuel_Ns"] > rows["smc", suite]["fuel_Ns"] > 0
+    with pytest.raises(ValueError, match="drag_speed: must be a number"):
+        evaluate_command(["smc:drag_speed=x"], episodes=0, seed=0, out=tmp_path, as_json=True,
+                         plots=False, progress=False)  # fmt: skip
+
+
 def test_evaluate_summary_reports_the_largest_spin_captured() -> None:
     from train.rl import EvalResult, _eval_table, _summary
 

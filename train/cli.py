@@ -30,6 +30,22 @@ POLICIES = ("smc", "passive", "random")
 
 
 # --- shared --------------------------------------------------------------------------------------
+def _policy_spec(text: str) -> str:
+    """``--policy``: one of ``POLICIES`` or ``smc:KEY=VALUE,...`` (``agents.make_policy``),
+    checked when the arguments are parsed."""
+    from agents import make_policy
+
+    if text not in POLICIES and not text.startswith("smc:"):
+        raise argparse.ArgumentTypeError(
+            f"policy: must be one of {list(POLICIES)} or smc:KEY=VALUE,..., got {text!r}"
+        )
+    try:
+        make_policy(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return text
+
+
 def _positive(name: str) -> Any:
     def parse(text: str) -> float:
         try:
@@ -612,10 +628,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-control", action="store_true", help="passive run: no controller at all")
     s.add_argument(
         "--policy",
-        choices=POLICIES,
+        type=_policy_spec,
         default="smc",
-        help="controller when control is on: the paper's sliding-mode controller (default), "
-        "zero thrust, or uniform random thrust",
+        help="controller when control is on: smc, the paper's sliding-mode controller (default), "
+        "passive (zero thrust), random (uniform random thrust), or smc:KEY=VALUE,... (the SMC "
+        "with those agents.SMCGains fields changed, e.g. smc:drag_speed=0.06)",
     )
     s.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     s.set_defaults(func=_simulate)
@@ -716,8 +733,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument(
         "policies",
         nargs="+",
-        help="smc, passive, random, shipped (the packaged PPO residual policy), or a run folder / "
-        "model .zip (trained with netcapture train)",
+        help="smc, passive, random, shipped (the packaged PPO residual policy), a run folder / "
+        "model .zip (trained with netcapture train), or smc:KEY=VALUE,... (the SMC with those "
+        "agents.SMCGains fields changed, e.g. smc:drag_speed=0.06)",
     )
     e.add_argument(
         "--episodes", type=int, default=16, help="random episodes besides the paper's four"

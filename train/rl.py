@@ -423,7 +423,7 @@ def _actor(spec: str, seed: int):  # type: ignore[no-untyped-def]
     from agents import make_policy
     from netcapture_env import ActionMap, NetCaptureConfig
 
-    if spec in ("smc", "passive", "random"):
+    if spec in ("smc", "passive", "random") or spec.startswith("smc:"):
         pol = make_policy(spec, seed=seed)
         return spec, pol.act, pol.reset, False, None, {}
     path = SHIPPED if spec == "shipped" else Path(spec)

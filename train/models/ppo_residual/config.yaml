@@ -20,4 +20,4 @@ hyperparams:
     - 128
     - 128
 seed: 0
-run: /tmp/w/runs3/NetCapture-v0__residual__0__1797423085
+run: NetCapture-v0__residual__0__1797423085  # the run folder it was trained in (a scratch folder), shipped as train/models/ppo_residual
