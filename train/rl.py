@@ -435,7 +435,9 @@ def _actor(spec: str, seed: int):  # type: ignore[no-untyped-def]
     if path.is_dir():
         path = _last_model(path) if not (path / "model.zip").is_file() else path / "model.zip"
     if not path.is_file():
-        raise ValueError(f"policy: {spec!r} is neither smc, passive, random nor a saved model")
+        raise ValueError(
+            f"policy: {spec!r} is neither smc, passive, random, smc:KEY=VALUE,... nor a saved model"
+        )
     algo, residual = None, False
     env_cfg: dict[str, Any] = {}
     if cfg_path.is_file():
