@@ -65,7 +65,9 @@ def make_policy(name: str, *, seed: int | None = 0, action_map: Any = None) -> P
         return PassivePolicy(action_map)
     if name == "random":
         return RandomPolicy(seed, action_map)
-    raise ValueError(f"policy: must be one of ['passive', 'random', 'smc'], got {name!r}")
+    raise ValueError(
+        f"policy: must be one of ['passive', 'random', 'smc'] or smc:KEY=VALUE,..., got {name!r}"
+    )
 
 
 def smc_gains(spec: str) -> SMCGains:

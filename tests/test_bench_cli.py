@@ -110,20 +110,16 @@ def test_bench_despin_json_has_a_reference_row_and_xpbd_rows_per_scenario():
 
 
 def test_bench_despin_rejects_a_window_out_of_range():
-    out = subprocess.run(
-        [sys.executable, "-m", "train.bench_despin", "--duration", "0"],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        check=False,
-    )
-    assert out.returncode == 2 and "--duration: must be in (0, 5] s" in out.stderr
-    # A window that the 25 ms step cannot end with the others.
-    out = subprocess.run(
-        [sys.executable, "-m", "train.bench_despin", "--duration", "0.02"],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        check=False,
-    )
-    assert out.returncode == 2 and "--duration: must be a multiple of 0.025 s" in out.stderr
+    # Out of range, and a window that the 25 ms step cannot end with the others.
+    for duration, message in (
+        ("0", "--duration: must be in (0, 5] s"),
+        ("0.02", "--duration: must be a multiple of 0.025 s"),
+    ):
+        out = subprocess.run(
+            [sys.executable, "-m", "train.bench_despin", "--duration", duration],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            check=False,
+        )
+        assert out.returncode == 2 and message in out.stderr, (duration, out.stderr)

@@ -8,8 +8,9 @@ freely with 1 ms XPBD steps to ``--start`` (0.95 s, before first contact at 0.99
 from that same state run ``--duration`` seconds (0.55 s) under the SMC (``agents.SMCPolicy``,
 50 ms control period) with:
 
-* ``Integrator.REFERENCE`` at 0.95 * ``model.reference_dt_max()`` (about 2e-6 s): the explicit
-  integration of the paper's equations, which resolves every contact and snap;
+* ``Integrator.REFERENCE`` at ``physics.bench.REFERENCE_SAFETY`` (0.95) times
+  ``model.reference_dt_max()`` (about 2e-6 s): the explicit integration of the paper's
+  equations, which resolves every contact and snap;
 * ``Integrator.XPBD`` with the direct thread solve at 1, 5 and 25 ms (``physics.DEFAULT_DT``).
 
 Per scenario and integrator it prints the debris' spin rate at the start of the window and at
@@ -38,7 +39,7 @@ from tqdm.auto import tqdm
 
 from agents import PolicyController, make_policy
 from physics import Integrator, build_model, initial_state, paper_scenario, step
-from physics.bench import command_line, machine_info
+from physics.bench import REFERENCE_SAFETY, command_line, machine_info
 
 __all__ = ["SCENARIOS", "DespinRow", "main", "run_window"]
 
@@ -191,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
         start,
         targets,
         Integrator.REFERENCE,
-        0.95 * model.reference_dt_max(),
+        REFERENCE_SAFETY * model.reference_dt_max(),
         args.duration,
         progress=progress,
     )

@@ -31,14 +31,10 @@ POLICIES = ("smc", "passive", "random")
 
 # --- shared --------------------------------------------------------------------------------------
 def _policy_spec(text: str) -> str:
-    """``--policy``: one of ``POLICIES`` or ``smc:KEY=VALUE,...`` (``agents.make_policy``),
-    checked when the arguments are parsed."""
+    """``--policy``: one of ``POLICIES`` or ``smc:KEY=VALUE,...``, checked by
+    ``agents.make_policy`` when the arguments are parsed."""
     from agents import make_policy
 
-    if text not in POLICIES and not text.startswith("smc:"):
-        raise argparse.ArgumentTypeError(
-            f"policy: must be one of {list(POLICIES)} or smc:KEY=VALUE,..., got {text!r}"
-        )
     try:
         make_policy(text)
     except ValueError as e:

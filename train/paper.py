@@ -109,11 +109,11 @@ def success(summary: dict[str, Any], *, scenario: str, allowable: float) -> dict
 
 
 def _run_group(  # type: ignore[no-untyped-def]
-    names: list[str], duration: float, policy: str | None, progress: bool, dt: float | None = None
+    names: list[str], duration: float, policy: str | None, progress: bool, dt: float
 ):
-    """One batch of paper scenarios under one policy (None: no control)."""
+    """One batch of paper scenarios under one policy (None: no control), XPBD steps of dt [s]."""
     from agents import PolicyController, make_policy
-    from physics import DEFAULT_DT, build_model, initial_state, paper_scenario
+    from physics import build_model, initial_state, paper_scenario
     from physics.simulate import run
 
     scen = [paper_scenario(n) for n in names]
@@ -122,8 +122,7 @@ def _run_group(  # type: ignore[no-untyped-def]
     ctl = None
     if policy is not None:
         ctl = PolicyController(make_policy(policy), model, np.asarray(scen[0].targets))
-    step = DEFAULT_DT if dt is None else dt
-    rec = run(model, state, duration=duration, dt=step, controller=ctl, progress=progress)
+    rec = run(model, state, duration=duration, dt=dt, controller=ctl, progress=progress)
     return model, state, rec
 
 
