@@ -272,12 +272,18 @@ class _SMCMemory:
     p0: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 3)))
     t0: np.ndarray = field(default_factory=lambda: np.zeros(0))
     last_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    offset: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 3)))
+    """Integral of the reference velocities given to ``act`` [m], (B, 4, 3)."""
+    last_dv: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 3)))
+    """The reference velocity of the last ``act`` [m/s], (B, 4, 3)."""
 
     def resize(self, b: int) -> None:
         self.started = np.zeros(b, bool)
         self.p0 = np.zeros((b, 4, 3))
         self.t0 = np.zeros(b)
         self.last_t = np.full(b, -np.inf)
+        self.offset = np.zeros((b, 4, 3))
+        self.last_dv = np.zeros((b, 4, 3))
 
 
 class SMCPolicy(Policy):
@@ -287,6 +293,14 @@ class SMCPolicy(Policy):
     per env, it remembers where each actuator is and when, and tracks the desired trajectory from
     there (``gains.trajectory``): by default it closes (x, y) onto the actuator's target (obs
     "target") over ``gains.close_time`` while dragging along +z at ``gains.drag_speed``.
+
+    ``act(obs, reference_velocity=dv)`` moves the desired trajectory: dv [m/s], (B, 4, 3) or
+    (B, 12), is added to the desired velocity and its integral over the control ticks (dv held
+    from one ``act`` to the next) to the desired position, from the start of control on; before
+    contact it does nothing (the thrust is zero). A learned policy that acts this way
+    (``residual: trajectory`` in ``netcapture train``) can change the drag speed or the close,
+    which a correction added to the SMC's thrust cannot: the feedback cancels a constant thrust
+    offset with a constant tracking error (1 cm per 0.1 N at the default gains).
 
     Per-env memory is sized by the first batch it sees; it is forgotten for an env when
     ``reset(mask)`` says so, when the env's time goes backwards (a new episode) or when its
@@ -359,7 +373,7 @@ class SMCPolicy(Policy):
         ad = u * sdd
         return xd, vd, ad
 
-    def act(self, obs: np.ndarray) -> np.ndarray:
+    def act(self, obs: np.ndarray, reference_velocity: np.ndarray | None = None) -> np.ndarray:
         o, single = _as_batch(obs)
         g = self.gains
         sl = self._sl
@@ -367,6 +381,15 @@ class SMCPolicy(Policy):
         mem = self._mem
         if mem.started.shape[0] != b:
             mem.resize(b)
+        dv = None
+        if reference_velocity is not None:
+            dv = np.asarray(reference_velocity, dtype=np.float64)
+            if dv.size != b * ACTION_DIM or not np.all(np.isfinite(dv)):
+                raise ValueError(
+                    f"reference_velocity: must be {b * ACTION_DIM} finite values [m/s] "
+                    f"(batch {b} x 4 actuators x 3 axes), got shape {dv.shape}"
+                )
+            dv = dv.reshape(b, 4, 3)
         t = o[:, sl["time"]][:, 0]
         tsc = o[:, sl["time_since_contact"]][:, 0]
         pos = o[:, sl["actuator_pos"]].reshape(b, 4, 3)
@@ -374,16 +397,24 @@ class SMCPolicy(Policy):
         # A new episode in an env: time went backwards, or the contact clock was reset.
         new_ep = (t < mem.last_t) | (mem.started & (tsc < 0))
         mem.started[new_ep] = False
+        # The reference moved at the last tick's velocity until this one.
+        tick = np.where(mem.started, t - mem.last_t, 0.0)
+        mem.offset += mem.last_dv * tick[:, None, None]
         mem.last_t = t.copy()
         start = ~mem.started & (tsc >= 0)
         if start.any():
             mem.started[start] = True
             mem.p0[start] = pos[start]
             mem.t0[start] = t[start]
+            mem.offset[start] = 0.0
         thrust = np.zeros((b, 4, 3))
         on = mem.started
+        mem.last_dv = np.zeros((b, 4, 3)) if dv is None else np.where(on[:, None, None], dv, 0.0)
         if on.any():
             xd, vd, ad = self._desired(o)
+            if dv is not None:
+                xd = xd + mem.offset
+                vd = vd + mem.last_dv
             e = pos - xd
             ed = vel - vd
             s = g.alpha * e + ed

@@ -123,8 +123,10 @@ def _double_integrator(
     t_contact: float = 1.0,
     duration: float = 30.0,
     disturbance: np.ndarray | None = None,
+    reference_velocity: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
-    """Four 10 kg point masses under the SMC law: 1 ms steps, control held for 0.05 s."""
+    """Four 10 kg point masses under the SMC law: 1 ms steps, control held for 0.05 s
+    (``reference_velocity`` [m/s], (4, 3): given to every ``act``)."""
     m = 10.0
     dt, ctrl = 1e-3, 50
     x = CORNERS.copy()
@@ -140,7 +142,8 @@ def _double_integrator(
         t = i * dt
         if i % ctrl == 0:
             tsc = t - t_contact if t >= t_contact else -1.0
-            a = pol.act(make_obs(1, t=t, tsc=tsc, pos=x, vel=v, tether=dist)[0])
+            o = make_obs(1, t=t, tsc=tsc, pos=x, vel=v, tether=dist)
+            a = pol.act(o, reference_velocity) if reference_velocity is not None else pol.act(o[0])
             f = pol.action_map.thrust(a).reshape(4, 3)
             fmax = max(fmax, float(np.abs(f).max()))
             if tsc >= 0 and p0 is None:
@@ -216,6 +219,30 @@ def test_smc_close_and_drag_closes_xy_and_drags_at_the_drag_speed() -> None:
         SMCGains(close_time=0.0)
     with pytest.raises(ValueError, match="drag_speed"):
         SMCGains(drag_speed=-0.01)
+
+
+def test_smc_reference_velocity_moves_the_desired_trajectory() -> None:
+    # The trajectory residual's interface: a reference velocity dv is added to the desired
+    # velocity and its integral to the desired position, so +0.02 m/s on every z is the drag at
+    # 0.06 m/s (the make_policy test below), on the same free actuators and to the same
+    # tolerance; dv = 0 is the plain SMC, bit for bit.
+    dv = np.tile([0.0, 0.0, 0.02], (4, 1))
+    out = _double_integrator(SMCGains(), duration=8.0, reference_velocity=dv)
+    np.testing.assert_allclose(out["v"][:, 2], 0.06, atol=1e-4)
+    ref = _double_integrator(SMCGains(drag_speed=0.06), duration=8.0)
+    # Both track z = p0 + 0.06 tau; the offset is a sum of 0.05 s ticks of float32 times, so the
+    # references differ by round-off of the 1e-6 s float32 clock: far below the 1e-3 m tracking.
+    np.testing.assert_allclose(out["xs"], ref["xs"], atol=1e-6)
+    plain = _double_integrator(SMCGains(), duration=3.0)
+    zero = _double_integrator(SMCGains(), duration=3.0, reference_velocity=np.zeros((4, 3)))
+    assert np.array_equal(plain["xs"], zero["xs"])
+    # Before contact it does nothing: the SMC is off.
+    pol = SMCPolicy()
+    a = pol.act(make_obs(1, t=0.5, tsc=-1.0, pos=CORNERS), dv)
+    assert np.all(a == 0)
+    for bad in (np.zeros((4, 2)), np.full((4, 3), np.nan)):
+        with pytest.raises(ValueError, match="reference_velocity"):
+            pol.act(make_obs(1, t=0.55, tsc=-1.0, pos=CORNERS), bad)
 
 
 def test_smc_memory_reset_and_new_episode() -> None:

@@ -112,6 +112,25 @@ def test_train_sac_residual_trains_and_evaluates(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
+def test_train_ppo_trajectory_residual_trains_and_evaluates(tmp_path: Path) -> None:
+    r = _cli(
+        "train", "ppo", "--runs", str(tmp_path), "--exp", "traj", *PPO_SMALL,
+        "--set", "total_timesteps=128", "--set", "residual=trajectory",
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    run = _run_folder(r.stdout)
+    assert "residual: trajectory" in (run / "config.yaml").read_text()
+    e = _cli(
+        "evaluate", str(run), "--episodes", "1", "--env", "max_episode_steps=30",
+        "--out", str(tmp_path / "ev"), "--json", "--no-progress", "--no-plots",
+    )  # fmt: skip
+    assert e.returncode == 0, e.stderr
+    rows = json.loads(e.stdout)["summary"]
+    assert rows[0]["policy"] == run.name + " (trajectory residual)"
+    assert all(row["fuel_Ns"] > 0 for row in rows)  # the SMC acted after contact
+
+
+@pytest.mark.slow
 def test_sigterm_leaves_a_loadable_checkpoint(tmp_path: Path) -> None:
     from stable_baselines3 import PPO
 
@@ -151,6 +170,49 @@ def test_train_rejects_bad_config(tmp_path: Path) -> None:
         "net_nodes": 6
     }
     assert main(["evaluate", "not-a-model", "--out", str(tmp_path / "e"), "--no-progress"]) == 2
+    with pytest.raises(ValueError, match="residual: must be false, true or one of"):
+        load_config("ppo", ["residual=setpoint"])
+    with pytest.raises(ValueError, match="residual_speed: must be a number > 0"):
+        load_config("ppo", ["residual=trajectory", "residual_speed=0"])
+    assert load_config("ppo", ["residual=trajectory"])["residual_speed"] == 0.05
+
+
+def test_trajectory_residual_moves_the_smc_reference() -> None:
+    """``residual: trajectory``: the policy's action in [-1, 1]^12 times ``residual_speed`` is a
+    reference velocity for the SMC, so +0.4 on every z at 0.05 m/s per unit is the SMC dragging
+    at 0.06 m/s: the env gets that SMC's actions on the same observations (paper-a, contact at
+    about 1 s, 1.5 s of capture)."""
+    import gymnasium as gym
+    import numpy as np
+
+    from agents import SB3NetCaptureVecEnv, SMCGains, SMCPolicy
+    from train.rl import ResidualSMCVecEnv
+
+    vec = gym.make_vec(
+        "NetCapture-v0", num_envs=2, vectorization_mode="vector_entry_point", scenario="paper-a"
+    )
+    sb3 = SB3NetCaptureVecEnv(vec)
+    env = ResidualSMCVecEnv(sb3, mode="trajectory", speed=0.05)
+    assert env.action_space.shape == (12,)
+    assert env.action_space.low.min() == -1.0 and env.action_space.high.max() == 1.0
+    fast = SMCPolicy(SMCGains(drag_speed=0.06), action_map=vec.config.actions)
+    own = np.zeros((2, 12), np.float32)
+    own[:, 2::3] = 0.4
+    sent = []
+    original = sb3.step_async
+    sb3.step_async = lambda a: (sent.append(np.array(a)), original(a))[1]  # type: ignore[method-assign]
+    obs = env.reset()
+    on = 0
+    for _ in range(50):
+        expect = fast.act(obs)
+        env.step_async(own)
+        obs, _, dones, _ = env.step_wait()
+        assert not dones.any()
+        np.testing.assert_allclose(sent[-1], expect, rtol=1e-6, atol=1e-12)
+        on += int(np.abs(expect).max() > 0)
+    assert on >= 20  # the SMC was on for the last 1.5 s at least
+    with pytest.raises(ValueError, match="mode: must be one of"):
+        ResidualSMCVecEnv(sb3, mode="setpoint")
 
 
 def test_evaluate_takes_the_smc_with_changed_gains(tmp_path: Path) -> None:

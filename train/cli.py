@@ -718,7 +718,8 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="override the shipped YAML (train/configs/ALGO.yaml); dotted keys for nested ones, "
         "e.g. --set total_timesteps=50000 --set hyperparams.learning_rate=1e-4 "
-        "--set env.scenario=paper-a --set residual=true",
+        "--set env.scenario=paper-a --set residual=true (a correction to the SMC's thrust) or "
+        "--set residual=trajectory (to its desired trajectory)",
     )
     t.add_argument(
         "--resume", type=Path, default=None, help="run folder to continue (its config, its steps)"

@@ -12,9 +12,17 @@ contact force, opening area, fuel and the termination reasons, per finished epis
 run's last model and continues its step count to the config's ``total_timesteps``. Ctrl-C or
 SIGTERM stops at the next env step, saves a checkpoint and the model, and exits with 0.
 
-Residual policies (``residual: true``): the learned action is added to the SMC's as thrust,
-``clip(F_smc + F_policy, -100 N, 100 N)`` per axis (``ResidualSMCVecEnv``), and the same wrapper
-evaluates them.
+Residual policies (``ResidualSMCVecEnv``; ``evaluate`` applies the same to a residual run):
+
+* ``residual: true`` (or ``thrust``): the learned action is added to the SMC's as thrust,
+  ``clip(F_smc + F_policy, -100 N, 100 N)`` per axis, through the env's action map.
+* ``residual: trajectory``: the learned action, in [-1, 1]^12, moves the SMC's desired trajectory
+  instead: ``residual_speed`` [m/s] times it is added to each actuator's desired velocity, and its
+  integral to the desired position (``agents.SMCPolicy.act(obs, reference_velocity=...)``); the
+  SMC's thrust is what the env gets. A thrust residual cannot drag faster than the SMC: its
+  feedback cancels a constant thrust offset with a constant tracking error (1 cm per 0.1 N), and
+  a faster drag is what captures more random debris (``smc:drag_speed=0.06``). Before contact the
+  SMC is off and such an action does nothing.
 
 Evaluation. The suite is the paper's four scenarios plus ``--episodes`` random ones (seeded:
 random episode i is ``reset(seed=seed + i)`` of the registered env), the same episodes for every
@@ -54,6 +62,8 @@ CONFIG_DIR = Path(__file__).parent / "configs"
 SHIPPED = Path(__file__).parent / "models" / "ppo_residual"
 """The shipped policy (``netcapture evaluate shipped``): a run folder (config.yaml, model.zip)."""
 ENV_METRICS = ("envelopment", "max_tension", "max_contact_force", "open_area")
+RESIDUAL_MODES = ("thrust", "trajectory")
+"""What a residual policy's action changes: the SMC's thrust, or its desired trajectory."""
 RESUMABLE = ("total_timesteps", "checkpoint_every")
 """Config keys that ``--set`` may change on ``--resume`` (to train a run further)."""
 
@@ -92,7 +102,36 @@ def load_config(algo: str, overrides: list[str] | None = None) -> dict[str, Any]
         v = cfg.get(name)
         if not isinstance(v, int) or isinstance(v, bool) or v < 1:
             raise ValueError(f"{name}: must be an integer >= 1, got {v!r}")
+    residual_mode(cfg)
     return cfg
+
+
+def residual_mode(cfg: dict[str, Any]) -> str | None:
+    """A config's residual mode (``RESIDUAL_MODES``) or None; raises a ValueError naming the key
+    for anything else. ``residual: true`` is ``thrust`` (the runs before the trajectory mode)."""
+    v = cfg.get("residual", False)
+    if v is False or v is None:
+        return None
+    if v is True:
+        return "thrust"
+    if v not in RESIDUAL_MODES:
+        raise ValueError(
+            f"residual: must be false, true or one of {list(RESIDUAL_MODES)}, got {v!r}"
+        )
+    if v == "trajectory":
+        speed = cfg.get("residual_speed", RESIDUAL_SPEED)
+        if (
+            isinstance(speed, bool)
+            or not isinstance(speed, (int, float))
+            or not (np.isfinite(speed) and speed > 0)
+        ):
+            raise ValueError(f"residual_speed: must be a number > 0 [m/s], got {speed!r}")
+    return str(v)
+
+
+RESIDUAL_SPEED = 0.05
+"""Default ``residual_speed`` [m/s per unit of action] of ``residual: trajectory``: an action of 1
+on an actuator's z drags it at 0.09 m/s instead of the SMC's 0.04, -0.8 stops the drag."""
 
 
 # --- envs ----------------------------------------------------------------------------------------
@@ -113,8 +152,11 @@ def make_vec_env(cfg: dict[str, Any], *, seed: int):  # type: ignore[no-untyped-
 
     venv = SB3NetCaptureVecEnv(vec)
     venv.seed(seed)
-    if cfg.get("residual"):
-        venv = ResidualSMCVecEnv(venv)
+    mode = residual_mode(cfg)
+    if mode is not None:
+        venv = ResidualSMCVecEnv(
+            venv, mode=mode, speed=float(cfg.get("residual_speed", RESIDUAL_SPEED))
+        )
     # Episode returns and lengths for SB3's rollout/ep_rew_mean and ep_len_mean.
     return VecMonitor(venv)
 
@@ -126,23 +168,43 @@ def residual_action(amap: Any, smc_action: np.ndarray, own_action: np.ndarray) -
     return amap.action(np.clip(total, -amap.max_thrust, amap.max_thrust))
 
 
+def residual_env_action(
+    smc: Any, obs: np.ndarray, own_action: np.ndarray, *, mode: str, speed: float
+) -> np.ndarray:
+    """The env action of a residual policy whose action is ``own_action`` (B, 12): ``thrust``
+    adds it to the SMC's thrust (``residual_action``), ``trajectory`` gives the SMC ``speed``
+    [m/s] times it, clipped to [-1, 1], as a reference velocity. ``smc``: an ``agents.SMCPolicy``
+    acting through the env's action map, reading the same observations."""
+    own = np.asarray(own_action, dtype=np.float64)
+    if mode == "trajectory":
+        return np.asarray(smc.act(obs, reference_velocity=speed * np.clip(own, -1.0, 1.0)))
+    return residual_action(smc.action_map, smc.act(obs), own)
+
+
 def _residual_class():  # type: ignore[no-untyped-def]
+    from gymnasium import spaces
     from stable_baselines3.common.vec_env import VecEnvWrapper
 
     class _Residual(VecEnvWrapper):
-        """The policy's thrust added to the SMC's: clip(F_smc + F_policy, +-100 N) per axis.
+        """A policy acting through the SMC (``residual_env_action``): its thrust added to the
+        SMC's (``thrust``), or its action in [-1, 1]^12 moving the SMC's desired trajectory at up
+        to ``speed`` m/s per axis (``trajectory``, whose action space is that box).
 
         The SMC (``agents.SMCPolicy``, the env's action map) reads the same observations; its
         per-env memory is reset with each finished episode.
         """
 
-        def __init__(self, venv):  # type: ignore[no-untyped-def]
-            super().__init__(venv)
+        def __init__(self, venv, mode: str = "thrust", speed: float = RESIDUAL_SPEED):  # type: ignore[no-untyped-def]
+            space = None
+            if mode == "trajectory":
+                space = spaces.Box(-1.0, 1.0, venv.action_space.shape, np.float32)
+            super().__init__(venv, action_space=space)
             from agents import SMCPolicy
 
             amap = venv.get_attr("config")[0].actions if hasattr(venv, "get_attr") else None
             self.smc = SMCPolicy(action_map=amap)
             self.amap = self.smc.action_map
+            self.mode, self.speed = mode, float(speed)
             self._obs: np.ndarray | None = None
 
         def reset(self):  # type: ignore[no-untyped-def]
@@ -153,7 +215,9 @@ def _residual_class():  # type: ignore[no-untyped-def]
         def step_async(self, actions):  # type: ignore[no-untyped-def]
             assert self._obs is not None, "reset() first"
             own = np.asarray(actions)
-            self.venv.step_async(residual_action(self.amap, self.smc.act(self._obs), own))
+            self.venv.step_async(
+                residual_env_action(self.smc, self._obs, own, mode=self.mode, speed=self.speed)
+            )
 
         def step_wait(self):  # type: ignore[no-untyped-def]
             obs, rew, dones, infos = self.venv.step_wait()
@@ -165,9 +229,15 @@ def _residual_class():  # type: ignore[no-untyped-def]
     return _Residual
 
 
-def ResidualSMCVecEnv(venv):  # type: ignore[no-untyped-def]
-    """Wrap an SB3 VecEnv of NetCapture-v0 so that actions are corrections to the SMC's thrust."""
-    return _residual_class()(venv)
+def ResidualSMCVecEnv(venv, *, mode: str = "thrust", speed: float = RESIDUAL_SPEED):  # type: ignore[no-untyped-def]
+    """Wrap an SB3 VecEnv of NetCapture-v0 so that actions are corrections to the SMC: to its
+    thrust (``mode="thrust"``) or to its desired trajectory (``"trajectory"``, ``speed`` [m/s]
+    per unit of action); see ``residual_env_action``."""
+    if mode not in RESIDUAL_MODES:
+        raise ValueError(f"mode: must be one of {list(RESIDUAL_MODES)}, got {mode!r}")
+    if not (np.isfinite(speed) and speed > 0):
+        raise ValueError(f"speed: must be > 0 [m/s], got {speed!r}")
+    return _residual_class()(venv, mode, speed)
 
 
 # --- train ---------------------------------------------------------------------------------------
@@ -417,15 +487,16 @@ def training_env_mismatch(run_env: dict[str, Any], config: Any) -> list[str]:
 def _actor(spec: str, seed: int):  # type: ignore[no-untyped-def]
     """(name, act(obs) -> action, reset(mask), residual, action map, training env) for a policy
     spec: smc, passive, random, or a model path (a run folder or a .zip; residual if its run's
-    config says so). The action map is the one the model was trained with (its run's
-    ``env.action_map`` and ``env.action_limit``), None for the hand-written policies, which act
-    for the env's; the training env is the run's ``env`` overrides ({} for those policies)."""
+    config says so: residual is then (mode, residual_speed), else None). The action map is the
+    one the model was trained with (its run's ``env.action_map`` and ``env.action_limit``), None
+    for the hand-written policies, which act for the env's; the training env is the run's
+    ``env`` overrides ({} for those policies)."""
     from agents import make_policy
     from netcapture_env import ActionMap, NetCaptureConfig
 
     if spec in ("smc", "passive", "random") or spec.startswith("smc:"):
         pol = make_policy(spec, seed=seed)
-        return spec, pol.act, pol.reset, False, None, {}
+        return spec, pol.act, pol.reset, None, None, {}
     path = SHIPPED if spec == "shipped" else Path(spec)
     # The run's config says whether it is residual: beside model.zip, or one folder up for a
     # checkpoint (run/checkpoints/model_N_steps.zip).
@@ -438,13 +509,15 @@ def _actor(spec: str, seed: int):  # type: ignore[no-untyped-def]
         raise ValueError(
             f"policy: {spec!r} is neither smc, passive, random, smc:KEY=VALUE,... nor a saved model"
         )
-    algo, residual = None, False
+    algo, residual = None, None
     env_cfg: dict[str, Any] = {}
     if cfg_path.is_file():
         import yaml
 
         c = yaml.safe_load(cfg_path.read_text())
-        algo, residual = c.get("algo"), bool(c.get("residual"))
+        algo, mode = c.get("algo"), residual_mode(c)
+        if mode is not None:
+            residual = (mode, float(c.get("residual_speed", RESIDUAL_SPEED)))
         env_cfg = c.get("env") or {}
     amap = ActionMap(
         env_cfg.get("action_map", NetCaptureConfig.action_map), env_cfg.get("action_limit")
@@ -469,7 +542,8 @@ def _actor(spec: str, seed: int):  # type: ignore[no-untyped-def]
         return np.asarray(a)
 
     label = "shipped" if spec == "shipped" else spec.rstrip("/").split("/")[-1]
-    name = label + (" (residual)" if residual else "")
+    kind = {None: "", "thrust": " (residual)", "trajectory": " (trajectory residual)"}
+    name = label + kind[residual[0] if residual else None]
     return name, act, (lambda mask=None: None), residual, amap, env_cfg
 
 
@@ -526,12 +600,13 @@ def _run_suite(spec: str, *, episodes: int, seed: int, env_kwargs: dict[str, Any
         eps: list[dict[str, Any] | None] = [None] * n
         for _ in range(cfg.episode_steps):
             a = np.asarray(act(obs), dtype=np.float64).reshape(n, 12)
-            if own_map is not None and own_map != amap:
+            traj = residual is not None and residual[0] == "trajectory"
+            if own_map is not None and own_map != amap and not traj:
                 # A model trained with another action map: the thrust it asks for, as this
                 # env's action.
                 a = amap.action(own_map.thrust(a)).astype(np.float64)
-            if smc is not None:
-                a = residual_action(amap, smc.act(obs), a)
+            if smc is not None and residual is not None:
+                a = residual_env_action(smc, obs, a, mode=residual[0], speed=residual[1])
             obs, _, term, trunc, info = vec.step(a.astype(np.float32))
             done = term | trunc
             fuel += np.where(live, np.abs(_merged(info, done, "thrust")).sum(axis=(1, 2)), 0.0)

@@ -3,7 +3,8 @@ algo: sac
 env_id: NetCapture-v0
 n_envs: 16
 total_timesteps: 100000
-residual: false
+residual: false       # true / thrust / trajectory (see ppo.yaml)
+residual_speed: 0.05
 checkpoint_every: 20000
 env: {}
 hyperparams:
