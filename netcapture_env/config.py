@@ -146,7 +146,17 @@ class NetCaptureConfig:
     """Opening area above which a wrapped net is too open [m^2] (the paper ends at 0.084)."""
     w_drag: float = 10.0
     """Weight of the drag progress [1/m] (decrease of the debris' distance to the drag target,
-    after first contact)."""
+    after first contact).
+
+    It rewards bringing the debris to the target and then holding it there, and so penalises
+    the default SMC, whose drag goes on past the target, and a faster drag more, although that
+    captures more. Measured over 16 random episodes (seeds 5000-5015, 12 s): under the SMC the
+    term sums to +0.001 per episode over the first 3 s, then -0.05, -0.15, -0.31 and -0.34 over
+    4-6, 6-8, 8-10 and 10-12 s, -0.85 in all (3 captures); the SMC dragging at 0.06 m/s ends
+    at -1.86 (8 captures), and the two returns were 0.64 and -0.87. A policy
+    meant to learn the capture on the drag (``residual: trajectory`` in ``netcapture train``)
+    trains with ``w_drag=0``, where the envelopment term (2.23 against 4.30 on those episodes)
+    decides."""
     w_spin: float = 0.0
     """Weight of the despin progress [1/(rad/s)] (decrease of the debris' spin rate, after first
     contact). 0 by default: the paper's task has no such term; it is there for training a policy

@@ -265,18 +265,21 @@ def test_evaluate_summary_reports_the_largest_spin_captured() -> None:
     assert "largest spin captured [rad/s]" in table and "| 3 |" in table
 
 
-@pytest.mark.slow  # loads torch and runs eight short episodes (about 9 s)
+@pytest.mark.slow  # loads torch and runs ten short episodes (about 15 s)
 def test_the_shipped_policy_loads_and_evaluates(tmp_path: Path) -> None:
     from train.rl import SHIPPED
 
     assert (SHIPPED / "model.zip").is_file() and (SHIPPED / "config.yaml").is_file()
     e = _cli(
-        "evaluate", "shipped", "smc", "--episodes", "1", "--env", "max_episode_steps=20",
+        "evaluate", "shipped", "smc", "--episodes", "1", "--env", "max_episode_steps=40",
         "--out", str(tmp_path / "ev"), "--json", "--no-progress", "--no-plots",
     )  # fmt: skip
     assert e.returncode == 0, e.stderr
     rows = json.loads(e.stdout)["summary"]
-    assert [r["policy"] for r in rows] == ["shipped (residual)", "smc"] * 2
+    assert [r["policy"] for r in rows] == ["shipped (trajectory residual)", "smc"] * 2
+    # After first contact (about 1 s into these 2 s) it moves the SMC's trajectory: the thrust,
+    # hence the fuel, differs from the SMC's.
+    assert rows[0]["fuel_Ns"] > 0 and rows[0]["fuel_Ns"] != rows[1]["fuel_Ns"]
 
 
 @pytest.mark.slow  # loads torch, builds a PPO model and runs five short episodes (about 10 s)

@@ -730,9 +730,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument(
         "policies",
         nargs="+",
-        help="smc, passive, random, shipped (the packaged PPO residual policy), a run folder / "
-        "model .zip (trained with netcapture train), or smc:KEY=VALUE,... (the SMC with those "
-        "agents.SMCGains fields changed, e.g. smc:drag_speed=0.06)",
+        help="smc, passive, random, shipped (the packaged PPO trajectory-residual policy), a run "
+        "folder / model .zip (trained with netcapture train), or smc:KEY=VALUE,... (the SMC "
+        "with those agents.SMCGains fields changed, e.g. smc:drag_speed=0.06)",
     )
     e.add_argument(
         "--episodes", type=int, default=16, help="random episodes besides the paper's four"

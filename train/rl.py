@@ -59,7 +59,7 @@ __all__ = [
 
 ALGOS = ("ppo", "sac")
 CONFIG_DIR = Path(__file__).parent / "configs"
-SHIPPED = Path(__file__).parent / "models" / "ppo_residual"
+SHIPPED = Path(__file__).parent / "models" / "ppo_trajectory"
 """The shipped policy (``netcapture evaluate shipped``): a run folder (config.yaml, model.zip)."""
 ENV_METRICS = ("envelopment", "max_tension", "max_contact_force", "open_area")
 RESIDUAL_MODES = ("thrust", "trajectory")
@@ -119,19 +119,29 @@ def residual_mode(cfg: dict[str, Any]) -> str | None:
             f"residual: must be false, true or one of {list(RESIDUAL_MODES)}, got {v!r}"
         )
     if v == "trajectory":
-        speed = cfg.get("residual_speed", RESIDUAL_SPEED)
-        if (
-            isinstance(speed, bool)
-            or not isinstance(speed, (int, float))
-            or not (np.isfinite(speed) and speed > 0)
-        ):
-            raise ValueError(f"residual_speed: must be a number > 0 [m/s], got {speed!r}")
+        residual_speed(cfg)
     return str(v)
 
 
 RESIDUAL_SPEED = 0.05
 """Default ``residual_speed`` [m/s per unit of action] of ``residual: trajectory``: an action of 1
 on an actuator's z drags it at 0.09 m/s instead of the SMC's 0.04, -0.8 stops the drag."""
+
+
+def residual_speed(cfg: dict[str, Any]) -> np.ndarray:
+    """A config's ``residual_speed`` as (x, y, z) [m/s per unit of action], shape (3,): one
+    number for all three axes or three numbers, each > 0; a ValueError naming the key else."""
+    raw = cfg.get("residual_speed", RESIDUAL_SPEED)
+    items = raw if isinstance(raw, (list, tuple)) else [raw]
+    ok = len(items) in (1, 3) and all(
+        isinstance(x, (int, float)) and not isinstance(x, bool) and np.isfinite(x) and x > 0
+        for x in items
+    )
+    if not ok:
+        raise ValueError(
+            f"residual_speed: must be a number > 0 [m/s] or three of them (x, y, z), got {raw!r}"
+        )
+    return np.broadcast_to(np.asarray(items, dtype=np.float64), (3,)).copy()
 
 
 # --- envs ----------------------------------------------------------------------------------------
@@ -155,7 +165,7 @@ def make_vec_env(cfg: dict[str, Any], *, seed: int):  # type: ignore[no-untyped-
     mode = residual_mode(cfg)
     if mode is not None:
         venv = ResidualSMCVecEnv(
-            venv, mode=mode, speed=float(cfg.get("residual_speed", RESIDUAL_SPEED))
+            venv, mode=mode, speed=residual_speed(cfg) if mode == "trajectory" else RESIDUAL_SPEED
         )
     # Episode returns and lengths for SB3's rollout/ep_rew_mean and ep_len_mean.
     return VecMonitor(venv)
@@ -169,15 +179,19 @@ def residual_action(amap: Any, smc_action: np.ndarray, own_action: np.ndarray) -
 
 
 def residual_env_action(
-    smc: Any, obs: np.ndarray, own_action: np.ndarray, *, mode: str, speed: float
+    smc: Any, obs: np.ndarray, own_action: np.ndarray, *, mode: str, speed: Any
 ) -> np.ndarray:
     """The env action of a residual policy whose action is ``own_action`` (B, 12): ``thrust``
     adds it to the SMC's thrust (``residual_action``), ``trajectory`` gives the SMC ``speed``
-    [m/s] times it, clipped to [-1, 1], as a reference velocity. ``smc``: an ``agents.SMCPolicy``
-    acting through the env's action map, reading the same observations."""
+    [m/s] (one number, or (x, y, z)) times it, clipped to [-1, 1], as a reference velocity.
+    ``smc``: an ``agents.SMCPolicy`` acting through the env's action map, reading the same
+    observations."""
     own = np.asarray(own_action, dtype=np.float64)
     if mode == "trajectory":
-        return np.asarray(smc.act(obs, reference_velocity=speed * np.clip(own, -1.0, 1.0)))
+        b = own.reshape(-1, 4, 3).shape[0]
+        per_axis = np.broadcast_to(np.asarray(speed, dtype=np.float64), (3,))
+        dv = per_axis * np.clip(own.reshape(b, 4, 3), -1.0, 1.0)
+        return np.asarray(smc.act(obs, reference_velocity=dv))
     return residual_action(smc.action_map, smc.act(obs), own)
 
 
@@ -194,7 +208,7 @@ def _residual_class():  # type: ignore[no-untyped-def]
         per-env memory is reset with each finished episode.
         """
 
-        def __init__(self, venv, mode: str = "thrust", speed: float = RESIDUAL_SPEED):  # type: ignore[no-untyped-def]
+        def __init__(self, venv, mode: str = "thrust", speed: Any = RESIDUAL_SPEED):  # type: ignore[no-untyped-def]
             space = None
             if mode == "trajectory":
                 space = spaces.Box(-1.0, 1.0, venv.action_space.shape, np.float32)
@@ -204,7 +218,7 @@ def _residual_class():  # type: ignore[no-untyped-def]
             amap = venv.get_attr("config")[0].actions if hasattr(venv, "get_attr") else None
             self.smc = SMCPolicy(action_map=amap)
             self.amap = self.smc.action_map
-            self.mode, self.speed = mode, float(speed)
+            self.mode, self.speed = mode, np.broadcast_to(np.asarray(speed, float), (3,)).copy()
             self._obs: np.ndarray | None = None
 
         def reset(self):  # type: ignore[no-untyped-def]
@@ -229,15 +243,14 @@ def _residual_class():  # type: ignore[no-untyped-def]
     return _Residual
 
 
-def ResidualSMCVecEnv(venv, *, mode: str = "thrust", speed: float = RESIDUAL_SPEED):  # type: ignore[no-untyped-def]
+def ResidualSMCVecEnv(venv, *, mode: str = "thrust", speed: Any = RESIDUAL_SPEED):  # type: ignore[no-untyped-def]
     """Wrap an SB3 VecEnv of NetCapture-v0 so that actions are corrections to the SMC: to its
     thrust (``mode="thrust"``) or to its desired trajectory (``"trajectory"``, ``speed`` [m/s]
-    per unit of action); see ``residual_env_action``."""
+    per unit of action, one number or (x, y, z)); see ``residual_env_action``."""
     if mode not in RESIDUAL_MODES:
         raise ValueError(f"mode: must be one of {list(RESIDUAL_MODES)}, got {mode!r}")
-    if not (np.isfinite(speed) and speed > 0):
-        raise ValueError(f"speed: must be > 0 [m/s], got {speed!r}")
-    return _residual_class()(venv, mode, speed)
+    speed_list = list(np.ravel(speed)) if np.ndim(speed) else speed
+    return _residual_class()(venv, mode, residual_speed({"residual_speed": speed_list}))
 
 
 # --- train ---------------------------------------------------------------------------------------
@@ -517,7 +530,7 @@ def _actor(spec: str, seed: int):  # type: ignore[no-untyped-def]
         c = yaml.safe_load(cfg_path.read_text())
         algo, mode = c.get("algo"), residual_mode(c)
         if mode is not None:
-            residual = (mode, float(c.get("residual_speed", RESIDUAL_SPEED)))
+            residual = (mode, residual_speed(c) if mode == "trajectory" else RESIDUAL_SPEED)
         env_cfg = c.get("env") or {}
     amap = ActionMap(
         env_cfg.get("action_map", NetCaptureConfig.action_map), env_cfg.get("action_limit")

@@ -2,9 +2,14 @@ algo: ppo
 env_id: NetCapture-v0
 n_envs: 16
 total_timesteps: 250000
-residual: true
+residual: trajectory
+residual_speed:
+- 0.005
+- 0.005
+- 0.05
 checkpoint_every: 20000
-env: {}
+env:
+  w_drag: 0
 hyperparams:
   policy: MlpPolicy
   n_steps: 256
@@ -19,5 +24,8 @@ hyperparams:
     net_arch:
     - 128
     - 128
+    log_std_init: -2.5
+  use_sde: true
+  sde_sample_freq: -1
 seed: 0
-run: NetCapture-v0__residual__0__1797423085  # the run folder it was trained in (a scratch folder), shipped as train/models/ppo_residual
+run: NetCapture-v0__trajG2__0__1797453356  # the run folder it was trained in (a scratch folder), shipped as train/models/ppo_trajectory
