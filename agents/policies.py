@@ -326,9 +326,14 @@ class SMCPolicy(Policy):
 
     def desired(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Desired position, velocity, acceleration (B, 4, 3) for a batch, after ``act``'s
-        bookkeeping (for inspection and plots)."""
+        bookkeeping (for inspection and plots), with the reference velocities ``act`` was given
+        (their integral up to the last ``act``, and the last one)."""
         o, _ = _as_batch(obs)
-        return self._desired(o)
+        xd, vd, ad = self._desired(o)
+        mem = self._mem
+        if mem.offset.shape[0] == xd.shape[0]:
+            xd, vd = xd + mem.offset, vd + mem.last_dv
+        return xd, vd, ad
 
     def _desired(self, o: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         g = self.gains

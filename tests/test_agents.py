@@ -236,6 +236,16 @@ def test_smc_reference_velocity_moves_the_desired_trajectory() -> None:
     plain = _double_integrator(SMCGains(), duration=3.0)
     zero = _double_integrator(SMCGains(), duration=3.0, reference_velocity=np.zeros((4, 3)))
     assert np.array_equal(plain["xs"], zero["xs"])
+    # desired() reports the moved trajectory: 0.05 s after contact the reference is 0.02 m/s
+    # faster and 0.02 m/s x 0.05 s = 1 mm further along z than the plain SMC's.
+    pol, plain_pol = SMCPolicy(), SMCPolicy()
+    for t in (1.0, 1.05):
+        o = make_obs(1, t=t, tsc=t - 1.0, pos=CORNERS)
+        pol.act(o, dv)
+        plain_pol.act(o)
+    (xd, vd, _), (xp, vp, _) = pol.desired(o), plain_pol.desired(o)
+    np.testing.assert_allclose(vd - vp, np.broadcast_to(dv, vd.shape), atol=1e-12)
+    np.testing.assert_allclose((xd - xp)[..., 2], 1e-3, rtol=1e-5)
     # Before contact it does nothing: the SMC is off.
     pol = SMCPolicy()
     a = pol.act(make_obs(1, t=0.5, tsc=-1.0, pos=CORNERS), dv)

@@ -6,7 +6,7 @@ n_envs: 16            # one batched NetCaptureVectorEnv, no subprocesses
 total_timesteps: 200000
 residual: false       # true (thrust): the policy's thrust is added to the SMC's (clipped together at 100 N);
                       # trajectory: its action in [-1, 1] moves the SMC's desired trajectory
-residual_speed: 0.05  # trajectory: m/s of desired velocity per unit of action
+residual_speed: 0.05  # trajectory: m/s of desired velocity per unit of action (one number or [x, y, z])
 checkpoint_every: 20000   # env steps between checkpoints (all envs together)
 env: {}               # NetCapture-v0 keyword arguments (netcapture_env.NetCaptureConfig fields)
 hyperparams:
