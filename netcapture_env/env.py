@@ -110,7 +110,10 @@ class NetCaptureEnv(Env):
     - ``area``: ``-w_area * (max(0, (area_min - A) / area_min) + [wrapped] max(0, (A - area_max)
       / area_max))``, A the open area; the second part only once E >= ``enveloped_threshold``.
     - ``drag``: after first contact, ``w_drag * (d_{t-1} - d_t)``, d the distance [m] from the
-      debris centre to the drag target (mean of the targets + ``drag_target_offset``).
+      debris centre to the drag target (mean of the targets + ``drag_target_offset``). The SMC's
+      drag goes on past the target, so this term penalises it, and a faster drag more, although
+      that captures more (measured in ``NetCaptureConfig.w_drag``): train a policy on the drag
+      with ``w_drag=0``.
     - ``spin``: after first contact, ``w_spin * (w_{t-1} - w_t)``, w the debris' spin rate
       [rad/s]; ``w_spin`` is 0 by default (for training on the residual spin).
     - ``effort``: ``-w_effort * mean((thrust / 100 N)^2)``.
