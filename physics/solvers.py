@@ -38,7 +38,7 @@ dynamic friction). The threads (``ThreadSolver``):
   default physics: it finishes a step that fails even at ``SPLIT_MIN_DT``.
 
 Why 25 ms by default: the 1 ms step the direct solve was built at runs 0.63 times real time; at
-25 ms it runs 14-16 times faster per simulated second at B = 1 and 6-13 times at B = 64
+25 ms it runs about 18 times faster per simulated second at B = 1 and 10-13 times at B = 64
 (``python -m physics.bench``), and the capture's figures stay within 10 % of the 1 ms step's
 (envelopment, opening area, spin, fuel, contact time: ``tests/test_step_independence.py``;
 its resolved peaks within 1.3 times but paper-d's contact force, 0.63 of the 1 ms step's).
