@@ -230,9 +230,11 @@ def test_smc_reference_velocity_moves_the_desired_trajectory() -> None:
     out = _double_integrator(SMCGains(), duration=8.0, reference_velocity=dv)
     np.testing.assert_allclose(out["v"][:, 2], 0.06, atol=1e-4)
     ref = _double_integrator(SMCGains(drag_speed=0.06), duration=8.0)
-    # Both track z = p0 + 0.06 tau; the offset is a sum of 0.05 s ticks of float32 times, so the
-    # references differ by round-off of the 1e-6 s float32 clock: far below the 1e-3 m tracking.
-    np.testing.assert_allclose(out["xs"], ref["xs"], atol=1e-6)
+    # Both track z = p0 + 0.06 tau. The offset sums the ticks between the float32 times, whose
+    # float64 differences and sums are exact, so the references differ only by the rounding of
+    # 0.04 tau + 0.02 tau against 0.06 tau (an ulp of 0.5 m, 1e-16 m), which the stable loop
+    # does not amplify: 1e-12 m leaves four orders for the summation order.
+    np.testing.assert_allclose(out["xs"], ref["xs"], atol=1e-12)
     plain = _double_integrator(SMCGains(), duration=3.0)
     zero = _double_integrator(SMCGains(), duration=3.0, reference_velocity=np.zeros((4, 3)))
     assert np.array_equal(plain["xs"], zero["xs"])

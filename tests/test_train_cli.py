@@ -82,22 +82,35 @@ def test_train_ppo_saves_resumes_and_evaluates(tmp_path: Path) -> None:
     assert (tmp_path / "eval0" / "episodes.csv").read_text().count("\n") == 1 + 3 * 6
 
 
-@pytest.mark.slow
-def test_train_sac_residual_trains_and_evaluates(tmp_path: Path) -> None:
+def _train_and_evaluate(
+    tmp_path: Path, algo: str, small: list[str], *, exp: str, steps: int, residual: str,
+    episode_steps: int, plots: bool,
+) -> tuple[Path, list[dict]]:  # fmt: skip
+    """A short residual run through the CLI, then ``evaluate`` of it on one random episode (and
+    the paper's four) of ``episode_steps``: the run folder and the summary rows."""
     r = _cli(
-        "train", "sac", "--runs", str(tmp_path), "--exp", "res", *SAC_SMALL,
-        "--set", "total_timesteps=64", "--set", "residual=true",
+        "train", algo, "--runs", str(tmp_path), "--exp", exp, *small,
+        "--set", f"total_timesteps={steps}", "--set", f"residual={residual}",
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
     run = _run_folder(r.stdout)
-    assert run.name.startswith("NetCapture-v0__res__0__")
+    assert run.name.startswith(f"NetCapture-v0__{exp}__0__")
+    plot_args = [] if plots else ["--no-plots"]
     e = _cli(
-        "evaluate", str(run), "--episodes", "1", "--env", "max_episode_steps=20",
-        "--out", str(tmp_path / "ev"), "--json", "--no-progress",
+        "evaluate", str(run), "--episodes", "1", "--env", f"max_episode_steps={episode_steps}",
+        "--out", str(tmp_path / "ev"), "--json", "--no-progress", *plot_args,
     )  # fmt: skip
     assert e.returncode == 0, e.stderr
-    data = json.loads(e.stdout)
-    assert data["summary"][0]["policy"] == run.name + " (residual)"
+    return run, json.loads(e.stdout)["summary"]
+
+
+@pytest.mark.slow
+def test_train_sac_residual_trains_and_evaluates(tmp_path: Path) -> None:
+    run, rows = _train_and_evaluate(
+        tmp_path, "sac", SAC_SMALL, exp="res", steps=64, residual="true", episode_steps=20,
+        plots=True,
+    )  # fmt: skip
+    assert rows[0]["policy"] == run.name + " (residual)"
     assert (tmp_path / "ev" / "evaluation.png").is_file()
     # A checkpoint of a residual run is evaluated as residual too (its config is a folder up).
     ckpt = run / "checkpoints" / "model_64_steps.zip"
@@ -113,19 +126,11 @@ def test_train_sac_residual_trains_and_evaluates(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_train_ppo_trajectory_residual_trains_and_evaluates(tmp_path: Path) -> None:
-    r = _cli(
-        "train", "ppo", "--runs", str(tmp_path), "--exp", "traj", *PPO_SMALL,
-        "--set", "total_timesteps=128", "--set", "residual=trajectory",
+    run, rows = _train_and_evaluate(
+        tmp_path, "ppo", PPO_SMALL, exp="traj", steps=128, residual="trajectory",
+        episode_steps=30, plots=False,
     )  # fmt: skip
-    assert r.returncode == 0, r.stderr
-    run = _run_folder(r.stdout)
     assert "residual: trajectory" in (run / "config.yaml").read_text()
-    e = _cli(
-        "evaluate", str(run), "--episodes", "1", "--env", "max_episode_steps=30",
-        "--out", str(tmp_path / "ev"), "--json", "--no-progress", "--no-plots",
-    )  # fmt: skip
-    assert e.returncode == 0, e.stderr
-    rows = json.loads(e.stdout)["summary"]
     assert rows[0]["policy"] == run.name + " (trajectory residual)"
     assert all(row["fuel_Ns"] > 0 for row in rows)  # the SMC acted after contact
 

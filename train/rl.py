@@ -102,25 +102,24 @@ def load_config(algo: str, overrides: list[str] | None = None) -> dict[str, Any]
         v = cfg.get(name)
         if not isinstance(v, int) or isinstance(v, bool) or v < 1:
             raise ValueError(f"{name}: must be an integer >= 1, got {v!r}")
-    residual_mode(cfg)
+    residual_of(cfg)
     return cfg
 
 
-def residual_mode(cfg: dict[str, Any]) -> str | None:
-    """A config's residual mode (``RESIDUAL_MODES``) or None; raises a ValueError naming the key
-    for anything else. ``residual: true`` is ``thrust`` (the runs before the trajectory mode)."""
+def residual_of(cfg: dict[str, Any]) -> tuple[str, np.ndarray] | None:
+    """A config's residual: (mode, speed) with mode one of ``RESIDUAL_MODES`` and speed its
+    ``residual_speed`` (:func:`residual_speed`; used by the trajectory mode), or None; a
+    ValueError naming the key for anything else. ``residual: true`` is ``thrust`` (the runs
+    before the trajectory mode)."""
     v = cfg.get("residual", False)
     if v is False or v is None:
         return None
-    if v is True:
-        return "thrust"
-    if v not in RESIDUAL_MODES:
+    mode = "thrust" if v is True else v
+    if mode not in RESIDUAL_MODES:
         raise ValueError(
             f"residual: must be false, true or one of {list(RESIDUAL_MODES)}, got {v!r}"
         )
-    if v == "trajectory":
-        residual_speed(cfg)
-    return str(v)
+    return str(mode), residual_speed(cfg)
 
 
 RESIDUAL_SPEED = 0.05
@@ -132,9 +131,10 @@ def residual_speed(cfg: dict[str, Any]) -> np.ndarray:
     """A config's ``residual_speed`` as (x, y, z) [m/s per unit of action], shape (3,): one
     number for all three axes or three numbers, each > 0; a ValueError naming the key else."""
     raw = cfg.get("residual_speed", RESIDUAL_SPEED)
-    items = raw if isinstance(raw, (list, tuple)) else [raw]
+    items = list(np.ravel(raw)) if isinstance(raw, (list, tuple, np.ndarray)) else [raw]
+    number = (int, float, np.integer, np.floating)
     ok = len(items) in (1, 3) and all(
-        isinstance(x, (int, float)) and not isinstance(x, bool) and np.isfinite(x) and x > 0
+        isinstance(x, number) and not isinstance(x, bool) and np.isfinite(x) and x > 0
         for x in items
     )
     if not ok:
@@ -162,11 +162,9 @@ def make_vec_env(cfg: dict[str, Any], *, seed: int):  # type: ignore[no-untyped-
 
     venv = SB3NetCaptureVecEnv(vec)
     venv.seed(seed)
-    mode = residual_mode(cfg)
-    if mode is not None:
-        venv = ResidualSMCVecEnv(
-            venv, mode=mode, speed=residual_speed(cfg) if mode == "trajectory" else RESIDUAL_SPEED
-        )
+    res = residual_of(cfg)
+    if res is not None:
+        venv = ResidualSMCVecEnv(venv, mode=res[0], speed=res[1])
     # Episode returns and lengths for SB3's rollout/ep_rew_mean and ep_len_mean.
     return VecMonitor(venv)
 
@@ -188,9 +186,7 @@ def residual_env_action(
     observations."""
     own = np.asarray(own_action, dtype=np.float64)
     if mode == "trajectory":
-        b = own.reshape(-1, 4, 3).shape[0]
-        per_axis = np.broadcast_to(np.asarray(speed, dtype=np.float64), (3,))
-        dv = per_axis * np.clip(own.reshape(b, 4, 3), -1.0, 1.0)
+        dv = np.asarray(speed, dtype=np.float64) * np.clip(own.reshape(-1, 4, 3), -1.0, 1.0)
         return np.asarray(smc.act(obs, reference_velocity=dv))
     return residual_action(smc.action_map, smc.act(obs), own)
 
@@ -218,7 +214,7 @@ def _residual_class():  # type: ignore[no-untyped-def]
             amap = venv.get_attr("config")[0].actions if hasattr(venv, "get_attr") else None
             self.smc = SMCPolicy(action_map=amap)
             self.amap = self.smc.action_map
-            self.mode, self.speed = mode, np.broadcast_to(np.asarray(speed, float), (3,)).copy()
+            self.mode, self.speed = mode, speed
             self._obs: np.ndarray | None = None
 
         def reset(self):  # type: ignore[no-untyped-def]
@@ -249,8 +245,7 @@ def ResidualSMCVecEnv(venv, *, mode: str = "thrust", speed: Any = RESIDUAL_SPEED
     per unit of action, one number or (x, y, z)); see ``residual_env_action``."""
     if mode not in RESIDUAL_MODES:
         raise ValueError(f"mode: must be one of {list(RESIDUAL_MODES)}, got {mode!r}")
-    speed_list = list(np.ravel(speed)) if np.ndim(speed) else speed
-    return _residual_class()(venv, mode, residual_speed({"residual_speed": speed_list}))
+    return _residual_class()(venv, mode, residual_speed({"residual_speed": speed}))
 
 
 # --- train ---------------------------------------------------------------------------------------
@@ -528,9 +523,7 @@ def _actor(spec: str, seed: int):  # type: ignore[no-untyped-def]
         import yaml
 
         c = yaml.safe_load(cfg_path.read_text())
-        algo, mode = c.get("algo"), residual_mode(c)
-        if mode is not None:
-            residual = (mode, residual_speed(c) if mode == "trajectory" else RESIDUAL_SPEED)
+        algo, residual = c.get("algo"), residual_of(c)
         env_cfg = c.get("env") or {}
     amap = ActionMap(
         env_cfg.get("action_map", NetCaptureConfig.action_map), env_cfg.get("action_limit")
