@@ -196,6 +196,35 @@ def _node_lands(gap: float) -> Callable[[], tuple]:
     return build
 
 
+def _thread_strike(rise: float) -> Callable[[], tuple]:
+    """Thread 0-1 of the 2 x 2 net over the top face of a 100 kg, 20 cm box, both ends falling at
+    0.1 m/s, node 0 1 um above the face and node 1 ``rise`` [m] higher (the thread 1 % slack):
+    tilted, the node strikes alone and its thread points follow (after 4-11 ms for 1.5 mm, when
+    the node has rebounded), but a 25 ms step ends with them all inside the debris; flat (rise
+    0), the node and the thread's points touch together and share the pulse. Nodes 2 and 3 are
+    3 cm higher."""
+
+    def build() -> tuple[Model, State, np.ndarray]:
+        shape = box_debris((0.2, 0.2, 0.02), mass=100.0, sdf_spacing=0.002)
+        net = NetParams(side=0.04, actuator_mass=3.6e-4)
+        model = build_model(shape, net=net, contact=ContactParams())
+        l0 = model.rest_length
+        z = 0.01 + KAPPA + 1e-6
+        x = np.array(
+            [
+                [-0.5 * l0, 0.0, z],
+                [0.49 * l0, 0.0, z + rise],
+                [-0.5 * l0, 0.5 * l0, z + 0.03],
+                [0.49 * l0, 0.5 * l0, z + 0.03],
+            ]
+        )
+        vel = np.zeros((4, 3))
+        vel[:2, 2] = -0.1
+        return model, _state(model, x, vel, pos=np.zeros(3)), np.zeros((1, 4, 3))
+
+    return build
+
+
 def _spin_face(alpha0_deg: float) -> Callable[[], tuple]:
     """A resting node of the 2 x 2 net in the mid-plane of a 5 cm, 0.3 kg box spinning at
     6.28 rad/s (paper-d's rate) about z, 3 cm from the axis at ``alpha0_deg`` from the +x face's
@@ -281,6 +310,14 @@ CASES: tuple[Case, ...] = (
         _node_lands(2.5e-4),
         3.5e-3,
         "a node falling at 0.1 m/s lands on a 100 kg box 2.5 ms later, inside a step",
+        refine=4,
+    ),
+    Case(
+        "thread-tilted",
+        "contact",
+        _thread_strike(1.5e-3),
+        6e-5,
+        "a thread tilted by 2 degrees falls on a 100 kg box at 0.1 m/s: its node strikes alone",
         refine=4,
     ),
     Case(

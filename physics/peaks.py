@@ -50,7 +50,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from physics.contact import body_to_world, world_to_body
+from physics.contact import Contacts, body_to_world, world_to_body
 from physics.model import Model, State
 from physics.rigid import quat_to_matrix
 from physics.solvers import StepInfo, _cross, _thread_vectors
@@ -93,11 +93,19 @@ def pulse_peak_factor(zeta: ArrayLike) -> np.ndarray:
     z = np.asarray(zeta, dtype=float)
     zc = np.clip(z, 0.0, 0.5)
     w = np.sqrt(1.0 - zc * zc)
-    tau = np.arctan2(w * (1.0 - 4.0 * zc * zc), zc * (3.0 - 4.0 * zc * zc)) / w
+    tau = _peak_phase(zc)
     under = np.exp(-zc * tau) * (
         2.0 * zc * np.cos(w * tau) + (1.0 - 2.0 * zc * zc) / w * np.sin(w * tau)
     )
     return np.where(z < 0.5, under, 2.0 * z)
+
+
+def _peak_phase(zeta: np.ndarray) -> np.ndarray:
+    """omega t* of the arrest pulse's peak [-] (:func:`pulse_peak_factor`'s tau*): the first
+    stationary point of f for zeta < 1/2, 0 (the instant of arrival) from zeta = 1/2 on."""
+    zc = np.clip(zeta, 0.0, 0.5)
+    w = np.sqrt(1.0 - zc * zc)
+    return np.arctan2(w * (1.0 - 4.0 * zc * zc), zc * (3.0 - 4.0 * zc * zc)) / w
 
 
 def thread_restitution(zeta: ArrayLike) -> np.ndarray:
@@ -136,14 +144,18 @@ def thread_pulse_coefficient(model: Model) -> np.ndarray:
     return pulse_peak_factor(zeta) * np.sqrt(k * m_eff)
 
 
-def _arrival_speed(gap: np.ndarray, speed: np.ndarray, accel: np.ndarray, dt: float) -> np.ndarray:
-    """Closing speed [m/s] when a gap [m] closes under constant acceleration, all the same shape.
+def _arrival(
+    gap: np.ndarray, speed: np.ndarray, accel: np.ndarray, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Closing speed [m/s] and time [s] into the step when a gap [m] closes under constant
+    acceleration, all the same shape.
 
     gap > 0 closes as speed t + accel t^2 / 2; if that happens within dt, the speed then is
     sqrt(speed^2 + 2 accel gap) (energy, no root to solve). Otherwise something the free flight
-    does not show (the network, another contact) closed it: the speed at the end of the free
-    flight, speed + accel dt, is used. gap <= 0 (closed at the start): the start speed. Negative
-    results (opening) are clipped at zero.
+    does not show (the network, another contact) closed it, at a time the step does not resolve:
+    the speed at the end of the free flight, speed + accel dt, is used, and the time is dt.
+    gap <= 0 (closed at the start): the start speed, at time 0. Negative speeds (opening) are
+    clipped at zero.
     """
     disc = speed * speed + 2.0 * accel * gap
     root = np.sqrt(np.maximum(disc, 0.0))
@@ -151,8 +163,10 @@ def _arrival_speed(gap: np.ndarray, speed: np.ndarray, accel: np.ndarray, dt: fl
     denom = speed + root
     t_close = np.where(denom > 0.0, 2.0 * gap / np.where(denom > 0.0, denom, 1.0), np.inf)
     reached = (disc >= 0.0) & (t_close <= dt)
-    out = np.where(gap <= 0.0, speed, np.where(reached, root, speed + accel * dt))
-    return np.maximum(out, 0.0)
+    closed = gap <= 0.0
+    out = np.where(closed, speed, np.where(reached, root, speed + accel * dt))
+    when = np.where(closed, 0.0, np.where(reached, t_close, dt))
+    return np.maximum(out, 0.0), when
 
 
 def _free_acceleration(model: Model, state: State, thrust: np.ndarray) -> np.ndarray:
@@ -203,7 +217,7 @@ def thread_peak_tension(
       dv_pred is at least ``MASS_FROM_STEP_MIN`` of the arrival speed;
     * arrival speed v0: for a thread slack at the start, its ends' closing speed when its length
       reaches l0 (start-of-step velocity plus the free acceleration of thrust and hooks over the
-      gap l0 - L, :func:`_arrival_speed`), since XPBD spreads a snap inside a step over that step
+      gap l0 - L, :func:`_arrival`), since XPBD spreads a snap inside a step over that step
       and the next (the velocity after a step is its average, which includes the time before the
       snap); for a thread taut at the start, dv.
 
@@ -240,7 +254,7 @@ def thread_peak_tension(
     sustained = np.where(slack_start, 0.0, np.minimum(np.asarray(state.tension, float), tension))
     impulse = (tension - sustained) * dt
     dv = np.maximum(rate - rate_new, 0.0)
-    v0 = np.where(slack_start, _arrival_speed(gap, rate, accel, dt), dv)
+    v0 = np.where(slack_start, _arrival(gap, rate, accel, dt)[0], dv)
     v0 = np.where(taut, v0, 0.0)
     # The mass is measured against the predicted closing speed (thrust included): J holds the
     # momentum that the thrust gave one end and the thread passed on to the other.
@@ -284,17 +298,70 @@ def contact_pulse_coefficient(
     its centre of mass, r from it to the point). So omega = omega_c sqrt(m_pt / m_rel) and
     zeta = zeta_c sqrt(m_pt / m_rel); for a debris much heavier than a node, m_rel = m_pt and
     P = G(0.215) omega_c m_pt. The point's force is shared by ``contacts.scale`` (the nodes'
-    averaging over their points), as in both integrators.
+    averaging over their points), as in both integrators; :func:`contact_peak_force` shares a
+    strike's pulse among the points touching during it instead (:func:`_share_at_touch`).
     """
     con = info.contacts
     if con.count == 0:
         return np.zeros(0)
     if w_rel is None:
         w_rel = _relative_inverse_mass(model, state, info)
+    return con.scale * _contact_pulse(model, con, w_rel)[0]
+
+
+def _contact_pulse(model: Model, con: Contacts, w_rel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each contact point's pulse before sharing: G(zeta) omega m_rel [N s/m] and the time from
+    the touch to the peak [s], both (C,) (:func:`contact_pulse_coefficient`)."""
     ratio = np.sqrt(w_rel / con.w)  # sqrt(m_pt / m_rel) >= 1
     omega = model.omega_contact * ratio
     zeta = model.zeta_contact * ratio
-    return con.scale * pulse_peak_factor(zeta) * omega / w_rel
+    return pulse_peak_factor(zeta) * omega / w_rel, _peak_phase(zeta) / omega
+
+
+def _share_at_touch(con: Contacts, touch: np.ndarray, rise: np.ndarray, nodes: int) -> np.ndarray:
+    """The share of a strike's pulse that each contact point carries [-], (C,).
+
+    Why not ``contacts.scale``: that divides each point's force by the number of points on its
+    most shared node at the END of the step. In the resolved dynamics (the reference reads the
+    count at every 2 us step) a pulse is shared by the points that touch before its peak, and a
+    25 ms step ends with points inside the debris that arrive much later: a thread striking a
+    face tilted by 2 degrees (node first, its thread points 4-11 ms later) ends the step with
+    four points on the node, and its estimate came out 0.50 of the reference's peak at 25 ms,
+    0.79 at 5 ms (``physics.bench_peaks`` "thread-tilted"; 0.99 with this share at every step).
+
+    So point p's share is 1 / max over its nodes of the number of points on the node (a node's
+    own point once, a thread point at both ends, as ``contacts.scale`` counts) that touch no
+    later than p's peak, ``touch_q <= touch_p + rise_p``. When they all touch together (a
+    thread landing flat) this is ``contacts.scale``.
+
+    Args:
+        con: the step's contact points.
+        touch: when each point touches, from the step's start [s], (C,) (:func:`_arrival`).
+        rise: time from its touch to its pulse's peak [s], (C,) (:func:`_contact_pulse`).
+        nodes: nodes per simulation.
+
+    Comparisons are between times only, per node, so a simulation's shares do not depend on the
+    rest of the batch (bit for bit).
+    """
+    thread = np.flatnonzero(~con.is_node)
+    owner = np.concatenate([np.arange(con.count), thread])
+    node = np.concatenate([con.env * nodes + con.a, (con.env * nodes + con.b)[thread]])
+    t = touch[owner]
+    order = np.lexsort((t, node))  # by node, then by time
+    node_s, t_s = node[order], t[order]
+    limit = (touch + rise)[owner][order]
+    # Entries before one in its node's group touch no later (sorted), so they count; those after
+    # it count while they touch by its limit (a group holds at most 13 entries).
+    start = np.searchsorted(node_s, node_s, side="left")
+    count = np.arange(node_s.size) - start + 1
+    size = np.bincount(np.searchsorted(np.unique(node_s), node_s))
+    for k in range(1, int(size.max())):
+        ahead = np.arange(node_s.size - k)
+        late = (node_s[ahead + k] == node_s[ahead]) & (t_s[ahead + k] <= limit[ahead])
+        count[ahead] += late
+    most = np.ones(con.count)
+    np.maximum.at(most, owner[order], count.astype(float))
+    return 1.0 / most
 
 
 def contact_peak_force(model: Model, state: State, info: StepInfo, dt: float) -> np.ndarray:
@@ -315,10 +382,13 @@ def contact_peak_force(model: Model, state: State, info: StepInfo, dt: float) ->
     (the point's distance to the surface less the thread radius). Below
     ``contact.restitution_threshold`` it counts as resting contact (no pulse, as in XPBD). Then
 
-        peak = max(F_n,avg - scale (1 + e) m_rel v0 / dt, 0) + P v0,
+        peak = max(F_n,avg - scale (1 + e) m_rel v0 / dt, 0) + s G omega m_rel v0,
 
     the sustained part of the step's normal impulse (what XPBD's collision, restitution e
-    included, does not account for) plus the soft-sphere pulse (:func:`contact_pulse_coefficient`).
+    included, does not account for) plus the soft-sphere pulse (:func:`contact_pulse_coefficient`
+    before its sharing), with the share s of the points touching before the pulse's peak
+    (:func:`_share_at_touch`, where the touch is the moment the gap closes; ``scale`` when all
+    the step's points touch together).
     A node pressed on the debris has v0 = 0 and gives back its average normal force. Friction is
     not included: it is at most mu_s times the normal force.
     """
@@ -356,14 +426,16 @@ def contact_peak_force(model: Model, state: State, info: StepInfo, dt: float) ->
     closing_accel = -np.einsum("ci,ci->c", a_pt, nrm0)
     # Start-of-step gap: the point's distance to the surface, less the thread radius.
     gap = phi0 - model.kappa
-    v0 = _arrival_speed(gap, approach, closing_accel, dt)
+    v0, touch = _arrival(gap, approach, closing_accel, dt)
     v0 = np.where(v0 > model.contact.restitution_threshold, v0, 0.0)
     w_rel = _relative_inverse_mass(model, state, info, rot)
-    p_coef = contact_pulse_coefficient(model, state, info, w_rel)
+    coef, rise = _contact_pulse(model, con, w_rel)
+    # XPBD's collision impulse is shared by contacts.scale (all the step's points); the resolved
+    # pulse by the points that touch before its peak.
     collision = con.scale * (1.0 + model.contact.restitution) * v0 / w_rel
     f_n = np.einsum("ci,ci->c", np.asarray(info.contact_force, dtype=float), nrm)
     sustained = np.maximum(f_n - collision / dt, 0.0)
-    return sustained + p_coef * v0
+    return sustained + _share_at_touch(con, touch, rise, nn) * coef * v0
 
 
 def contact_peak_force_per_sim(model: Model, state: State, info: StepInfo, dt: float) -> np.ndarray:

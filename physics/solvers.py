@@ -41,7 +41,7 @@ Why 25 ms by default: the 1 ms step the direct solve was built at runs 0.63 time
 25 ms it runs about 18 times faster per simulated second at B = 1 and 10-13 times at B = 64
 (``python -m physics.bench``), and the capture's figures stay within 10 % of the 1 ms step's
 (envelopment, opening area, spin, fuel, contact time: ``tests/test_step_independence.py``;
-its resolved peaks within 1.3 times but paper-d's contact force, 0.63 of the 1 ms step's).
+its resolved peaks within 1.3 times: tensions x 0.78-1.19, contact forces x 0.80-0.86).
 At 50 ms they did not: paper-d's spin after 2.5 s was 15 % off and its resolved peaks 4-15 times
 lower. Forces are reported as resolved peaks estimated from each step (``step(...,
 peak_forces=True)``, ``physics.peaks``), not as the step's averages.

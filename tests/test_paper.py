@@ -24,7 +24,7 @@ from train.paper import CRITERIA, PAPER, success
 
 OPEN = {"spin", "tension", "contact"}
 """Targets not reached in paper-d (20 s, default physics): residual spin 0.32 rad/s, peak
-thread tension 22 N and peak contact force 6.6 N when the net winds round the 6.28 rad/s debris.
+thread tension 22 N and peak contact force 8.5 N when the net winds round the 6.28 rad/s debris.
 (Enveloped at the end is met here, and by 6 of 8 copies of d with the net's offset moved by
 0.5 mm: see ``agents.SMCGains``.)"""
 

@@ -9,7 +9,9 @@ from scipy.integrate import solve_ivp
 
 from physics import Integrator, box_debris, step
 from physics.bench_peaks import CASES, DTS, REFERENCE_SAFETY, Case, run_case
+from physics.contact import Contacts
 from physics.peaks import (
+    _share_at_touch,
     contact_peak_force,
     contact_pulse_coefficient,
     pulse_peak_factor,
@@ -154,6 +156,39 @@ def test_a_node_pressed_on_the_debris_gives_back_its_load():
             assert fn.sum() == pytest.approx(10.0, rel=1e-3)
             np.testing.assert_allclose(contact_peak_force(model, state, info, 1e-3), fn, rtol=1e-9)
         state = new
+
+
+def _thread_contacts(envs: list[int]) -> Contacts:
+    """Per simulation: node 0's point, the three points of thread 0-1 (t = 1/4, 1/2, 3/4) and
+    node 1's point: four points on each node at the step's end (a thread point counts at both
+    ends), so ``scale`` is 1/4 for all."""
+    env = np.repeat(envs, 5)
+    a = np.tile([0, 0, 0, 0, 1], len(envs))
+    b = np.tile([0, 1, 1, 1, 1], len(envs))
+    t = np.tile([0.0, 0.25, 0.5, 0.75, 0.0], len(envs))
+    z, z3 = np.zeros(env.size), np.zeros((env.size, 3))
+    return Contacts(
+        env=env, a=a, b=b, t=t, p=z3, p_body=z3, r=z3, normal=z3, depth=z, w=z + 1.0,
+        scale=z + 0.25, is_node=t == 0.0,
+    )  # fmt: skip
+
+
+def test_a_strike_is_shared_by_the_points_touching_before_its_peak():
+    rise = np.full(10, 1e-5)
+    # Simulation 0: the thread tilted, node 0 touches first and its points follow 4 ms apart;
+    # simulation 1: all five touch together (a thread landing flat).
+    touch = np.concatenate([[0.0, 4e-3, 8e-3, 12e-3, 16e-3], np.zeros(5)])
+    share = _share_at_touch(_thread_contacts([0, 1]), touch, rise, nodes=4)
+    # Point k touches with k points of node 0 in contact (itself included); node 1's own
+    # point last, with all four of node 1's.
+    np.testing.assert_array_equal(share[:5], [1.0, 1 / 2, 1 / 3, 1 / 4, 1 / 4])
+    np.testing.assert_array_equal(share[5:], 0.25)  # = contacts.scale
+    # A point touching within another's rise shares that one's peak; each simulation alone
+    # gives the same shares (bit for bit).
+    alone = _share_at_touch(_thread_contacts([0]), touch[:5], rise[:5], nodes=4)
+    np.testing.assert_array_equal(alone, share[:5])
+    close = _share_at_touch(_thread_contacts([0]), np.array([0.0, 5e-6, 1, 1, 1]), rise[:5], 4)
+    assert close[0] == 0.5 and close[1] == 0.5
 
 
 def test_contact_pulse_uses_the_debris_generalised_mass():

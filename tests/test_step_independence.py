@@ -22,9 +22,10 @@ actions by 1e-7 relative moved one 1 ms run's median by 40 %), so one run per st
 factor 1.3. Each scenario runs as a batch of ``MEMBERS`` captures: the scenario itself (member 0,
 which the other figures use: a batch equals single runs bit for bit) and copies with the net's
 offset moved by 0.5 mm, below every figure's resolution; the peaks are compared as medians over
-all members' windows in contact (any step of the window touched). The tensions and paper-a's
-contact force agree within the estimate's error; paper-d's contact force, low at 25 ms, does not
-(``OPEN``, asserted to still fail).
+all members' windows in contact (any step of the window touched). All four agree within the
+estimate's error: paper-d's contact force did so only once a strike's pulse was shared among the
+points touching before its peak rather than all the points a 25 ms step ends with
+(``physics.peaks._share_at_touch``; x 0.63 before, x 0.80 after).
 
 What agreement between the two steps cannot show: that both are right. Paper-d's spin at 2.5 s
 agrees within 10 % (5.55 against 5.97 rad/s), but both steps miss most of the despin of the first
@@ -117,27 +118,9 @@ def _peak_ratio(pair, key: str) -> tuple[float, float]:
     return a, b
 
 
-OPEN = {
-    # Medians of the 50 ms window peaks in contact over the ensemble, 1 ms against 25 ms
-    # (baseline, default, ratio; the causes are likely ones, not isolated by a measurement).
-    # paper-d contact 3.17 against 2.00 N (x 0.63): a 25 ms step puts several points of a node
-    # inside the debris at once (a median of 4.5 points in contact against 2.4 at 1 ms over
-    # paper-a's windows) and ``contacts.scale`` shares the pulse among them, where the 1 ms
-    # step's first point takes it alone; and at 25 ms the light nodes move with the
-    # step-averaged velocity of the implicit solve, without the node-scale flutter that drives
-    # the 1 ms run's strikes. (Paper-a's contact, x 0.68 with the approach read in the predicted
-    # pose's geometry, holds at x 0.81 since it is read in the start-of-step geometry.)
-    ("paper-d", "max_contact_force_N"),
-}
-
-
 @pytest.mark.parametrize("key", ["max_tension_N", "max_contact_force_N"])
 def test_resolved_peaks_agree_within_the_estimates_error(pair, key):
     factor = 1.0 + float(thread_restitution(0.5))
     a, b = _peak_ratio(pair, key)
     agree = 1.0 / factor <= b / a <= factor
-    msg = f"{pair[0]} {key}: baseline {a:.4g}, default {b:.4g} (x {b / a:.3g})"
-    if (pair[0], key) in OPEN:
-        assert not agree, f"now within a factor {factor:.3f}: take it out of OPEN ({msg})"
-        pytest.xfail(f"open (see OPEN): {msg}")
-    assert agree, msg
+    assert agree, f"{pair[0]} {key}: baseline {a:.4g}, default {b:.4g} (x {b / a:.3g})"
