@@ -197,6 +197,16 @@ class SMCGains:
       suite's 12 s episodes the four scenarios kept more spin (mean 0.76 against 0.43 rad/s).
       The default stays at the approach speed for the paper's d; for random debris
       ``SMCGains(drag_speed=0.06)`` is the stronger baseline.
+
+      ``bag_depth`` (opt-in) limits how far the corners lead the debris along +z. Without it a
+      debris that the wrap has left nearly at rest (paper-a: 0.2-1.4 cm/s along z from 3 to
+      12 s) lets the 4 cm/s drag deepen the bag until it snaps taut on it (at 15 s), and the
+      yank spins it up again (0.29 rad/s at 12 s, 0.46 at 20 s). Over the ensembles of 8 above,
+      ``bag_depth=0.33`` keeps every capture and lowers the median residual spin of a and c
+      from 0.36 and 0.34 to 0.14 and 0.16 rad/s (b: 0.18 either way; d, whose debris outruns
+      the corners, 0.59 either way); 0.25 and 0.30 m captured fewer of a and b, 0.36 m left
+      more spin (README, "A bag-depth limit"). It is off by default because the env's 12 s
+      episodes end before it acts, and the trained residual policies use the default SMC.
     """
 
     alpha: float = 1.0
@@ -230,6 +240,13 @@ class SMCGains:
     """CLOSE_AND_DRAG: time to close each actuator's (x, y) onto its target's [s]."""
     drag_speed: float = 0.04
     """CLOSE_AND_DRAG: speed along +z from first contact on [m/s] (the approach speed)."""
+    bag_depth: float | None = None
+    """CLOSE_AND_DRAG: if set, the most the corners lead the debris along +z [m] (mean actuator
+    z less the debris' z): past ``bag_depth - drag_speed / bag_gain`` the drag slows to the
+    debris' own speed plus ``bag_gain`` times what is left, so the bag deepens onto the debris
+    without snapping taut on it (see the class docstring). None: drag on at ``drag_speed``."""
+    bag_gain: float = 0.2
+    """CLOSE_AND_DRAG with ``bag_depth``: rate [1/s] at which the lead closes onto bag_depth."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.trajectory, SMCTrajectory):
@@ -254,6 +271,12 @@ class SMCGains:
                 raise ValueError(f"{name}: must be finite and > 0, got {val!r}")
         if not (np.isfinite(self.drag_speed) and self.drag_speed >= 0):
             raise ValueError(f"drag_speed: must be finite and >= 0 m/s, got {self.drag_speed!r}")
+        if self.bag_depth is not None and not (np.isfinite(self.bag_depth) and self.bag_depth > 0):
+            raise ValueError(
+                f"bag_depth: must be finite and > 0 m (or None), got {self.bag_depth!r}"
+            )
+        if not (np.isfinite(self.bag_gain) and self.bag_gain > 0):
+            raise ValueError(f"bag_gain: must be finite and > 0 1/s, got {self.bag_gain!r}")
         if not (np.isfinite(self.xi) and self.xi >= 0):
             raise ValueError(f"xi: must be finite and >= 0, got {self.xi!r}")
         if not 0.0 < self.lam < 1.0:
@@ -414,6 +437,9 @@ class SMCPolicy(Policy):
             mem.offset[start] = 0.0
         thrust = np.zeros((b, 4, 3))
         on = mem.started
+        bag = self._bag_slowdown(o, pos)
+        if bag is not None:
+            dv = bag if dv is None else dv + bag
         mem.last_dv = np.zeros((b, 4, 3)) if dv is None else np.where(on[:, None, None], dv, 0.0)
         if on.any():
             xd, vd, ad = self._desired(o)
@@ -433,6 +459,21 @@ class SMCPolicy(Policy):
         thrust = np.clip(thrust, -g.max_thrust, g.max_thrust)
         a = self.action_map.action(thrust.reshape(b, ACTION_DIM))
         return a[0] if single else a
+
+    def _bag_slowdown(self, o: np.ndarray, pos: np.ndarray) -> np.ndarray | None:
+        """The change of the desired velocity [m/s] (B, 4, 3) that ``gains.bag_depth`` asks for
+        (along z only, the same for the four corners), or None without it."""
+        g = self.gains
+        if g.bag_depth is None or g.trajectory is not SMCTrajectory.CLOSE_AND_DRAG:
+            return None
+        sl = self._sl
+        debris_z = o[:, sl["net_centroid"]][:, 2] + o[:, sl["debris_rel_pos"]][:, 2]
+        debris_vz = o[:, sl["net_centroid_vel"]][:, 2] + o[:, sl["debris_rel_vel"]][:, 2]
+        lead = pos[:, :, 2].mean(axis=1) - debris_z
+        follow = debris_vz + np.maximum(g.bag_gain * (g.bag_depth - lead), 0.0)
+        out = np.zeros(pos.shape)
+        out[:, :, 2] = (np.minimum(g.drag_speed, follow) - g.drag_speed)[:, None]
+        return out
 
 
 def _close_and_drag(

@@ -257,6 +257,39 @@ def test_smc_reference_velocity_moves_the_desired_trajectory() -> None:
             pol.act(make_obs(1, t=0.55, tsc=-1.0, pos=CORNERS), bad)
 
 
+def test_smc_bag_depth_stops_the_corners_gaining_on_the_debris() -> None:
+    # The debris of these observations sits at z = 0 (its fields are zero). With bag_depth D the
+    # desired z speed is min(drag_speed, v_debris + bag_gain (D - lead)): the drag is the plain
+    # SMC's, bit for bit, until the lead reaches D - drag_speed / bag_gain (0.3 m, at
+    # 1 + (0.3 - 0.04) / 0.04 = 7.5 s), then the lead closes onto D as exp(-bag_gain t).
+    g = SMCGains(bag_depth=0.5)
+    out = _double_integrator(g, duration=30.0)
+    plain = _double_integrator(SMCGains(), duration=30.0)
+    t = out["t"]
+    before = t < 7.5 - 0.05  # the slowdown starts within a control tick of 7.5 s
+    assert np.array_equal(out["xs"][before], plain["xs"][before])
+    lead = out["xs"][:, :, 2].mean(axis=1)
+    # At 30 s: 0.5 - 0.2 exp(-0.2 x 22.5) = 0.4978 m, moving at 0.2 x 2.2 mm = 0.44 mm/s; the
+    # loop lags its reference by v / alpha (0.4 mm), within the 1 mm allowed, and never passes D.
+    assert abs(lead[-1] - (0.5 - 0.2 * np.exp(-0.2 * 22.5))) < 1e-3
+    assert lead.max() < 0.5
+    np.testing.assert_allclose(out["v"][:, 2], 0.2 * 0.2 * np.exp(-0.2 * 22.5), atol=2e-4)
+    # One tick with a moving debris: lead D - 0.05 m, debris at 0.01 m/s along z.
+    pol = SMCPolicy(SMCGains(bag_depth=0.4))
+    pos = CORNERS + np.array([0.0, 0.0, 0.35])
+    for tick in (1.0, 1.05):
+        o = make_obs(1, t=tick, tsc=tick - 1.0, pos=pos)
+        o[:, SL["debris_rel_vel"]] = [0.0, 0.0, 0.01]
+        pol.act(o)
+    _, vd, _ = pol.desired(o)
+    np.testing.assert_allclose(vd[..., 2], 0.01 + 0.2 * 0.05, rtol=1e-6)
+    for bad in ({"bag_depth": 0.0}, {"bag_depth": float("nan")}, {"bag_gain": 0.0}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            SMCGains(**bad)
+    assert make_policy("smc:bag_depth=0.33").gains == SMCGains(bag_depth=0.33)
+    assert make_policy("smc:bag_depth=none").gains == SMCGains()
+
+
 def test_smc_memory_reset_and_new_episode() -> None:
     pol = SMCPolicy()
     pol.act(make_obs(2, t=1.0, tsc=0.0, pos=CORNERS))

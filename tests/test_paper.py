@@ -67,6 +67,7 @@ def test_paper_command_writes_the_tables_and_time_series(tmp_path: Path) -> None
     bad = _cli("paper", "--scenario", "paper-e", "--out", str(out))
     assert bad.returncode != 0 and "paper-e" in bad.stderr
     assert data["dt_s"] == 0.025 and "dt = 25 ms" in md
+    assert data["smc_gains"]["bag_depth"] is None and "defaults" in md
 
 
 def test_paper_command_takes_a_finer_step_and_rejects_one_out_of_range(tmp_path: Path) -> None:
@@ -75,6 +76,10 @@ def test_paper_command_takes_a_finer_step_and_rejects_one_out_of_range(tmp_path:
     for dt in (0.0, 0.05, float("nan")):
         with pytest.raises(ValueError, match=r"dt: must be in \[1e-05, 0.025\] s"):
             paper_command(tmp_path, scenarios=["paper-a"], plots=False, progress=False, dt=dt)
+    with pytest.raises(ValueError, match="bag_depth: must be finite and > 0"):
+        paper_command(
+            tmp_path, scenarios=["paper-a"], plots=False, progress=False, smc="bag_depth=0"
+        )
     assert not any(tmp_path.iterdir())  # nothing written
     bad = _cli("paper", "--dt", "1", "--out", str(tmp_path / "x"))
     assert bad.returncode != 0 and "dt: must be in" in bad.stderr
@@ -84,10 +89,11 @@ def test_robustness_command_covers_axes_gaps_and_rates(tmp_path: Path) -> None:
     out = tmp_path / "rob"
     r = _cli(
         "robustness", "--rates", "2", "--duration", "1.5", "--no-plots", "--no-progress",
-        "--out", str(out)
+        "--smc", "bag_depth=0.33", "--out", str(out)
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
     data = json.loads((out / "robustness.json").read_text())
+    assert data["smc_gains"]["bag_depth"] == 0.33 and data["trajectory"] == "close_and_drag"
     runs = data["runs"]
     assert len(runs) == 2 * 3 * 2
     assert {(x["gap_m"], x["axis"], x["spin_rad_s"]) for x in runs} == {

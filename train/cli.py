@@ -670,6 +670,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="XPBD step [s] (default physics.DEFAULT_DT, 0.025; down to 1e-5): a finer step "
         "resolves more of the wrap's despin (python -m train.bench_despin)",
     )
+    pp.add_argument(
+        "--smc",
+        default="",
+        metavar="KEY=VALUE,...",
+        help="agents.SMCGains fields changed from their defaults, as in evaluate's "
+        "smc:KEY=VALUE,... (e.g. --smc bag_depth=0.33)",
+    )
     pp.add_argument("--no-plots", action="store_true", help="only the tables and time series")
     pp.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     pp.set_defaults(func=_paper)
@@ -698,8 +705,14 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--trajectory",
         choices=["close_and_drag", "line"],
-        default="close_and_drag",
+        default=None,
         help="the SMC's desired trajectory (agents.SMCTrajectory; default close_and_drag)",
+    )
+    r.add_argument(
+        "--smc",
+        default="",
+        metavar="KEY=VALUE,...",
+        help="agents.SMCGains fields changed from their defaults (e.g. --smc bag_depth=0.33)",
     )
     r.add_argument("--no-plots", action="store_true", help="only the table")
     r.add_argument("--no-progress", action="store_true", help="hide the progress bar")
@@ -803,6 +816,7 @@ def _paper(args: argparse.Namespace) -> int:
         plots=not args.no_plots,
         progress=not args.no_progress,
         dt=args.dt,
+        smc=args.smc,
     )
 
 
@@ -817,6 +831,7 @@ def _robustness(args: argparse.Namespace) -> int:
         plots=not args.no_plots,
         progress=not args.no_progress,
         trajectory=args.trajectory,
+        smc=args.smc,
     )
 
 

@@ -19,6 +19,7 @@ time from first contact to envelopment, and the final state after a longer captu
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 from dataclasses import replace
@@ -126,6 +127,11 @@ def _run_group(  # type: ignore[no-untyped-def]
     return model, state, rec
 
 
+def _gains_dict(gains: Any) -> dict[str, Any]:
+    """An ``agents.SMCGains`` as JSON-ready values (its trajectory by name)."""
+    return {k: getattr(v, "value", v) for k, v in dataclasses.asdict(gains).items()}
+
+
 def _fmt(v: Any, nd: int = 2) -> str:
     if v is None:
         return "-"
@@ -149,15 +155,26 @@ def _table(head: list[str], rows: list[list[str]]) -> str:
 
 
 def paper_command(
-    out: Path, *, scenarios: list[str], plots: bool, progress: bool, dt: float | None = None
+    out: Path,
+    *,
+    scenarios: list[str],
+    plots: bool,
+    progress: bool,
+    dt: float | None = None,
+    smc: str = "",
 ) -> int:
     """Run ``scenarios`` (paper-a .. paper-d) with SMC and without control; write the tables,
     summary.json, and per scenario timeseries.npz and the plots into ``out``. ``dt`` [s] is the
-    XPBD step (default ``physics.DEFAULT_DT``; between ``1e-5`` and ``DEFAULT_DT``)."""
+    XPBD step (default ``physics.DEFAULT_DT``; between ``1e-5`` and ``DEFAULT_DT``). ``smc``:
+    ``agents.SMCGains`` fields changed from their defaults, ``KEY=VALUE,...`` (as in
+    ``netcapture evaluate smc:KEY=VALUE,...``; empty: the defaults)."""
+    from agents import SMCGains, smc_gains
     from physics import DEFAULT_DT, metrics
     from physics.simulate import CaptureThresholds
     from train.cli import _machine, _plots
 
+    gains = smc_gains(smc) if smc else None  # checked before anything is written
+    policy_name = f"smc:{smc}" if smc else "smc"
     for n in scenarios:
         if n not in PAPER:
             raise ValueError(f"scenario: must be among {sorted(PAPER)}, got {n!r}")
@@ -175,7 +192,7 @@ def paper_command(
     # a batch of one runs at 8x real time, so the eight runs take well under a minute.
     for n in scenarios:
         duration = PAPER[n]["duration_s"]
-        for key, policy in (("smc", "smc"), ("passive", None)):
+        for key, policy in (("smc", policy_name), ("passive", None)):
             if progress:
                 label = "SMC" if policy else "no control"
                 print(f"paper: {n}, {label}, {duration:g} s", file=sys.stderr)
@@ -272,7 +289,8 @@ def paper_command(
     md = [
         "# netcapture paper: scenarios a-d",
         "",
-        f"SMC (``agents.SMCPolicy``, defaults) from first contact; XPBD, direct threads, "
+        f"SMC (``agents.SMCPolicy``, {'gains ' + smc if smc else 'defaults'}) from first "
+        "contact; XPBD, direct threads, "
         f"dt = {step * 1e3:g} ms; runs of the paper's length from the start of the approach "
         "(a, d: 20 s; b, c: 22.5 s). Cells: ours (the paper's). Our first contact comes ~1-2.5 s "
         "after the start, the paper's 13.7-16.5 s: compare contact to envelopment.",
@@ -300,6 +318,7 @@ def paper_command(
         "machine": _machine(),
         "command": command,
         "dt_s": step,
+        "smc_gains": _gains_dict(gains or SMCGains()),
         "paper": PAPER,
         "criteria": CRITERIA,
         "met": checks,
@@ -333,16 +352,21 @@ def robustness_command(
     duration: float,
     plots: bool,
     progress: bool,
-    trajectory: str = "close_and_drag",
+    trajectory: str | None = None,
+    smc: str = "",
 ) -> int:
     """The SMC over ``rates`` spin rates in [0, max_spin] about each body axis, gaps 4 and 10 cm,
-    in one batch of 6 x rates; writes robustness.md / .json and robustness.png into ``out``."""
-    from agents import PolicyController, SMCGains, SMCPolicy, SMCTrajectory
+    in one batch of 6 x rates; writes robustness.md / .json and robustness.png into ``out``.
+    ``smc``: ``agents.SMCGains`` fields changed from their defaults (``KEY=VALUE,...``);
+    ``trajectory``, if given, overrides its trajectory."""
+    from agents import PolicyController, SMCGains, SMCPolicy, SMCTrajectory, smc_gains
     from physics import DEFAULT_DT, build_model, initial_state, paper_scenario
     from physics.simulate import run
     from train.cli import _machine
 
-    gains = SMCGains(trajectory=SMCTrajectory(trajectory))
+    gains = smc_gains(smc) if smc else SMCGains()
+    if trajectory is not None:
+        gains = dataclasses.replace(gains, trajectory=SMCTrajectory(trajectory))
     if rates < 2:
         raise ValueError(f"rates: must be >= 2, got {rates}")
     if not (np.isfinite(max_spin) and max_spin > 0):
@@ -411,7 +435,8 @@ def robustness_command(
         "# netcapture robustness: SMC over spin rate, axis and gap",
         "",
         f"{len(scen)} captures of {duration:g} s (XPBD direct, dt = {DEFAULT_DT * 1e3:g} ms), SMC "
-        f"trajectory {gains.trajectory.value}, the paper's debris and targets. A cell is captured "
+        f"trajectory {gains.trajectory.value}{', gains ' + smc if smc else ''}, the paper's "
+        "debris and targets. A cell is captured "
         "when the run ends enveloped (>= 0.7) with "
         "no escape, collision or piercing and the net intact; it shows the residual spin "
         "[rad/s], or what failed: N not enveloped at the end, E escaped, C actuators collided, "
@@ -430,6 +455,7 @@ def robustness_command(
                 "machine": _machine(),
                 "command": command,
                 "trajectory": gains.trajectory.value,
+                "smc_gains": _gains_dict(gains),
                 "largest": largest,
                 "runs": results,
             },
