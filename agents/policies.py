@@ -242,8 +242,9 @@ class SMCGains:
     """CLOSE_AND_DRAG: speed along +z from first contact on [m/s] (the approach speed)."""
     bag_depth: float | None = None
     """CLOSE_AND_DRAG: if set, the most the corners lead the debris along +z [m] (mean actuator
-    z less the debris' z): past ``bag_depth - drag_speed / bag_gain`` the drag slows to the
-    debris' own speed plus ``bag_gain`` times what is left, so the bag deepens onto the debris
+    z less the debris' z): the desired z speed is min(drag_speed, v_debris + bag_gain
+    (bag_depth - lead)), so past ``bag_depth - (drag_speed - v_debris) / bag_gain`` the drag
+    slows towards the debris' own speed and the bag deepens onto the debris
     without snapping taut on it (see the class docstring). None: drag on at ``drag_speed``."""
     bag_gain: float = 0.2
     """CLOSE_AND_DRAG with ``bag_depth``: rate [1/s] at which the lead closes onto bag_depth."""

@@ -20,7 +20,9 @@ The estimate. Over a step the force on a thread (or a contact point) is split in
   arrest it made), floored at its ends' 1 / (w_a + w_b): two 10 kg corners arrested through a
   chain of light nodes load every thread of the chain with the corners' mass
   (:func:`thread_peak_tension`). For a contact point it is the point's mass with the debris'
-  generalised mass (:func:`contact_pulse_coefficient`);
+  generalised mass (:func:`contact_pulse_coefficient`), and the pulse is shared among the points
+  on its nodes that touch before its peak, not among all those the step ends with
+  (:func:`contact_peak_force`);
 * a sustained part: the last step's tension for a thread taut at the start (the contact's
   average normal force beyond its collision impulse). A steady load (an actuator pulling
   slowly, a taut net, a node pressed on the debris) has no arrival speed, so its estimate is its
