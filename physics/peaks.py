@@ -355,12 +355,11 @@ def _share_at_touch(con: Contacts, touch: np.ndarray, rise: np.ndarray, nodes: i
     # Entries before one in its node's group touch no later (sorted), so they count; those after
     # it count while they touch by its limit (a group holds at most 13 entries).
     start = np.searchsorted(node_s, node_s, side="left")
+    end = np.searchsorted(node_s, node_s, side="right")
     count = np.arange(node_s.size) - start + 1
-    size = np.bincount(np.searchsorted(np.unique(node_s), node_s))
-    for k in range(1, int(size.max())):
+    for k in range(1, int((end - start).max())):
         ahead = np.arange(node_s.size - k)
-        late = (node_s[ahead + k] == node_s[ahead]) & (t_s[ahead + k] <= limit[ahead])
-        count[ahead] += late
+        count[ahead] += (ahead + k < end[ahead]) & (t_s[ahead + k] <= limit[ahead])
     most = np.ones(con.count)
     np.maximum.at(most, owner[order], count.astype(float))
     return 1.0 / most
@@ -437,6 +436,8 @@ def contact_peak_force(model: Model, state: State, info: StepInfo, dt: float) ->
     collision = con.scale * (1.0 + model.contact.restitution) * v0 / w_rel
     f_n = np.einsum("ci,ci->c", np.asarray(info.contact_force, dtype=float), nrm)
     sustained = np.maximum(f_n - collision / dt, 0.0)
+    if not v0.any():  # resting contact only: no pulse to share
+        return sustained
     return sustained + _share_at_touch(con, touch, rise, nn) * coef * v0
 
 

@@ -273,7 +273,11 @@ def test_smc_bag_depth_stops_the_corners_gaining_on_the_debris() -> None:
     # loop lags its reference by v / alpha (0.4 mm), within the 1 mm allowed, and never passes D.
     assert abs(lead[-1] - (0.5 - 0.2 * np.exp(-0.2 * 22.5))) < 1e-3
     assert lead.max() < 0.5
-    np.testing.assert_allclose(out["v"][:, 2], 0.2 * 0.2 * np.exp(-0.2 * 22.5), atol=2e-4)
+    # The reference speed is bag_gain (D - lead) of the actual lead; the loop's velocity lags it
+    # by about the derivative of the position lag, bag_gain v / alpha = 0.09 mm/s at most here,
+    # and the actual lead is within 0.06 mm of the formula's (0.012 mm/s of speed): 0.1 mm/s.
+    np.testing.assert_allclose(out["v"][:, 2], 0.2 * 0.2 * np.exp(-0.2 * 22.5), atol=1e-4)
+    np.testing.assert_allclose(out["v"][:, 2], 0.2 * (0.5 - lead[-1]), atol=1e-4)
     # One tick with a moving debris: lead D - 0.05 m, debris at 0.01 m/s along z.
     pol = SMCPolicy(SMCGains(bag_depth=0.4))
     pos = CORNERS + np.array([0.0, 0.0, 0.35])

@@ -213,6 +213,8 @@ def test_trajectory_residual_moves_the_smc_reference() -> None:
         env.step_async(own)
         obs, _, dones, _ = env.step_wait()
         assert not dones.any()
+        # The two references differ by the float32 action: 0.05 x float32(0.4) is 0.02 m/s to
+        # 1.5e-8 relative, which reaches the thrust at that order; 1e-6 leaves a factor 60.
         np.testing.assert_allclose(sent[-1], expect, rtol=1e-6, atol=1e-12)
         on += int(np.abs(expect).max() > 0)
     assert on >= 20  # the SMC was on for the last 1.5 s at least

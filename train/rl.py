@@ -595,6 +595,8 @@ def _run_suite(spec: str, *, episodes: int, seed: int, env_kwargs: dict[str, Any
                 )
         amap = cfg.actions
         smc = SMCPolicy(action_map=amap) if residual else None
+        # A trajectory residual's action is a reference velocity, not thrust: no action map.
+        traj = residual is not None and residual[0] == "trajectory"
         obs, _ = vec.reset(seed=[seed + i for i in range(n)])
         spin0 = np.linalg.norm(np.asarray(obs)[:, OBS_SLICES["debris_omega"]], axis=1)
         reset()
@@ -606,7 +608,6 @@ def _run_suite(spec: str, *, episodes: int, seed: int, env_kwargs: dict[str, Any
         eps: list[dict[str, Any] | None] = [None] * n
         for _ in range(cfg.episode_steps):
             a = np.asarray(act(obs), dtype=np.float64).reshape(n, 12)
-            traj = residual is not None and residual[0] == "trajectory"
             if own_map is not None and own_map != amap and not traj:
                 # A model trained with another action map: the thrust it asks for, as this
                 # env's action.
