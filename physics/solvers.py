@@ -404,7 +404,6 @@ def _solve_threads(
     # The threads taut in the last step start in the taut set: most stay taut, and the set
     # would otherwise grow by a few threads per iteration.
     was_taut = tension_start > 0.0
-    any_implicit = bool(implicit.any())
     diag = band.diag + alpha
     mu_out = np.zeros((bsz, nt))
     taken_out = np.zeros(bsz, dtype=np.int64)
@@ -466,23 +465,24 @@ def _solve_threads(
         turned = np.einsum("...i,...i->...", d, u0) < _SHAKE_MIN_COS * length
         if turned.any():
             implicit |= turned
-            any_implicit = True
         sim_implicit = np.asarray(implicit.any(axis=1))
-        coupling: np.ndarray | None
-        if any_implicit:
+        # Only the simulations with threads along their current directions have directions
+        # and couplings of their own (the others' are u0's, bit for bit); most have none.
+        own = np.flatnonzero(sim_implicit)
+        if own.size == sims.size:
             dirs = np.where(implicit[..., None], d / length[..., None], u0)
-            coupling = None  # computed below for the simulations that refactorise
+        elif own.size:
+            dirs = u0.copy()
+            dirs[own] = np.where(implicit[own, :, None], d[own] / length[own, :, None], u0[own])
         else:
-            if coupling0 is None:
-                coupling0 = band.pair_coef * _pair_dots(u0, n)
-            dirs, coupling = u0, coupling0
+            dirs = u0
         # Reuse the last factorisation while the taut set is the one it was built with: with
         # SHAKE directions it is then exact. Threads corrected along their current directions
         # turn a little from one iteration to the next, which makes the old factorisation a
         # chord (simplified Newton) iteration; it is kept while it converges fast.
         slow = chord & (residual > _CHORD_RATE * last_residual)
         reuse = ~(active != factored).any(axis=1) & ~slow
-        chord = sim_implicit
+        chord = sim_implicit.copy()
         last_residual = residual
         pending = todo.copy()
         sol = np.zeros(mu.shape)
@@ -495,15 +495,20 @@ def _solve_threads(
                     if f is None:
                         continue
                     # 25 us against 150 us for a factorisation.
-                    x_c, _ = _dpbtrs(f[0], target[b, f[1]], lower=1)
+                    x_c, _ = _dpbtrs(f[0], target[b, f[1]], lower=1, overwrite_b=1)
                     fresh[b] = False
                     sol[b, f[1]] = x_c  # info != 0 only for an invalid argument
             idx = np.flatnonzero(fresh)
             if idx.size:
-                if coupling is None:
+                mine = sim_implicit[idx]
+                if mine.all():
                     c_idx = band.pair_coef * _pair_dots(dirs[idx], n)
                 else:
-                    c_idx = coupling[idx]
+                    if coupling0 is None:
+                        coupling0 = band.pair_coef * _pair_dots(u0, n)
+                    c_idx = coupling0[idx]
+                    if mine.any():
+                        c_idx[mine] = band.pair_coef * _pair_dots(dirs[idx[mine]], n)
                 for b, f, x_c, ok in zip(
                     idx,
                     *_factor_taut(band, active[idx], c_idx, diag, target[idx]),
@@ -609,24 +614,31 @@ def _factor_taut(
     first = rank[:, band.pair_f]
     gap = rank[:, band.pair_e] - first
     kd = np.where(both, gap, 0).max(axis=1, initial=0)
-    # One zero-padded block for all: simulation j's band is block[j, :count_j, :kd_j + 1].
-    rows, width = int(count.max(initial=0)), int(kd.max(initial=0)) + 1
-    size = nsim * rows * width
+    # One flat buffer for all, each simulation's band in LAPACK's own layout (count_j rows of
+    # kd_j + 1, i.e. the Fortran (kd_j + 1, count_j) array) one after the other, so that LAPACK
+    # factorises it in place: no padding to zero, no copy.
+    width = kd + 1
+    start = np.cumsum(count * width) - count * width
+    size = int((count * width).sum())
     # Entries of slack threads go to one spare slot past the end (cheaper than selecting the
     # taut ones first).
     block = np.zeros(size + 1)
-    row = rank + (np.arange(nsim) * rows)[:, None]  # each thread's row in the stacked block
-    block[np.where(both, row[:, band.pair_f] * width + gap, size)] = coupling
-    block[np.where(active, row * width, size)] = diag
+    at = start[:, None] + rank * width[:, None]  # each taut thread's diagonal in the buffer
+    block[np.where(both, at[:, band.pair_f] + gap, size)] = coupling
+    block[np.where(active, at, size)] = diag
+    rows = int(count.max(initial=0))
     rhs = np.zeros(nsim * rows + 1)
-    rhs[np.where(active, row, nsim * rows)] = target
-    block = block[:size].reshape(nsim, rows, width)
+    rhs[np.where(active, rank + (np.arange(nsim) * rows)[:, None], nsim * rows)] = target
     rhs = rhs[:-1].reshape(nsim, rows)
+    # The taut threads of all simulations in band order, one after the other.
+    taut = band.inverse[np.nonzero(act_band)[1]]
+    first_row = np.cumsum(count) - count
     factors, solutions, ok = [], [], []
     for j in range(nsim):
-        m, k = int(count[j]), int(kd[j])
-        factor, x_c, info = _dpbsv(block[j, :m, : k + 1].T, rhs[j, :m], lower=1)
-        factors.append((factor, band.inverse[act_band[j]]))
+        m, k, s0, r0 = int(count[j]), int(kd[j]), int(start[j]), int(first_row[j])
+        ab = block[s0 : s0 + m * (k + 1)].reshape(m, k + 1).T
+        factor, x_c, info = _dpbsv(ab, rhs[j, :m], lower=1, overwrite_ab=1, overwrite_b=1)
+        factors.append((factor, taut[r0 : r0 + m]))
         solutions.append(x_c)
         ok.append(info == 0)
     return factors, solutions, ok
