@@ -24,16 +24,18 @@ reasonable time (above 32 x 32 nodes) are pre-rolled with the default instead (c
 "pre-roll"); the baseline is not timed on them.
 
 Timed windows. Every timed run starts again from the contact state; the figure reported is the
-median over ``--repeat`` runs. Steps are timed with ``time.perf_counter`` after a few warm-up
-steps; the step count of a run is chosen from the warm-up so that a run lasts about
-``--seconds``, bounded per configuration (column "steps"): the baseline and the sweeps 20-200
-steps (at most 0.2 s of simulated time), the default 5-20 steps (at most 0.5 s: at 25 ms a
-longer window would drift out of the contact state), the reference 20-2000 steps; a row whose
-run is over 4x ``--seconds`` gets 3 runs. Column "in contact" is the fraction of timed steps in
-which every simulation touched the debris. A row is skipped, and listed as such with the reason,
-when its step would take over 4 s (predicted from its B = 1 row times B, or measured by its first
-warm-up step), and a whole net when its pre-roll takes over 30 s of wall time: their runs would
-take minutes (64 x 64 at B = 64 may be one of them, depending on the solver).
+median over ``--repeat`` runs. The runs of the configurations of one net and B are taken in turns
+(run 1 of each, then run 2 of each, ...), so that a slow spell of a shared machine falls on all of
+them alike and the speed-up, a ratio of two of them, holds. Steps are timed with
+``time.perf_counter`` after a few warm-up steps; the step count of a run is chosen from the warm-up
+so that a run lasts about ``--seconds``, bounded per configuration (column "steps"): the baseline
+and the sweeps 20-200 steps (at most 0.2 s of simulated time), the default 5-20 steps (at most 0.5
+s: at 25 ms a longer window would drift out of the contact state), the reference 20-2000 steps; a
+row whose run is over 4x ``--seconds`` gets 3 runs. Column "in contact" is the fraction of timed
+steps in which every simulation touched the debris. A row is skipped, and listed as such with the
+reason, when its step would take over 4 s (predicted from its B = 1 row times B, or measured by its
+first warm-up step), and a whole net when its pre-roll takes over 30 s of wall time: their runs
+would take minutes (64 x 64 at B = 64 may be one of them, depending on the solver).
 
 What it prints.
 
@@ -319,47 +321,64 @@ def time_steps(model: Model, state: State, cfg: Config, n: int) -> tuple[float, 
     return wall, contacts / (n * state.batch_size), touching / n, bool(s.finite().all())
 
 
-def measure(
-    model: Model,
-    state: State,
-    cfg: Config,
-    seconds: float,
-    repeat: int,
-    net: str,
-    preroll: str,
-    quick: bool,
-) -> Row:
+@dataclass
+class Plan:
+    """A configuration's timed runs at one net and B: steps per run and how many runs."""
+
+    cfg: Config
+    steps: int
+    runs: int
+    walls: list[float]
+    contacts: float = 0.0
+    touching: float = 0.0
+    finite: bool = True
+
+
+def plan(model: Model, state: State, cfg: Config, seconds: float, repeat: int, quick: bool) -> Plan:
+    """Warm ``cfg`` up from ``state`` and choose its steps per run; ``Unaffordable`` when one
+    step takes over ``STEP_BUDGET_S``."""
     first, _, _, _ = time_steps(model, state, cfg, 1)  # warm-up
     if first > STEP_BUDGET_S:
         raise Unaffordable(f"{first:.3g} s a step (budget {STEP_BUDGET_S:g} s)")
     if quick:
-        n = cfg.quick_steps
-    else:
-        warm, _, _, _ = time_steps(model, state, cfg, WARMUP_STEPS)
-        per_step = warm / WARMUP_STEPS
-        n = int(np.clip(round(seconds / per_step), cfg.min_steps, cfg.max_steps))
-        if n * per_step > 4 * seconds:
-            repeat = min(repeat, SLOW_REPEAT)  # a slow row: a median of 3 still, not of 7
-    walls, contacts, touching, finite = [], 0.0, 0.0, True
-    for _ in range(repeat):
-        wall, c, t, ok = time_steps(model, state, cfg, n)
-        walls.append(wall)
-        contacts, touching, finite = c, t, finite and ok
+        return Plan(cfg, cfg.quick_steps, repeat, [])
+    warm, _, _, _ = time_steps(model, state, cfg, WARMUP_STEPS)
+    per_step = warm / WARMUP_STEPS
+    n = int(np.clip(round(seconds / per_step), cfg.min_steps, cfg.max_steps))
+    if n * per_step > 4 * seconds:
+        repeat = min(repeat, SLOW_REPEAT)  # a slow row: a median of 3 still, not of 7
+    return Plan(cfg, n, repeat, [])
+
+
+def measure_interleaved(model: Model, state: State, plans: list[Plan]) -> None:
+    """Time the runs of all ``plans`` in turns (run 1 of each, then run 2 of each, ...), so
+    that a slow spell of the machine falls on every configuration alike and their ratios hold:
+    on a shared VM the speed drifts by tens of percent over a minute."""
+    for r in range(max((p.runs for p in plans), default=0)):
+        for p in plans:
+            if r < p.runs:
+                wall, p.contacts, p.touching, ok = time_steps(model, state, p.cfg, p.steps)
+                p.walls.append(wall)
+                p.finite = p.finite and ok
+
+
+def row_of(model: Model, state: State, p: Plan, net: str, preroll: str) -> Row:
+    """The table row of a timed plan (median run)."""
     return Row(
-        config=cfg.name,
-        integrator=cfg.integrator.value,
-        threads=None if cfg.threads is None else cfg.threads.value,
+        config=p.cfg.name,
+        integrator=p.cfg.integrator.value,
+        threads=None if p.cfg.threads is None else p.cfg.threads.value,
         B=state.batch_size,
         nodes=model.num_nodes,
         net=net,
         preroll=preroll,
-        dt=cfg.step_of(model),
-        steps=n,
-        runs=repeat,
-        step_s=statistics.median(walls) / n,
-        contacts_per_sim=contacts,
-        in_contact=touching,
-        finite=finite,
+        dt=p.cfg.step_of(model),
+        steps=p.steps,
+        runs=p.runs,
+        step_s=statistics.median(p.walls) / p.steps,
+        contacts_per_sim=p.contacts,
+        in_contact=p.touching,
+        finite=p.finite,
     )
 
 
@@ -420,6 +439,7 @@ def run(
             single: dict[str, float] = {}
             for b in batches:
                 state = State.concatenate([base] * b)
+                plans: list[Plan] = []
                 for cfg in planned(side, b):
                     bar.set_postfix_str(f"{net} B={b} {cfg.name}")
                     # Predict from B = 1 (at most linear in B) before paying for a step.
@@ -430,13 +450,17 @@ def run(
                                 f"about {guess:.3g} s a step from B = 1 x {b} "
                                 f"(budget {STEP_BUDGET_S:g} s)"
                             )
-                        row = measure(model, state, cfg, seconds, repeat, net, pre.name, quick)
+                        plans.append(plan(model, state, cfg, seconds, repeat, quick))
                     except Unaffordable as e:
                         skipped.append(Skipped(cfg.name, b, model.num_nodes, net, str(e)))
-                    else:
-                        rows.append(row)
-                        if b == 1:
-                            single[cfg.name] = row.step_s
+                        bar.update()
+                bar.set_postfix_str(f"{net} B={b} timing {len(plans)} configs in turns")
+                measure_interleaved(model, state, plans)
+                for p in plans:
+                    row = row_of(model, state, p, net, pre.name)
+                    rows.append(row)
+                    if b == 1:
+                        single[p.cfg.name] = row.step_s
                     bar.update()
     return rows, skipped
 
@@ -512,7 +536,8 @@ def report(
         f"{settings['repeat']} run(s) of a few steps each (--quick: a smoke test, not a "
         "measurement)"
         if settings["quick"]
-        else f"median of {settings['repeat']} runs of ~{settings['seconds']:g} s "
+        else f"median of {settings['repeat']} runs of ~{settings['seconds']:g} s, the "
+        "configurations of one net and B in turns "
         f"(baseline and sweeps {BASELINE.min_steps}-{BASELINE.max_steps} steps, default "
         f"{DEFAULT.min_steps}-{DEFAULT.max_steps}, reference "
         f"{REFERENCE.min_steps}-{REFERENCE.max_steps})"
