@@ -35,17 +35,18 @@ from them as the headline.
 
 Scenarios and timing. Random scenarios (the env's default ``scenario="random"``), seeded with
 ``reset(seed=--seed)`` (env i gets seed + i), the same for both configurations. With the SMC,
-``--warmup`` env steps (default 50, i.e. 2.5 s of simulated time: a random scenario's first
-contact comes after 1-2.5 s) are stepped untimed, so that the timed window is spent in contact,
-as most of a 12 s episode is; then ``--steps`` env steps (default 10) are timed, the same number
-for both configurations, so that both time the same stretch of simulated time. The random rows
-time ``--random-steps`` (default 3) env steps after one untimed step (so they are mostly free
-flight under 100 N thrusts). Episodes end and autoreset as in training. Over the timed env steps
-x envs, column "touched" is the fraction past first contact (obs ``time_since_contact`` >= 0)
-and "touching" the fraction whose last physics step had the debris touching the net (obs
-``contact_count`` > 0; a net bouncing on the debris touches it intermittently). The two
-configurations are different physics, so their episodes are not identical: read the speed-up
-together with these columns.
+``--warmup`` env steps (default 50, i.e. 2.5 s of simulated time: a random scenario's first contact
+comes after 1-2.5 s) are stepped untimed, so that the timed window is spent in contact, as most of a
+12 s episode is; then ``--steps`` env steps (default 10) are timed, the same number for both
+configurations, so that both time the same stretch of simulated time, and taken in turns (a step of
+the baseline, a step of the default, ...; each env has its own policy), so that a slow spell of a
+shared machine falls on both alike and their ratio holds. The random rows time ``--random-steps``
+(default 3) env steps after one untimed step (so they are mostly free flight under 100 N thrusts).
+Episodes end and autoreset as in training. Over the timed env steps x envs, column "touched" is the
+fraction past first contact (obs ``time_since_contact`` >= 0) and "touching" the fraction whose last
+physics step had the debris touching the net (obs ``contact_count`` > 0; a net bouncing on the
+debris touches it intermittently). The two configurations are different physics, so their episodes
+are not identical: read the speed-up together with these columns.
 
 Context. ``gymnasium.vector.SyncVectorEnv`` over B ``NetCapture-v0`` envs (a Python loop) and
 Stable-Baselines3's ``SubprocVecEnv`` over B single envs, one process each (``fork``, so the
@@ -122,57 +123,78 @@ def _actions(policy: str, seed: int) -> Callable[[np.ndarray], np.ndarray]:
 
 
 def _measure(
-    reset: Callable[[], Any],
-    step: Step,
+    envs: list[tuple[Callable[[], Any], Step]],
     b: int,
     policy: str,
     warmup: int,
     steps: int,
     seed: int,
-) -> dict[str, float]:
-    """Reset, step ``warmup`` env steps untimed, then time ``steps`` env steps (env only)."""
+) -> list[dict[str, float]]:
+    """For each (reset, step) of ``envs``: reset, step ``warmup`` env steps untimed; then time
+    ``steps`` env steps of each (env only), the envs in turns (step 1 of each, then step 2 of
+    each, ...), so that a slow spell of a shared machine falls on all of them alike and their
+    ratio holds. Each env has its own policy, made with the same seed."""
     from netcapture_env import OBS_SLICES
 
-    act = _actions(policy, seed)
-    obs = np.asarray(reset())
-    for _ in range(warmup):
-        obs = np.asarray(step(act(obs))[0])
-    env_s = policy_s = 0.0
-    touched = touching = 0
+    acts = [_actions(policy, seed) for _ in envs]
+    obs = []
+    for (reset, step), act in zip(envs, acts, strict=True):
+        o = np.asarray(reset())
+        for _ in range(warmup):
+            o = np.asarray(step(act(o))[0])
+        obs.append(o)
+    env_s = [0.0] * len(envs)
+    policy_s = [0.0] * len(envs)
+    touched = [0] * len(envs)
+    touching = [0] * len(envs)
     for _ in range(steps):
-        t0 = time.perf_counter()
-        a = act(obs)
-        t1 = time.perf_counter()
-        obs = np.asarray(step(a)[0])
-        t2 = time.perf_counter()
-        policy_s += t1 - t0
-        env_s += t2 - t1
-        touched += int((obs[:, OBS_SLICES["time_since_contact"]] >= 0).sum())
-        touching += int((obs[:, OBS_SLICES["contact_count"]] > 0).sum())
-    return {
-        "steps": steps,
-        "wall_s": env_s,
-        "env_steps_per_s": b * steps / env_s,
-        "ms_per_batch_step": 1e3 * env_s / steps,
-        "policy_ms_per_step": 1e3 * policy_s / steps,
-        "touched": touched / (b * steps),
-        "touching": touching / (b * steps),
-    }
+        for i, ((_, step), act) in enumerate(zip(envs, acts, strict=True)):
+            t0 = time.perf_counter()
+            a = act(obs[i])
+            t1 = time.perf_counter()
+            obs[i] = o = np.asarray(step(a)[0])
+            t2 = time.perf_counter()
+            policy_s[i] += t1 - t0
+            env_s[i] += t2 - t1
+            touched[i] += int((o[:, OBS_SLICES["time_since_contact"]] >= 0).sum())
+            touching[i] += int((o[:, OBS_SLICES["contact_count"]] > 0).sum())
+    return [
+        {
+            "steps": steps,
+            "wall_s": env_s[i],
+            "env_steps_per_s": b * steps / env_s[i],
+            "ms_per_batch_step": 1e3 * env_s[i] / steps,
+            "policy_ms_per_step": 1e3 * policy_s[i] / steps,
+            "touched": touched[i] / (b * steps),
+            "touching": touching[i] / (b * steps),
+        }
+        for i in range(len(envs))
+    ]
 
 
-def _batched(b: int, kw: dict[str, Any], run: dict[str, Any]) -> dict[str, Any]:
+def _batched_turns(b: int, kws: list[dict[str, Any]], run: dict[str, Any]) -> list[dict[str, Any]]:
+    """The native batched env of each configuration in ``kws``, timed in turns."""
     import gymnasium as gym
 
     import netcapture_env  # noqa: F401  (registers NetCapture-v0)
 
-    env = gym.make_vec("NetCapture-v0", num_envs=b, vectorization_mode="vector_entry_point", **kw)
+    envs = [
+        gym.make_vec("NetCapture-v0", num_envs=b, vectorization_mode="vector_entry_point", **kw)
+        for kw in kws
+    ]
+
+    def resetter(e: Any) -> Callable[[], Any]:
+        return lambda: e.reset(seed=run["seed"])[0]
+
     try:
-        out: dict[str, Any] = _measure(
-            lambda: env.reset(seed=run["seed"])[0], env.step, b, **_m(run)
-        )
+        return _measure([(resetter(e), e.step) for e in envs], b, **_m(run))
     finally:
-        env.close()
-    return out
+        for e in envs:
+            e.close()
+
+
+def _batched(b: int, kw: dict[str, Any], run: dict[str, Any]) -> dict[str, Any]:
+    return _batched_turns(b, [kw], run)[0]
 
 
 def _sync(b: int, kw: dict[str, Any], run: dict[str, Any]) -> dict[str, Any]:
@@ -186,8 +208,8 @@ def _sync(b: int, kw: dict[str, Any], run: dict[str, Any]) -> dict[str, Any]:
     )
     try:
         out: dict[str, Any] = _measure(
-            lambda: env.reset(seed=run["seed"])[0], env.step, b, **_m(run)
-        )
+            [(lambda: env.reset(seed=run["seed"])[0], env.step)], b, **_m(run)
+        )[0]
     finally:
         env.close()
     return out
@@ -220,7 +242,7 @@ def _subproc(b: int, kw: dict[str, Any], run: dict[str, Any]) -> dict[str, Any]:
         return env.reset()
 
     try:
-        out: dict[str, Any] = _measure(reset, env.step, b, **_m(run))
+        out: dict[str, Any] = _measure([(reset, env.step)], b, **_m(run))[0]
     finally:
         env.close()
     out["startup_s"] = startup
@@ -277,12 +299,22 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
     t_start = time.perf_counter()
     rows: list[dict[str, Any]] = []
     todo = jobs(args, sizes)
-    for job in tqdm(todo, desc="bench", disable=args.no_progress or args.json):
-        row: dict[str, Any] = dict(job)
-        b, backend = job["B"], job["backend"]
-        if backend == "subproc" and b > args.subproc_max:
-            row["skipped"] = f"B > --subproc-max {args.subproc_max}"
+    # The batched baseline and default of one B and policy are timed together, in turns.
+    units: list[list[dict[str, Any]]] = []
+    for job in todo:
+        last = units[-1][-1] if units else None
+        if (
+            last is not None
+            and job["backend"] == "batched" == last["backend"]
+            and (job["B"], job["policy"]) == (last["B"], last["policy"])
+        ):
+            units[-1].append(job)
         else:
+            units.append([job])
+    with tqdm(total=len(todo), desc="bench", disable=args.no_progress or args.json) as bar:
+        for unit in units:
+            job = unit[0]
+            b, backend = job["B"], job["backend"]
             smc = job["policy"] == "smc"
             run = {
                 "policy": job["policy"],
@@ -290,8 +322,16 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
                 "steps": steps if smc else rsteps,
                 "seed": args.seed,
             }
-            row.update(BACKENDS[backend](b, configs[job["config"]]["kwargs"], run))
-        rows.append(row)
+            kws = [configs[j["config"]]["kwargs"] for j in unit]
+            if backend == "subproc" and b > args.subproc_max:
+                outs = [{"skipped": f"B > --subproc-max {args.subproc_max}"}]
+            elif backend == "batched":
+                outs = _batched_turns(b, kws, run)
+            else:
+                outs = [BACKENDS[backend](b, kws[0], run)]
+            for j, out in zip(unit, outs, strict=True):
+                rows.append({**j, **out})
+            bar.update(len(unit))
     wall = time.perf_counter() - t_start
     by_key = {(r["config"], r["policy"], r["backend"], r["B"]): r for r in rows}
     speedups: list[dict[str, Any]] = []
