@@ -482,7 +482,7 @@ def _solve_threads(
         # chord (simplified Newton) iteration; it is kept while it converges fast.
         slow = chord & (residual > _CHORD_RATE * last_residual)
         reuse = ~(active != factored).any(axis=1) & ~slow
-        chord = sim_implicit.copy()
+        chord = sim_implicit.copy()  # a copy: chord is cleared below where a sim refactorises
         last_residual = residual
         pending = todo.copy()
         sol = np.zeros(mu.shape)
