@@ -275,3 +275,57 @@ def test_thread_band_assembles_j_minv_jt(side):
     inv = np.argsort(band.order)
     tol = 8 * np.finfo(float).eps * model.inv_mass.max()
     np.testing.assert_allclose(banded, dense[np.ix_(inv, inv)], rtol=0, atol=tol)
+
+
+def test_factor_taut_solves_each_simulations_taut_system():
+    """``_factor_taut`` lays every simulation's taut threads' band out in one flat buffer (its own
+    size and half-bandwidth) and factorises it in place: each solution is the dense solve of
+    (J M^-1 J^T + alpha I) restricted to that simulation's taut threads, and the factor it keeps
+    solves the same system again (``dpbtrs``, as the Newton iterations reuse it)."""
+    from scipy.linalg import lapack
+
+    from physics.solvers import _factor_taut, _pair_dots
+
+    model = build_model(random_debris(0))
+    band, nt = model.band, model.num_threads
+    rng = np.random.default_rng(1)
+    sims = 5
+    u = rng.normal(size=(sims, nt, 3))
+    u /= np.linalg.norm(u, axis=2, keepdims=True)
+    active = np.stack(
+        [
+            np.ones(nt, bool),  # all taut: the full band
+            rng.random(nt) < 0.8,  # a capture's share
+            rng.random(nt) < 0.1,  # a few: a narrow band
+            np.zeros(nt, bool),  # none
+            np.arange(nt) == 7,  # one
+        ]
+    )
+    alpha = 1.0 / (model.stiffness * 0.025**2)
+    coupling = band.pair_coef * _pair_dots(u, model.n)
+    target = rng.normal(size=(sims, nt)) * 1e-6
+    factors, solutions, ok = _factor_taut(band, active, coupling, band.diag + alpha, target)
+    assert all(ok)
+    for j in range(sims):
+        jac = np.zeros((nt, 3 * model.num_nodes))
+        for e, (a, b) in enumerate(model.edges):
+            jac[e, 3 * a : 3 * a + 3] = -u[j, e]
+            jac[e, 3 * b : 3 * b + 3] = u[j, e]
+        dense = jac @ np.diag(np.repeat(model.inv_mass, 3)) @ jac.T + alpha * np.eye(nt)
+        taut = factors[j][1]  # the threads the factor solves for, in band order
+        assert np.array_equal(np.sort(taut), np.flatnonzero(active[j]))
+        assert np.all(np.diff(band.order[taut]) > 0)
+        if taut.size == 0:
+            assert solutions[j].size == 0
+            continue
+        sub = dense[np.ix_(taut, taut)]
+        want = np.linalg.solve(sub, target[j, taut])
+        # Cholesky and LU solves of an m x m system are backward stable with a backward error of
+        # about 3 m eps (Higham, Accuracy and Stability, Thm 10.4 and 9.4), so each is within
+        # 3 m cond eps (relative) of the exact solution, and the two within twice that.
+        m = taut.size
+        tol = 6 * m * np.linalg.cond(sub) * np.finfo(float).eps * np.abs(want).max()
+        np.testing.assert_allclose(solutions[j], want, rtol=0, atol=tol)
+        again, info = lapack.dpbtrs(factors[j][0], target[j, taut], lower=1)
+        assert info == 0
+        np.testing.assert_allclose(again, want, rtol=0, atol=tol)
