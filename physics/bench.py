@@ -353,7 +353,7 @@ def plan(model: Model, state: State, cfg: Config, seconds: float, repeat: int, q
 def measure_interleaved(model: Model, state: State, plans: list[Plan]) -> None:
     """Time the runs of all ``plans`` in turns (run 1 of each, then run 2 of each, ...), so
     that a slow spell of the machine falls on every configuration alike and their ratios hold:
-    on a shared VM the speed drifts by tens of percent over a minute."""
+    on a shared VM the speed moves by tens of percent from one run to the next."""
     for r in range(max((p.runs for p in plans), default=0)):
         for p in plans:
             if r < p.runs:
