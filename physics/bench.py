@@ -88,7 +88,7 @@ import shlex
 import statistics
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from tqdm.auto import tqdm
@@ -328,7 +328,7 @@ class Plan:
     cfg: Config
     steps: int
     runs: int
-    walls: list[float]
+    walls: list[float] = field(default_factory=list)
     contacts: float = 0.0
     touching: float = 0.0
     finite: bool = True
@@ -341,13 +341,13 @@ def plan(model: Model, state: State, cfg: Config, seconds: float, repeat: int, q
     if first > STEP_BUDGET_S:
         raise Unaffordable(f"{first:.3g} s a step (budget {STEP_BUDGET_S:g} s)")
     if quick:
-        return Plan(cfg, cfg.quick_steps, repeat, [])
+        return Plan(cfg, cfg.quick_steps, repeat)
     warm, _, _, _ = time_steps(model, state, cfg, WARMUP_STEPS)
     per_step = warm / WARMUP_STEPS
     n = int(np.clip(round(seconds / per_step), cfg.min_steps, cfg.max_steps))
     if n * per_step > 4 * seconds:
         repeat = min(repeat, SLOW_REPEAT)  # a slow row: a median of 3 still, not of 7
-    return Plan(cfg, n, repeat, [])
+    return Plan(cfg, n, repeat)
 
 
 def measure_interleaved(model: Model, state: State, plans: list[Plan]) -> None:

@@ -92,22 +92,20 @@ def pulse_peak_factor(zeta: ArrayLike) -> np.ndarray:
 
     ``tests/test_physics_peaks.py`` checks G against a numerical integration of the ODE.
     """
+    return _pulse(zeta)[0]
+
+
+def _pulse(zeta: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """G(zeta) (:func:`pulse_peak_factor`) and omega t*, the phase of the pulse's peak [-]: the
+    first stationary point of f for zeta < 1/2, 0 (the instant of arrival) from zeta = 1/2 on."""
     z = np.asarray(zeta, dtype=float)
     zc = np.clip(z, 0.0, 0.5)
     w = np.sqrt(1.0 - zc * zc)
-    tau = _peak_phase(zc)
+    tau = np.arctan2(w * (1.0 - 4.0 * zc * zc), zc * (3.0 - 4.0 * zc * zc)) / w
     under = np.exp(-zc * tau) * (
         2.0 * zc * np.cos(w * tau) + (1.0 - 2.0 * zc * zc) / w * np.sin(w * tau)
     )
-    return np.where(z < 0.5, under, 2.0 * z)
-
-
-def _peak_phase(zeta: np.ndarray) -> np.ndarray:
-    """omega t* of the arrest pulse's peak [-] (:func:`pulse_peak_factor`'s tau*): the first
-    stationary point of f for zeta < 1/2, 0 (the instant of arrival) from zeta = 1/2 on."""
-    zc = np.clip(zeta, 0.0, 0.5)
-    w = np.sqrt(1.0 - zc * zc)
-    return np.arctan2(w * (1.0 - 4.0 * zc * zc), zc * (3.0 - 4.0 * zc * zc)) / w
+    return np.where(z < 0.5, under, 2.0 * z), tau
 
 
 def thread_restitution(zeta: ArrayLike) -> np.ndarray:
@@ -317,7 +315,8 @@ def _contact_pulse(model: Model, con: Contacts, w_rel: np.ndarray) -> tuple[np.n
     ratio = np.sqrt(w_rel / con.w)  # sqrt(m_pt / m_rel) >= 1
     omega = model.omega_contact * ratio
     zeta = model.zeta_contact * ratio
-    return pulse_peak_factor(zeta) * omega / w_rel, _peak_phase(zeta) / omega
+    g, tau = _pulse(zeta)
+    return g * omega / w_rel, tau / omega
 
 
 def _share_at_touch(con: Contacts, touch: np.ndarray, rise: np.ndarray, nodes: int) -> np.ndarray:

@@ -193,10 +193,6 @@ def _batched_turns(b: int, kws: list[dict[str, Any]], run: dict[str, Any]) -> li
             e.close()
 
 
-def _batched(b: int, kw: dict[str, Any], run: dict[str, Any]) -> dict[str, Any]:
-    return _batched_turns(b, [kw], run)[0]
-
-
 def _sync(b: int, kw: dict[str, Any], run: dict[str, Any]) -> dict[str, Any]:
     import gymnasium as gym
 
@@ -254,11 +250,11 @@ def _m(run: dict[str, Any]) -> dict[str, Any]:
 
 
 BACKENDS: dict[str, Callable[[int, dict[str, Any], dict[str, Any]], dict[str, Any]]] = {
-    "batched": _batched,
     "sync": _sync,
     "subproc": _subproc,
 }
-CONTEXT_BACKENDS = ("sync", "subproc")
+"""The context backends; the batched env's rows go through :func:`_batched_turns`."""
+CONTEXT_BACKENDS = tuple(BACKENDS)
 
 
 def resolved_configs(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
