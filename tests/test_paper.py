@@ -20,7 +20,7 @@ from physics_helpers import run_cli
 from agents import PolicyController, SMCPolicy
 from physics import build_model, initial_state, paper_scenario
 from physics.simulate import run
-from train.paper import CRITERIA, PAPER, success
+from train.paper import CRITERIA, PAPER, captured_spins, success
 
 OPEN = {"spin", "tension", "contact"}
 """Targets not reached in paper-d (20 s, default physics): residual spin 0.32 rad/s, peak
@@ -100,5 +100,14 @@ def test_robustness_command_covers_axes_gaps_and_rates(tmp_path: Path) -> None:
         (g, a, w) for g in (0.04, 0.10) for a in "xyz" for w in (0.0, 4 * np.pi)
     }
     assert set(data["largest"]) == {f"{a}@{g}" for a in "xyz" for g in (0.04, 0.1)}
+    assert set(data["fastest"]) == set(data["largest"])
     bad = _cli("robustness", "--rates", "1", "--out", str(out))
     assert bad.returncode == 2 and "rates" in bad.stderr
+
+
+def test_captured_spins_reads_up_to_and_fastest() -> None:
+    spins = np.array([0.0, 2.0, 4.0, 6.0])
+    assert captured_spins(spins, np.array([True, False, True, False])) == (0.0, 4.0)
+    assert captured_spins(spins, np.array([True, True, False, False])) == (2.0, 2.0)
+    assert captured_spins(spins, np.array([False, True, True, True])) == (None, 6.0)
+    assert captured_spins(spins, np.zeros(4, bool)) == (None, None)

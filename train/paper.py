@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["CRITERIA", "PAPER", "paper_command", "robustness_command", "success"]
+__all__ = ["CRITERIA", "PAPER", "captured_spins", "paper_command", "robustness_command", "success"]
 
 PAPER: dict[str, dict[str, Any]] = {
     "paper-a": {
@@ -130,6 +130,16 @@ def _run_group(  # type: ignore[no-untyped-def]
 def _gains_dict(gains: Any) -> dict[str, Any]:
     """An ``agents.SMCGains`` as JSON-ready values (its trajectory by name)."""
     return {k: getattr(v, "value", v) for k, v in dataclasses.asdict(gains).items()}
+
+
+def captured_spins(spins: np.ndarray, captured: np.ndarray) -> tuple[float | None, float | None]:
+    """Two readings of "the largest spin it captures" over ascending rates [rad/s] (R,) and their
+    outcomes (R,) bool: the rate up to which every rate is captured, and the fastest captured at
+    all (outcomes are not monotonic in the rate); None where there is none."""
+    run_ok = np.cumprod(captured).astype(bool)
+    upto = float(spins[run_ok][-1]) if run_ok.any() else None
+    fastest = float(spins[captured].max()) if captured.any() else None
+    return upto, fastest
 
 
 def _fmt(v: Any, nd: int = 2) -> str:
@@ -415,20 +425,21 @@ def robustness_command(
                 "max_tension_N": s["max_tension_N"],
             }
         )
-    head = ["gap", "axis"] + [f"{w:.2f}" for w in spins] + ["largest captured [rad/s]"]
+    head = ["gap", "axis", *(f"{w:.2f}" for w in spins)]
+    head += ["captured up to [rad/s]", "fastest captured [rad/s]"]
     rows = []
     largest: dict[str, float | None] = {}
+    fastest: dict[str, float | None] = {}
     for gi, gap in enumerate(gaps):
         for ai in range(3):
-            # Largest rate such that it and every slower one are captured.
-            run_ok = np.cumprod(ok[gi, ai]).astype(bool)
-            top = float(spins[run_ok][-1]) if run_ok.any() else None
+            top, fast = captured_spins(spins, ok[gi, ai])
             largest[f"{axes[ai]}@{gap}"] = top
+            fastest[f"{axes[ai]}@{gap}"] = fast
             cells = [
                 (f"{spin_left[gi, ai, ri]:.2f}" if ok[gi, ai, ri] else codes[gi, ai, ri])
                 for ri in range(rates)
             ]
-            rows.append([f"{gap * 100:g} cm", axes[ai], *cells, _fmt(top)])
+            rows.append([f"{gap * 100:g} cm", axes[ai], *cells, _fmt(top), _fmt(fast)])
     table = _table(head, rows)
     command = " ".join(sys.argv)
     md = [
@@ -440,8 +451,8 @@ def robustness_command(
         "when the run ends enveloped (>= 0.7) with "
         "no escape, collision or piercing and the net intact; it shows the residual spin "
         "[rad/s], or what failed: N not enveloped at the end, E escaped, C actuators collided, "
-        "P pierced (a point 5 mm inside the debris), B net broken. Largest captured: the largest "
-        "rate up to which every rate is captured.",
+        "P pierced (a point 5 mm inside the debris), B net broken. Captured up to: the largest "
+        "rate up to which every rate is captured; fastest captured: the largest captured rate.",
         "",
         table,
         "",
@@ -457,6 +468,7 @@ def robustness_command(
                 "trajectory": gains.trajectory.value,
                 "smc_gains": _gains_dict(gains),
                 "largest": largest,
+                "fastest": fastest,
                 "runs": results,
             },
             indent=2,
