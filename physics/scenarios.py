@@ -72,7 +72,8 @@ class Scenario:
     targets: tuple[tuple[float, float, float], ...] = tuple(map(tuple, PAPER_TARGETS))
     """Post-capture actuator targets [m], one per actuator."""
     paper: dict[str, float | None] = field(default_factory=dict)
-    """What the paper reports: first_contact_s, enveloped_s (its own clock)."""
+    """What the paper reports: first_contact_s, enveloped_s (its own clock; a: "fully enveloped
+    ... at the time of 17.2 s", section 4.3; b-d: by the end of their runs)."""
 
     def debris(self) -> DebrisShape:
         return random_debris(self.shape_seed)
@@ -83,7 +84,7 @@ PAPER_SCENARIOS: dict[str, Scenario] = {
         "paper-a",
         spin=(0.0, 0.0, 1.0),
         gap=0.04,
-        paper={"first_contact_s": 13.7, "enveloped_s": 20.0},
+        paper={"first_contact_s": 13.7, "enveloped_s": 17.2},
     ),
     "paper-b": Scenario(
         "paper-b",

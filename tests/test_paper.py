@@ -111,3 +111,12 @@ def test_captured_spins_reads_up_to_and_fastest() -> None:
     assert captured_spins(spins, np.array([True, True, False, False])) == (2.0, 2.0)
     assert captured_spins(spins, np.array([False, True, True, True])) == (None, 6.0)
     assert captured_spins(spins, np.zeros(4, bool)) == (None, None)
+
+
+def test_the_papers_figures_agree_between_the_scenarios_and_the_tables() -> None:
+    # One set of the paper's figures: the scenarios (``netcapture simulate``'s summary), the
+    # ``paper`` table and the demo's table (which reads PAPER) must not disagree.
+    for name, ours in PAPER.items():
+        for key, value in paper_scenario(name).paper.items():
+            assert ours[key] == value, (name, key)
+    assert PAPER["paper-a"]["enveloped_s"] == 17.2  # "fully enveloped ... at 17.2 s", sec. 4.3

@@ -170,19 +170,6 @@ def _simulate(args: argparse.Namespace) -> int:
 
 
 # --- demo ----------------------------------------------------------------------------------------
-PAPER_A = {
-    "first_contact_s": 13.7,
-    "contact_to_envelopment_s": 6.3,
-    "enveloped_s": 20.0,
-    "max_tension_N": {"smc": 0.87, "passive": 0.3},
-    "max_contact_force_N": 1.0,
-    "final_open_area_cm2": 839.2552,
-    "residual_spin_rad_s": 0.0,
-}
-"""What the paper reports for scenario a (paper-notes.md): max rope force 0.87 N with control,
-below 0.3 N without; max contact force below 1 N; spin decays to about zero."""
-
-
 @dataclass
 class _Frames:
     """Snapshots of simulation 0 taken by a controller wrapper every ``every`` control ticks."""
@@ -261,10 +248,15 @@ def _demo_rows(summaries: dict[str, dict[str, Any]], series: dict[str, dict[str,
             "min_actuator_distance_m": float(series[name]["actuator_min_distance_m"].min()),
             "final_debris_speed_m_s": float(np.linalg.norm(series[name]["debris_vel_m_s"][-1])),
         }
+    from train.paper import PAPER
+
+    # The paper's figures for a, from the one table that ``netcapture paper`` uses too.
+    pa = PAPER["paper-a"]
+    contact, enveloped = pa["first_contact_s"], pa["enveloped_s"]
     paper = {
-        "first_contact_s": ("13.7", "13.7"),
-        "contact_to_envelopment_s": ("6.3", "-"),
-        "enveloped_s": ("20", "-"),
+        "first_contact_s": (f"{contact:g}", f"{contact:g}"),
+        "contact_to_envelopment_s": (f"{enveloped - contact:.1f}", "-"),
+        "enveloped_s": (f"{enveloped:g}", "-"),
         "envelopment_final": ("enveloped", "-"),
         "max_tension_N": ("0.87", "< 0.3"),
         "max_contact_force_N": ("< 1", "-"),
