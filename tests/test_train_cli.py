@@ -220,6 +220,8 @@ def test_trajectory_residual_moves_the_smc_reference() -> None:
     assert on >= 20  # the SMC was on for the last 1.5 s at least
     with pytest.raises(ValueError, match="mode: must be one of"):
         ResidualSMCVecEnv(sb3, mode="setpoint")
+    with pytest.raises(ValueError, match="^speed: must be a number > 0"):
+        ResidualSMCVecEnv(sb3, mode="trajectory", speed=(0.05, -0.01, 0.05))
 
 
 def test_evaluate_takes_the_smc_with_changed_gains(tmp_path: Path) -> None:

@@ -130,7 +130,12 @@ on an actuator's z drags it at 0.09 m/s instead of the SMC's 0.04, -0.8 stops th
 def residual_speed(cfg: dict[str, Any]) -> np.ndarray:
     """A config's ``residual_speed`` as (x, y, z) [m/s per unit of action], shape (3,): one
     number for all three axes or three numbers, each > 0; a ValueError naming the key else."""
-    raw = cfg.get("residual_speed", RESIDUAL_SPEED)
+    return _speed_xyz(cfg.get("residual_speed", RESIDUAL_SPEED), "residual_speed")
+
+
+def _speed_xyz(raw: Any, name: str) -> np.ndarray:
+    """``raw`` as (x, y, z) [m/s], shape (3,); a ValueError naming ``name`` if it is not one or
+    three finite numbers > 0."""
     items = list(np.ravel(raw)) if isinstance(raw, (list, tuple, np.ndarray)) else [raw]
     number = (int, float, np.integer, np.floating)
     ok = len(items) in (1, 3) and all(
@@ -139,7 +144,7 @@ def residual_speed(cfg: dict[str, Any]) -> np.ndarray:
     )
     if not ok:
         raise ValueError(
-            f"residual_speed: must be a number > 0 [m/s] or three of them (x, y, z), got {raw!r}"
+            f"{name}: must be a number > 0 [m/s] or three of them (x, y, z), got {raw!r}"
         )
     return np.broadcast_to(np.asarray(items, dtype=np.float64), (3,)).copy()
 
@@ -245,7 +250,7 @@ def ResidualSMCVecEnv(venv, *, mode: str = "thrust", speed: Any = RESIDUAL_SPEED
     per unit of action, one number or (x, y, z)); see ``residual_env_action``."""
     if mode not in RESIDUAL_MODES:
         raise ValueError(f"mode: must be one of {list(RESIDUAL_MODES)}, got {mode!r}")
-    return _residual_class()(venv, mode, residual_speed({"residual_speed": speed}))
+    return _residual_class()(venv, mode, _speed_xyz(speed, "speed"))
 
 
 # --- train ---------------------------------------------------------------------------------------
