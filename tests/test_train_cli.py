@@ -190,6 +190,7 @@ def test_trajectory_residual_moves_the_smc_reference() -> None:
     import gymnasium as gym
     import numpy as np
 
+    import netcapture_env  # noqa: F401  (registers NetCapture-v0 when this test runs alone)
     from agents import SB3NetCaptureVecEnv, SMCGains, SMCPolicy
     from train.rl import ResidualSMCVecEnv
 
@@ -220,7 +221,7 @@ def test_trajectory_residual_moves_the_smc_reference() -> None:
     assert on >= 20  # the SMC was on for the last 1.5 s at least
     with pytest.raises(ValueError, match="mode: must be one of"):
         ResidualSMCVecEnv(sb3, mode="setpoint")
-    with pytest.raises(ValueError, match="^speed: must be a number > 0"):
+    with pytest.raises(ValueError, match=r"^speed: must be a number > 0"):
         ResidualSMCVecEnv(sb3, mode="trajectory", speed=(0.05, -0.01, 0.05))
 
 
