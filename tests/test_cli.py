@@ -131,6 +131,8 @@ def test_bad_debris_mesh_exits_2_naming_the_field(tmp_path: Path) -> None:
         (["--policy", "smc:drag_speed=-1"], "drag_speed"),
         (["--policy", "smc:gain=1"], "KEY=VALUE"),
         (["--scenario", "paper-z"], "scenario"),
+        (["--scenario", "random:x"], "random:SEED"),
+        (["--scenario", "random:-3"], "random:SEED"),
     ],
 )
 def test_bad_arguments_exit_2(tmp_path: Path, args: list[str], field: str) -> None:

@@ -84,6 +84,7 @@ def _replace(scenario, **kw):  # type: ignore[no-untyped-def]
 def _setup(args: argparse.Namespace):  # type: ignore[no-untyped-def]
     """(scenario, model, state) from --scenario / --debris-mesh / --debris-mass / --seed."""
     from physics import (
+        PAPER_SCENARIOS,
         build_model,
         debris_from_mesh,
         initial_state,
@@ -91,11 +92,16 @@ def _setup(args: argparse.Namespace):  # type: ignore[no-untyped-def]
         random_scenario,
     )
 
-    if args.scenario.startswith("random"):
-        seed = int(args.scenario.split(":", 1)[1]) if ":" in args.scenario else args.seed
-        scenario = random_scenario(seed)
-    else:
+    name, _, seed_text = args.scenario.partition(":")
+    if name == "random" and (not seed_text or seed_text.isdigit()):
+        scenario = random_scenario(int(seed_text) if seed_text else args.seed)
+    elif args.scenario in PAPER_SCENARIOS:
         scenario = paper_scenario(args.scenario)
+    else:
+        raise ValueError(
+            f"scenario: must be one of {sorted(PAPER_SCENARIOS)}, 'random' or 'random:SEED' "
+            f"(SEED an integer >= 0), got {args.scenario!r}"
+        )
     if args.debris_mesh is not None:
         if args.debris_mass is None:
             raise ValueError("debris_mass: --debris-mass KG (> 0) is required with --debris-mesh")
