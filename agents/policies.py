@@ -157,7 +157,7 @@ class SMCGains:
       slower than the approach (0.03) lets the bag's bottom fall back from the debris in b (final
       envelopment 0 at all four close times). Single runs are chaotic, though, so the choice
       was checked on ensembles of 8 per scenario (the scenario and 7 copies with the net's offset
-      moved by 0.5 mm, as in ``tests/test_step_independence.py``), counting captures at the end
+      moved by 0.5 mm: ``netcapture ensemble``), counting captures at the end
       of the paper's run length (enveloped, no escape, collision or piercing, net intact), with
       the contact passes of ``physics.solvers.CONTACT_ITERATIONS``:
 

@@ -22,6 +22,7 @@ from physics.scenarios import (
     PAPER_TARGETS,
     Scenario,
     initial_state,
+    offset_copies,
     paper_scenario,
     random_scenario,
 )
@@ -61,6 +62,7 @@ __all__ = [
     "debris_from_mesh",
     "detect",
     "initial_state",
+    "offset_copies",
     "paper_scenario",
     "random_debris",
     "random_scenario",

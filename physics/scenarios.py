@@ -11,8 +11,9 @@ Timing against the paper. The paper states the initial distance (4 cm in a and d
 and the net speed (4 cm/s) but reports first contact at 13.7-16.5 s, which a 4 cm gap at 4 cm/s
 cannot give (it would take 1 s); its initial geometry is not fully given. These scenarios keep the
 stated gaps, so first contact comes about 1 s (a, d) or 2.5 s (b, c) after the start, and the
-comparable figure is the time from first contact to envelopment: 6.3 s (a, d), 6.0 s (b) and
-6.8 s (c) in the paper.
+comparable figure is the time from first contact to envelopment: in the paper 3.5 s in a
+(13.7 to 17.2 s), and at most 6.0 s in b and 6.8 s in c (enveloped by the end of their runs);
+d states no contact time, only envelopment by its 20 s end.
 
 Post-capture (section 4.4): control starts at first contact and drives each actuator along a
 straight line to its target. The paper prints targets [-15, 14, 60], [-14, -14, -45], [14, 14, 45],
@@ -23,7 +24,7 @@ here, assigned to the actuator of the same quadrant: (-15, -14), (14, -14), (14,
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -37,6 +38,7 @@ __all__ = [
     "Scenario",
     "box_attitude",
     "initial_state",
+    "offset_copies",
     "paper_scenario",
     "random_scenario",
     "uniform_quaternion",
@@ -201,6 +203,30 @@ def _matrix_to_quat(r: np.ndarray) -> np.ndarray:
         q[1 + k] = (r[k, i] + r[i, k]) / s
     q /= np.linalg.norm(q)
     return q if q[0] >= 0 else -q
+
+
+def offset_copies(scenario: Scenario, members: int, offset: float = 5e-4) -> list[Scenario]:
+    """``scenario`` and ``members - 1`` copies of it with the debris' offset from the net's centre
+    moved by ``offset`` [m] (default 0.5 mm) in the (x, y) plane, at evenly spaced angles: an
+    ensemble that samples a chaotic capture. 0.5 mm is below every figure's resolution, and single
+    runs of one scenario move under far less (see ``agents.SMCGains``)."""
+    if not (isinstance(members, int | np.integer) and members >= 1):
+        raise ValueError(f"members: must be an integer >= 1, got {members!r}")
+    if not (np.isfinite(offset) and offset > 0):
+        raise ValueError(f"offset: must be finite and > 0 m, got {offset!r}")
+    # One copy at a time, in scalars: the same operations, bit for bit, as the ensembles of the
+    # README and tests/test_step_independence.py were made with.
+    x0, y0 = scenario.offset
+    return [scenario] + [
+        replace(
+            scenario,
+            offset=(
+                x0 + offset * np.cos(2 * np.pi * k / (members - 1)),
+                y0 + offset * np.sin(2 * np.pi * k / (members - 1)),
+            ),
+        )
+        for k in range(members - 1)
+    ]
 
 
 def initial_state(model: Model, scenarios: list[Scenario], shape_ids: list[int]) -> State:

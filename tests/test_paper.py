@@ -120,3 +120,36 @@ def test_the_papers_figures_agree_between_the_scenarios_and_the_tables() -> None
         for key, value in paper_scenario(name).paper.items():
             assert ours[key] == value, (name, key)
     assert PAPER["paper-a"]["enveloped_s"] == 17.2  # "fully enveloped ... at 17.2 s", sec. 4.3
+
+
+def test_ensemble_members_are_the_scenario_and_its_offset_copies(tmp_path: Path) -> None:
+    # Member 0 is the scenario's own run, bit for bit (a batch equals its single runs); the
+    # others start with the debris 0.5 mm away from it.
+    from physics import offset_copies
+    from train.paper import ensemble_command
+
+    assert ensemble_command(
+        tmp_path, scenarios=["paper-a"], copies=3, progress=False, duration=1.5
+    ) == 0  # fmt: skip
+    data = json.loads((tmp_path / "ensemble.json").read_text())["scenarios"]["paper-a"]
+    members = data["members"]
+    assert len(members) == 3 and data["copies"] == 3 and data["duration_s"] == 1.5
+    sc = paper_scenario("paper-a")
+    model = build_model(sc.debris())
+    ctl = PolicyController(SMCPolicy(), model, np.asarray(sc.targets))
+    alone = run(model, initial_state(model, [sc], [0]), duration=1.5, controller=ctl,
+                progress=False).summary[0]  # fmt: skip
+    assert members[0]["offset_m"] == list(sc.offset)
+    assert members[0]["residual_spin_rad_s"] == float(np.linalg.norm(alone["residual_spin_rad_s"]))
+    assert members[0]["max_tension_N"] == alone["max_tension_N"]
+    for m, copy in zip(members[1:], offset_copies(sc, 3)[1:], strict=True):
+        assert m["offset_m"] == list(copy.offset)
+        assert np.hypot(*(np.subtract(copy.offset, sc.offset))) == pytest.approx(5e-4, rel=1e-12)
+    assert len({tuple(m["offset_m"]) for m in members}) == 3
+    assert "| paper-a | " in (tmp_path / "ensemble.md").read_text()
+    with pytest.raises(ValueError, match="copies: must be an integer >= 1"):
+        ensemble_command(tmp_path, scenarios=["paper-a"], copies=0, progress=False)
+    with pytest.raises(ValueError, match="members: must be an integer >= 1"):
+        offset_copies(sc, 0)
+    bad = _cli("ensemble", "--copies", "2", "--scenario", "paper-e", "--out", str(tmp_path))
+    assert bad.returncode == 2 and "scenario" in bad.stderr

@@ -36,13 +36,18 @@ reference's 2.23 rad/s, a 25 ms step by 0.017).
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 import pytest
 
 from agents import PolicyController, make_policy
-from physics import BASELINE_DT, DEFAULT_DT, build_model, initial_state, paper_scenario
+from physics import (
+    BASELINE_DT,
+    DEFAULT_DT,
+    build_model,
+    initial_state,
+    offset_copies,
+    paper_scenario,
+)
 from physics.peaks import thread_restitution
 from physics.simulate import run
 
@@ -55,16 +60,7 @@ OFFSET = 5e-4  # [m], the perturbation of the ensemble's members 1..7
 def _run(name: str, dt: float):
     sc = paper_scenario(name)
     model = build_model(sc.debris())
-    members = [sc] + [
-        replace(
-            sc,
-            offset=(
-                sc.offset[0] + OFFSET * np.cos(2 * np.pi * k / (MEMBERS - 1)),
-                sc.offset[1] + OFFSET * np.sin(2 * np.pi * k / (MEMBERS - 1)),
-            ),
-        )
-        for k in range(MEMBERS - 1)
-    ]
+    members = offset_copies(sc, MEMBERS, OFFSET)  # as `netcapture ensemble` makes them
     state = initial_state(model, members, [0] * MEMBERS)
     ctrl = PolicyController(make_policy("smc"), model, np.asarray(sc.targets))
     rec = run(model, state, duration=DURATION, dt=dt, controller=ctrl, progress=False)

@@ -716,6 +716,46 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     r.set_defaults(func=_robustness)
 
+    en = sub.add_parser(
+        "ensemble",
+        help="the paper's scenarios as ensembles of SMC captures (copies 0.5 mm apart): "
+        "captures, residual spin and peaks per scenario",
+    )
+    en.add_argument(
+        "--out", type=Path, default=Path("ensemble"), help="output folder (default ensemble)"
+    )
+    en.add_argument(
+        "--scenario",
+        dest="scenarios",
+        action="append",
+        choices=["paper-a", "paper-b", "paper-c", "paper-d"],
+        default=None,
+        help="run only this scenario (repeatable; default all four)",
+    )
+    en.add_argument(
+        "--copies",
+        type=int,
+        default=8,
+        help="members per scenario, the scenario itself included (default 8)",
+    )
+    en.add_argument(
+        "--dt", type=float, default=None, help="XPBD step [s] (default physics.DEFAULT_DT)"
+    )
+    en.add_argument(
+        "--smc",
+        default="",
+        metavar="KEY=VALUE,...",
+        help="agents.SMCGains fields changed from their defaults (e.g. --smc bag_depth=0.33)",
+    )
+    en.add_argument(
+        "--duration",
+        type=_positive("duration"),
+        default=None,
+        help="simulated time of each capture [s] (default: the paper's run length)",
+    )
+    en.add_argument("--no-progress", action="store_true", help="hide the progress bars")
+    en.set_defaults(func=_ensemble)
+
     t = sub.add_parser("train", help="train PPO or SAC on NetCapture-v0 (stable-baselines3)")
     t.add_argument("algo", choices=["ppo", "sac"])
     t.add_argument("--seed", type=int, default=0, help="seed of the run (default 0)")
@@ -815,6 +855,20 @@ def _paper(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         dt=args.dt,
         smc=args.smc,
+    )
+
+
+def _ensemble(args: argparse.Namespace) -> int:
+    from train.paper import PAPER, ensemble_command
+
+    return ensemble_command(
+        Path(args.out),
+        scenarios=args.scenarios or list(PAPER),
+        copies=args.copies,
+        progress=not args.no_progress,
+        dt=args.dt,
+        smc=args.smc,
+        duration=args.duration,
     )
 
 

@@ -28,7 +28,16 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["CRITERIA", "PAPER", "captured_spins", "paper_command", "robustness_command", "success"]
+__all__ = [
+    "CRITERIA",
+    "ENSEMBLE_COPIES",
+    "PAPER",
+    "captured_spins",
+    "ensemble_command",
+    "paper_command",
+    "robustness_command",
+    "success",
+]
 
 PAPER: dict[str, dict[str, Any]] = {
     "paper-a": {
@@ -351,6 +360,140 @@ def paper_command(
     print()
     print(passive_table)
     print(f"paper: wrote {len(written)} files to {out}")
+    return 0
+
+
+ENSEMBLE_COPIES = 8
+"""Members of an ensemble by default: the scenario and 7 copies (``physics.offset_copies``)."""
+
+
+def ensemble_command(
+    out: Path,
+    *,
+    scenarios: list[str],
+    copies: int = ENSEMBLE_COPIES,
+    progress: bool,
+    dt: float | None = None,
+    smc: str = "",
+    duration: float | None = None,
+) -> int:
+    """Each of ``scenarios`` as an ensemble of ``copies`` SMC captures, one batch each: the
+    scenario and copies with the net's offset moved by 0.5 mm (``physics.offset_copies``), each for
+    the paper's run length. Writes ensemble.md / .json into ``out``: per scenario the captures
+    (enveloped at the end, no escape, collision or piercing, net intact), the residual spin's median
+    and range, the members at or below 0.1 rad/s, and the medians of the resolved peak tension and
+    contact force. Why: single runs are chaotic (a 1e-7 change of the actions moved one run's
+    median peak by 40 %), so a setting is compared on ensembles; a batch equals its single runs bit
+    for bit, so member 0 is ``netcapture paper``'s run. ``smc`` and ``dt`` as in
+    ``paper_command``; ``duration`` [s], if given, replaces the paper's run lengths."""
+    from agents import PolicyController, make_policy, smc_gains
+    from physics import DEFAULT_DT, build_model, initial_state, offset_copies, paper_scenario
+    from physics.simulate import run
+    from train.cli import _machine
+
+    gains = smc_gains(smc) if smc else None  # checked before anything runs
+    for n in scenarios:
+        if n not in PAPER:
+            raise ValueError(f"scenario: must be among {sorted(PAPER)}, got {n!r}")
+    if not (isinstance(copies, int) and copies >= 1):
+        raise ValueError(f"copies: must be an integer >= 1, got {copies!r}")
+    step = DEFAULT_DT if dt is None else float(dt)
+    if not (1e-5 <= step <= DEFAULT_DT):
+        raise ValueError(f"dt: must be in [1e-05, {DEFAULT_DT:g}] s, got {dt!r}")
+    if duration is not None and not (np.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration: must be a finite time > 0 s, got {duration!r}")
+    out.mkdir(parents=True, exist_ok=True)
+    policy = f"smc:{smc}" if smc else "smc"
+    rows, results = [], {}
+    for n in scenarios:
+        sc = paper_scenario(n)
+        members = offset_copies(sc, copies)
+        model = build_model(sc.debris())
+        state = initial_state(model, members, [0] * copies)
+        ctl = PolicyController(make_policy(policy), model, np.asarray(sc.targets))
+        length = PAPER[n]["duration_s"] if duration is None else float(duration)
+        if progress:
+            print(f"ensemble: {n}, {copies} members of {length:g} s", file=sys.stderr)
+        rec = run(model, state, duration=length, dt=step, controller=ctl, progress=progress)
+        allowable = model.net.allowable_tension
+        captured = [
+            all(success(s, scenario=n, allowable=allowable)[k] for k in CAPTURE)
+            for s in rec.summary
+        ]
+        spin = np.array([float(np.linalg.norm(s["residual_spin_rad_s"])) for s in rec.summary])
+        tension = np.array([s["max_tension_N"] for s in rec.summary])
+        contact = np.array([s["max_contact_force_N"] for s in rec.summary])
+        results[n] = {
+            "copies": copies,
+            "duration_s": length,
+            "captured": int(sum(captured)),
+            "spin_median_rad_s": float(np.median(spin)),
+            "spin_min_rad_s": float(spin.min()),
+            "spin_max_rad_s": float(spin.max()),
+            "spin_at_most_0.1": int((spin <= 0.1).sum()),
+            "max_tension_median_N": float(np.median(tension)),
+            "max_contact_force_median_N": float(np.median(contact)),
+            "members": [
+                {
+                    "offset_m": list(m.offset),
+                    "captured": bool(c),
+                    "residual_spin_rad_s": float(w),
+                    "envelopment_final": s["envelopment_final"],
+                    "max_tension_N": s["max_tension_N"],
+                    "max_contact_force_N": s["max_contact_force_N"],
+                }
+                for m, c, w, s in zip(members, captured, spin, rec.summary, strict=True)
+            ],
+        }
+        r = results[n]
+        rows.append(
+            [
+                n,
+                f"{r['captured']} of {copies}",
+                f"{r['spin_median_rad_s']:.3f} "
+                f"[{r['spin_min_rad_s']:.3f}, {r['spin_max_rad_s']:.3f}]",
+                str(r["spin_at_most_0.1"]),
+                f"{spin[0]:.3f}",
+                f"{r['max_tension_median_N']:.1f}",
+                f"{r['max_contact_force_median_N']:.2f}",
+            ]
+        )
+    head = [
+        "scenario",
+        "captured",
+        "residual spin, median [min, max] [rad/s]",
+        "spin <= 0.1",
+        "member 0's spin",
+        "peak tension, median [N]",
+        "peak contact force, median [N]",
+    ]
+    command = " ".join(sys.argv)
+    md = [
+        "# netcapture ensemble: the paper's scenarios as ensembles of SMC captures",
+        "",
+        f"Each scenario and {copies - 1} cop{'y' if copies == 2 else 'ies'} with the net's offset "
+        "moved by 0.5 mm, one batch; "
+        f"SMC {'gains ' + smc if smc else 'defaults'}; XPBD direct, dt = {step * 1e3:g} ms; "
+        + ("the paper's run lengths" if duration is None else f"{duration:g} s each")
+        + ". Captured: enveloped at the end (>= 0.7), no escape, collision or "
+        "piercing, net intact. Member 0 is the scenario itself (`netcapture paper`'s run).",
+        "",
+        _table(head, rows),
+        "",
+        f"Machine: {_machine()}. Command: `{command}`",
+        "",
+    ]
+    (out / "ensemble.md").write_text("\n".join(md))
+    payload = {
+        "machine": _machine(),
+        "command": command,
+        "dt_s": step,
+        "smc_gains": _gains_dict(gains) if gains is not None else {},
+        "scenarios": results,
+    }
+    (out / "ensemble.json").write_text(json.dumps(payload, indent=2, default=float))
+    print("\n".join(md[4:5]))
+    print(f"ensemble: wrote ensemble.md, ensemble.json to {out}", file=sys.stderr)
     return 0
 
 
