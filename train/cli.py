@@ -590,6 +590,27 @@ def _add_scenario_args(s: argparse.ArgumentParser) -> None:
     s.add_argument("--seed", type=int, default=0, help="seed of a random scenario / policy")
 
 
+def _add_paper_scenarios(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--scenario",
+        dest="scenarios",
+        action="append",
+        choices=["paper-a", "paper-b", "paper-c", "paper-d"],
+        default=None,
+        help="run only this scenario (repeatable; default all four)",
+    )
+
+
+def _add_smc(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--smc",
+        default="",
+        metavar="KEY=VALUE,...",
+        help="agents.SMCGains fields changed from their defaults, as in evaluate's "
+        "smc:KEY=VALUE,... (e.g. --smc bag_depth=0.33)",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="netcapture", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
@@ -653,14 +674,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="the paper's scenarios a-d with SMC and without control: tables vs the paper, plots",
     )
     pp.add_argument("--out", type=Path, default=Path("paper"), help="output folder (default paper)")
-    pp.add_argument(
-        "--scenario",
-        dest="scenarios",
-        action="append",
-        choices=["paper-a", "paper-b", "paper-c", "paper-d"],
-        default=None,
-        help="run only this scenario (repeatable; default all four)",
-    )
+    _add_paper_scenarios(pp)
     pp.add_argument(
         "--dt",
         type=float,
@@ -668,13 +682,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="XPBD step [s] (default physics.DEFAULT_DT, 0.025; down to 1e-5): a finer step "
         "resolves more of the wrap's despin (python -m train.bench_despin)",
     )
-    pp.add_argument(
-        "--smc",
-        default="",
-        metavar="KEY=VALUE,...",
-        help="agents.SMCGains fields changed from their defaults, as in evaluate's "
-        "smc:KEY=VALUE,... (e.g. --smc bag_depth=0.33)",
-    )
+    _add_smc(pp)
     pp.add_argument("--no-plots", action="store_true", help="only the tables and time series")
     pp.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     pp.set_defaults(func=_paper)
@@ -706,12 +714,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="the SMC's desired trajectory (agents.SMCTrajectory; default close_and_drag)",
     )
-    r.add_argument(
-        "--smc",
-        default="",
-        metavar="KEY=VALUE,...",
-        help="agents.SMCGains fields changed from their defaults (e.g. --smc bag_depth=0.33)",
-    )
+    _add_smc(r)
     r.add_argument("--no-plots", action="store_true", help="only the table")
     r.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     r.set_defaults(func=_robustness)
@@ -724,14 +727,7 @@ def build_parser() -> argparse.ArgumentParser:
     en.add_argument(
         "--out", type=Path, default=Path("ensemble"), help="output folder (default ensemble)"
     )
-    en.add_argument(
-        "--scenario",
-        dest="scenarios",
-        action="append",
-        choices=["paper-a", "paper-b", "paper-c", "paper-d"],
-        default=None,
-        help="run only this scenario (repeatable; default all four)",
-    )
+    _add_paper_scenarios(en)
     en.add_argument(
         "--copies",
         type=int,
@@ -741,12 +737,7 @@ def build_parser() -> argparse.ArgumentParser:
     en.add_argument(
         "--dt", type=float, default=None, help="XPBD step [s] (default physics.DEFAULT_DT)"
     )
-    en.add_argument(
-        "--smc",
-        default="",
-        metavar="KEY=VALUE,...",
-        help="agents.SMCGains fields changed from their defaults (e.g. --smc bag_depth=0.33)",
-    )
+    _add_smc(en)
     en.add_argument(
         "--duration",
         type=_positive("duration"),

@@ -118,15 +118,29 @@ def success(summary: dict[str, Any], *, scenario: str, allowable: float) -> dict
     return ok
 
 
+def _checked_run(scenarios: list[str], dt: float | None) -> float:
+    """The XPBD step [s] of a ``paper`` or ``ensemble`` run (default ``physics.DEFAULT_DT``), after
+    checking the scenarios and the step; a ValueError naming the field otherwise."""
+    from physics import DEFAULT_DT
+
+    for n in scenarios:
+        if n not in PAPER:
+            raise ValueError(f"scenario: must be among {sorted(PAPER)}, got {n!r}")
+    step = DEFAULT_DT if dt is None else float(dt)
+    if not (1e-5 <= step <= DEFAULT_DT):
+        raise ValueError(f"dt: must be in [1e-05, {DEFAULT_DT:g}] s, got {dt!r}")
+    return step
+
+
 def _run_group(  # type: ignore[no-untyped-def]
-    names: list[str], duration: float, policy: str | None, progress: bool, dt: float
+    scen: list[Any], duration: float, policy: str | None, progress: bool, dt: float
 ):
-    """One batch of paper scenarios under one policy (None: no control), XPBD steps of dt [s]."""
+    """One batch of paper scenarios (``physics.Scenario``, sharing the paper's debris and
+    targets) under one policy (None: no control), XPBD steps of dt [s]."""
     from agents import PolicyController, make_policy
-    from physics import build_model, initial_state, paper_scenario
+    from physics import build_model, initial_state
     from physics.simulate import run
 
-    scen = [paper_scenario(n) for n in names]
     model = build_model(scen[0].debris())  # a-d share the paper's debris (shape seed 0)
     state = initial_state(model, scen, [0] * len(scen))
     ctl = None
@@ -188,18 +202,13 @@ def paper_command(
     ``agents.SMCGains`` fields changed from their defaults, ``KEY=VALUE,...`` (as in
     ``netcapture evaluate smc:KEY=VALUE,...``; empty: the defaults)."""
     from agents import SMCGains, smc_gains
-    from physics import DEFAULT_DT, metrics
+    from physics import metrics, paper_scenario
     from physics.simulate import CaptureThresholds
     from train.cli import _machine, _plots
 
     gains = smc_gains(smc) if smc else None  # checked before anything is written
     policy_name = f"smc:{smc}" if smc else "smc"
-    for n in scenarios:
-        if n not in PAPER:
-            raise ValueError(f"scenario: must be among {sorted(PAPER)}, got {n!r}")
-    step = DEFAULT_DT if dt is None else float(dt)
-    if not (1e-5 <= step <= DEFAULT_DT):
-        raise ValueError(f"dt: must be in [1e-05, {DEFAULT_DT:g}] s, got {dt!r}")
+    step = _checked_run(scenarios, dt)
     out.mkdir(parents=True, exist_ok=True)
     thr = CaptureThresholds()
     summaries: dict[str, dict[str, dict[str, Any]]] = {n: {} for n in scenarios}
@@ -215,7 +224,7 @@ def paper_command(
             if progress:
                 label = "SMC" if policy else "no control"
                 print(f"paper: {n}, {label}, {duration:g} s", file=sys.stderr)
-            model, state0, rec = _run_group([n], duration, policy, progress, step)
+            model, state0, rec = _run_group([paper_scenario(n)], duration, policy, progress, step)
             allowable = model.net.allowable_tension
             if key == "passive":
                 b = metrics.collision_time_bound(model, state0, distance=thr.actuator_collision)
@@ -386,35 +395,25 @@ def ensemble_command(
     median peak by 40 %), so a setting is compared on ensembles; a batch equals its single runs bit
     for bit, so member 0 is ``netcapture paper``'s run. ``smc`` and ``dt`` as in
     ``paper_command``; ``duration`` [s], if given, replaces the paper's run lengths."""
-    from agents import PolicyController, make_policy, smc_gains
-    from physics import DEFAULT_DT, build_model, initial_state, offset_copies, paper_scenario
-    from physics.simulate import run
+    from agents import smc_gains
+    from physics import offset_copies, paper_scenario
     from train.cli import _machine
 
     gains = smc_gains(smc) if smc else None  # checked before anything runs
-    for n in scenarios:
-        if n not in PAPER:
-            raise ValueError(f"scenario: must be among {sorted(PAPER)}, got {n!r}")
+    step = _checked_run(scenarios, dt)
     if not (isinstance(copies, int) and copies >= 1):
         raise ValueError(f"copies: must be an integer >= 1, got {copies!r}")
-    step = DEFAULT_DT if dt is None else float(dt)
-    if not (1e-5 <= step <= DEFAULT_DT):
-        raise ValueError(f"dt: must be in [1e-05, {DEFAULT_DT:g}] s, got {dt!r}")
     if duration is not None and not (np.isfinite(duration) and duration > 0):
         raise ValueError(f"duration: must be a finite time > 0 s, got {duration!r}")
     out.mkdir(parents=True, exist_ok=True)
     policy = f"smc:{smc}" if smc else "smc"
     rows, results = [], {}
     for n in scenarios:
-        sc = paper_scenario(n)
-        members = offset_copies(sc, copies)
-        model = build_model(sc.debris())
-        state = initial_state(model, members, [0] * copies)
-        ctl = PolicyController(make_policy(policy), model, np.asarray(sc.targets))
+        members = offset_copies(paper_scenario(n), copies)
         length = PAPER[n]["duration_s"] if duration is None else float(duration)
         if progress:
             print(f"ensemble: {n}, {copies} members of {length:g} s", file=sys.stderr)
-        rec = run(model, state, duration=length, dt=step, controller=ctl, progress=progress)
+        model, _, rec = _run_group(members, length, policy, progress, step)
         allowable = model.net.allowable_tension
         captured = [
             all(success(s, scenario=n, allowable=allowable)[k] for k in CAPTURE)
