@@ -209,6 +209,34 @@ class SMCGains:
       a / c at 0.14-0.38 rad/s or lost b (README, "A bag-depth limit"). It is off by default
       because the env's 12 s episodes end before it acts, and the trained residual policies
       use the default SMC.
+
+      ``bag_max_speed`` (opt-in, with ``bag_depth``) lets the limit hold from both sides: the
+      corners drag faster than ``drag_speed`` when the debris gains on them. Why: the ensembles
+      of 8 above cannot measure d, whose capture is a coin toss; over 32 copies the default
+      holds it in 14 (44 %: the 6 of 8 was a lucky draw, and another CPU's BLAS kernels gave 3
+      of 8), and 17 of the 18 failures are its debris, thrown forward by the wrap, leaving
+      through the mouth (final envelopment 0.33-0.69; the other pierced the net). Other BLAS
+      kernels on the same CPU gave 14 of 32 again, with the same failures. Over 32-copy
+      ensembles of each scenario (captures of a / b / c / d, of 32):
+
+      ====================================  ===  ===  ===  ===
+      setting                                a    b    c    d
+      ====================================  ===  ===  ===  ===
+      default                                32   32   32   14
+      bag_depth=0.27, bag_max_speed=0.2      0    32   32   29
+      bag_depth=0.30, bag_max_speed=0.2      32   32   32   31
+      bag_depth=0.33, bag_max_speed=0.2      32   32   32   26
+      ====================================  ===  ===  ===  ===
+
+      with median residual spins of 0.15 / 0.14 / 0.054 / 0.60 rad/s at 0.30 m against 0.34 /
+      0.18 / 0.23 / 0.58 by default: the bag that keeps pushing the debris presses it, and
+      friction needs that normal force (c: 29 of 32 copies at or below 0.1 rad/s). The depth is
+      bounded by a's envelopment, which falls smoothly with it (0.72-0.78 at 0.30 m, 0.62-0.67 at
+      0.27 m, where a is lost). The price is fuel (15.1-16.8 against 12.1-12.2 N s on the
+      paper's runs) and a drag that speeds up with the debris (d: 9.9 cm/s at 20 s). On the 64
+      random episodes of ``netcapture evaluate --seed 2000`` it captured 45 against 38. Off by
+      default for the same reason as ``bag_depth``; ``smc:bag_depth=0.30,bag_max_speed=0.2`` is
+      the strongest SMC for the paper's scenarios (README, "Following the debris").
     """
 
     alpha: float = 1.0
@@ -250,6 +278,12 @@ class SMCGains:
     without snapping taut on it (see the class docstring). None: drag on at ``drag_speed``."""
     bag_gain: float = 0.2
     """CLOSE_AND_DRAG with ``bag_depth``: rate [1/s] at which the lead closes onto bag_depth."""
+    bag_max_speed: float | None = None
+    """CLOSE_AND_DRAG with ``bag_depth``: the fastest [m/s] the corners may drag along +z to
+    keep their lead when the debris gains on them: the desired z speed is then
+    min(bag_max_speed, max(0, v_debris + bag_gain (bag_depth - lead))), so the limit holds from
+    both sides. None: ``drag_speed``, the limit only slows the drag (a debris thrown forward
+    faster than it leaves through the mouth)."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.trajectory, SMCTrajectory):
@@ -280,6 +314,13 @@ class SMCGains:
             )
         if not (np.isfinite(self.bag_gain) and self.bag_gain > 0):
             raise ValueError(f"bag_gain: must be finite and > 0 1/s, got {self.bag_gain!r}")
+        if self.bag_max_speed is not None and not (
+            np.isfinite(self.bag_max_speed) and self.bag_max_speed >= self.drag_speed
+        ):
+            raise ValueError(
+                "bag_max_speed: must be finite and >= drag_speed "
+                f"({self.drag_speed!r} m/s), or None, got {self.bag_max_speed!r}"
+            )
         if not (np.isfinite(self.xi) and self.xi >= 0):
             raise ValueError(f"xi: must be finite and >= 0, got {self.xi!r}")
         if not 0.0 < self.lam < 1.0:
@@ -473,9 +514,14 @@ class SMCPolicy(Policy):
         debris_z = o[:, sl["net_centroid"]][:, 2] + o[:, sl["debris_rel_pos"]][:, 2]
         debris_vz = o[:, sl["net_centroid_vel"]][:, 2] + o[:, sl["debris_rel_vel"]][:, 2]
         lead = pos[:, :, 2].mean(axis=1) - debris_z
-        follow = debris_vz + np.maximum(g.bag_gain * (g.bag_depth - lead), 0.0)
+        if g.bag_max_speed is None:
+            follow = debris_vz + np.maximum(g.bag_gain * (g.bag_depth - lead), 0.0)
+            speed = np.minimum(g.drag_speed, follow)
+        else:
+            follow = debris_vz + g.bag_gain * (g.bag_depth - lead)
+            speed = np.minimum(g.bag_max_speed, np.maximum(follow, 0.0))
         out = np.zeros(pos.shape)
-        out[:, :, 2] = (np.minimum(g.drag_speed, follow) - g.drag_speed)[:, None]
+        out[:, :, 2] = (speed - g.drag_speed)[:, None]
         return out
 
 

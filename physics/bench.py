@@ -227,27 +227,91 @@ class Row:
 
 def machine_info() -> dict:
     cpu = platform.processor() or platform.machine()
+    fields: dict[str, str] = {}
     try:
         with open("/proc/cpuinfo") as f:
             for line in f:
-                if line.lower().startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
+                key, _, value = line.partition(":")
+                key = key.strip().lower()
+                if not key and fields:
+                    break  # the first processor's block is enough
+                fields.setdefault(key, value.strip())
     except OSError:
         pass
+    if "model name" in fields:
+        cpu = fields["model name"]
+        # A VM may show only the brand ("AMD EPYC"); family and model name the generation.
+        if "cpu family" in fields and "model" in fields:
+            cpu += f" (family {fields['cpu family']}, model {fields['model']})"
     usable: int | None
     try:
         usable = len(os.sched_getaffinity(0))
     except (AttributeError, OSError):
         usable = os.cpu_count()
+    import scipy
+
     return {
         "platform": platform.platform(),
         "python": platform.python_version(),
         "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "simd": _numpy_simd(),
+        "lapack": _lapack_kernels(),
         "cpu": cpu,
         "cores": os.cpu_count(),
         "cores_usable": usable,
     }
+
+
+def _numpy_simd() -> str:
+    """The highest SIMD level numpy dispatches to on this CPU (e.g. ``X86_V3``: AVX2), or
+    ``"unknown"``. Why it is recorded: numpy's loops (einsum's sums of products, reductions,
+    transcendental functions) take different code paths, and round differently, at different
+    levels, and a capture amplifies round-off (see the README, "Reproducing the figures")."""
+    try:
+        from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+    except ImportError:  # numpy < 2 or another layout
+        return "unknown"
+    have = [k for k in __cpu_dispatch__ if __cpu_features__.get(k)]
+    return have[-1] if have else "baseline"
+
+
+def _lapack_kernels() -> str:
+    """The BLAS under scipy's LAPACK (which factorises the threads' band) and the kernels it
+    chose for this CPU, e.g. ``"OpenBLAS 0.3.30, Haswell kernels"``, or ``"unknown"``. Why it is
+    recorded: OpenBLAS picks its kernels per CPU (``OPENBLAS_CORETYPE`` overrides the choice),
+    and they round differently (README, "Reproducing the figures")."""
+    import ctypes
+    import glob
+
+    import scipy
+
+    here = os.path.dirname(scipy.__file__)
+    for path in sorted(glob.glob(os.path.join(here, "..", "scipy.libs", "*openblas*"))):
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for prefix in ("scipy_openblas", "openblas"):
+            core = getattr(lib, f"{prefix}_get_corename", None)
+            config = getattr(lib, f"{prefix}_get_config", None)
+            if core is None or config is None:
+                continue
+            core.restype = config.restype = ctypes.c_char_p
+            words = config().decode(errors="replace").split()
+            version = " ".join(words[:2]) if len(words) >= 2 else "OpenBLAS"
+            return f"{version}, {core().decode(errors='replace')} kernels"
+    return "unknown"
+
+
+def machine_summary() -> str:
+    """One line naming what a figure was measured with: CPU, cores, Python, numpy (and the
+    SIMD level it runs), scipy (and the kernels of its LAPACK)."""
+    m = machine_info()
+    return (
+        f"{m['cpu']}, {m['cores']} CPUs, Python {m['python']}, numpy {m['numpy']} ({m['simd']}),"
+        f" scipy {m['scipy']} ({m['lapack']})"
+    )
 
 
 def load_average() -> list[float] | None:
@@ -544,7 +608,9 @@ def report(
     )
     lines = [
         "physics.bench: throughput of physics.step with the debris in contact",
-        f"machine:  {machine['platform']}; Python {machine['python']}; numpy {machine['numpy']}",
+        f"machine:  {machine['platform']}; Python {machine['python']};"
+        f" numpy {machine['numpy']} ({machine.get('simd', '?')});"
+        f" scipy {machine.get('scipy', '?')} ({machine.get('lapack', '?')})",
         f"cpu:      {machine['cpu']}; {machine['cores']} cores"
         + (
             f" ({machine['cores_usable']} usable)"

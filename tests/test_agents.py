@@ -294,6 +294,37 @@ def test_smc_bag_depth_stops_the_corners_gaining_on_the_debris() -> None:
     assert make_policy("smc:bag_depth=none").gains == SMCGains()
 
 
+def test_smc_bag_max_speed_keeps_the_lead_from_both_sides() -> None:
+    # With bag_max_speed the desired z speed is min(bag_max_speed, max(0, v_debris + bag_gain
+    # (D - lead))): a debris that gains on the corners (paper-d's, thrown forward by the wrap)
+    # is followed faster than drag_speed, up to bag_max_speed; a bag deeper than D slows the
+    # corners down to rest at most, never backwards. One tick each, lead 0.35 m, D = 0.4 m.
+    def desired_vz(gains: SMCGains, debris_vz: float, lead: float = 0.35) -> np.ndarray:
+        pol = SMCPolicy(gains)
+        pos = CORNERS + np.array([0.0, 0.0, lead])
+        for tick in (1.0, 1.05):
+            o = make_obs(1, t=tick, tsc=tick - 1.0, pos=pos)
+            o[:, SL["debris_rel_vel"]] = [0.0, 0.0, debris_vz]
+            pol.act(o)
+        return pol.desired(o)[1][..., 2]
+
+    follow = SMCGains(bag_depth=0.4, bag_max_speed=0.2)
+    # 0.08 + 0.2 x 0.05 = 0.09 m/s, past the 0.04 m/s drag; without bag_max_speed the drag caps it.
+    np.testing.assert_allclose(desired_vz(follow, 0.08), 0.09, rtol=1e-6)
+    np.testing.assert_allclose(desired_vz(SMCGains(bag_depth=0.4), 0.08), 0.04, rtol=1e-6)
+    np.testing.assert_allclose(desired_vz(follow, 0.3), 0.2, rtol=1e-6)  # capped
+    # Below the drag speed both read the same: 0.01 + 0.2 x 0.05 = 0.02 m/s.
+    np.testing.assert_allclose(desired_vz(follow, 0.01), 0.02, rtol=1e-6)
+    # Lead 1.0 m: 0.2 x (0.4 - 1.0) = -0.12 m/s asked, floored at rest.
+    np.testing.assert_allclose(desired_vz(follow, 0.0, lead=1.0), 0.0, atol=1e-12)
+    for bad in (0.03, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="bag_max_speed: must be finite and >= drag_speed"):
+            SMCGains(bag_depth=0.4, bag_max_speed=bad)
+    assert make_policy("smc:bag_depth=0.33,bag_max_speed=0.2").gains == SMCGains(
+        bag_depth=0.33, bag_max_speed=0.2
+    )
+
+
 def test_smc_memory_reset_and_new_episode() -> None:
     pol = SMCPolicy()
     pol.act(make_obs(2, t=1.0, tsc=0.0, pos=CORNERS))

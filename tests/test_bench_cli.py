@@ -94,6 +94,22 @@ def test_physics_bench_table_prints_the_machine_command_and_speedup():
     assert "1.00 x that at 16 x 16" in text and "skipped: pre-roll over its budget" in text
 
 
+def test_machine_summary_names_what_the_figures_depend_on():
+    # A capture amplifies round-off, and OpenBLAS's kernels (chosen per CPU) and the library
+    # versions set it (README, "Reproducing the figures"): every table names them.
+    import numpy as np
+    import scipy
+
+    from physics import bench
+
+    info = bench.machine_info()
+    assert info["numpy"] == np.__version__ and info["scipy"] == scipy.__version__
+    assert isinstance(info["simd"], str) and info["simd"]
+    line = bench.machine_summary()
+    assert f"numpy {np.__version__} ({info['simd']})" in line
+    assert f"scipy {scipy.__version__} ({info['lapack']})" in line and info["cpu"] in line
+
+
 @pytest.mark.slow  # 25 ms of the reference (12 700 steps of two captures) in a subprocess
 def test_bench_despin_json_has_a_reference_row_and_xpbd_rows_per_scenario():
     # 0.95-0.975 s: before first contact (0.99 s at the earliest), so no contact impulse at all.

@@ -17,23 +17,28 @@ import numpy as np
 import pytest
 from physics_helpers import run_cli
 
-from agents import PolicyController, SMCPolicy
+from agents import PolicyController, SMCGains, SMCPolicy
 from physics import build_model, initial_state, paper_scenario
 from physics.simulate import run
 from train.paper import CRITERIA, PAPER, captured_spins, success
 
 OPEN = {"spin", "tension", "contact"}
-"""Targets not reached in paper-d (20 s, default physics): residual spin 0.32 rad/s, peak
-thread tension 22 N and peak contact force 8.5 N when the net winds round the 6.28 rad/s debris.
-(Enveloped at the end is met here, and by 6 of 8 copies of d with the net's offset moved by
-0.5 mm: see ``agents.SMCGains``.)"""
+"""Targets not reached in paper-d (20 s, default physics), with the SMC following the debris
+(``FOLLOW``) as with the default gains: residual spin 0.35 rad/s, peak thread tension 33 N and
+peak contact force 8.7 N when the net winds round the 6.28 rad/s debris."""
+
+FOLLOW = SMCGains(bag_depth=0.30, bag_max_speed=0.2)
+"""The SMC that this test runs: the bag-depth limit held from both sides (README, "Following the
+debris"). Why not the default gains: their capture of d is a coin toss (14 of 32 copies of d with
+the net's offset moved by 0.5 mm, on two sets of BLAS kernels), so whether the single run is
+captured depends on the CPU the test runs on; following, 63 of 64 such copies were captured."""
 
 
 def test_smc_captures_paper_d_at_the_default_physics() -> None:
     sc = paper_scenario("paper-d")
     model = build_model(sc.debris())
     state = initial_state(model, [sc], [0])
-    ctl = PolicyController(SMCPolicy(), model, np.asarray(sc.targets))
+    ctl = PolicyController(SMCPolicy(FOLLOW), model, np.asarray(sc.targets))
     rec = run(model, state, duration=PAPER["paper-d"]["duration_s"], controller=ctl, progress=False)
     s = rec.summary[0]
     met = success(s, scenario="paper-d", allowable=model.net.allowable_tension)
@@ -45,6 +50,20 @@ def test_smc_captures_paper_d_at_the_default_physics() -> None:
     assert abs(s["final_open_area_cm2"] - 798.0) < 5.0  # the targets' quadrilateral
     assert s["max_strain"] < 1e-4
     assert np.abs(rec.series["thrust_N"]).max() < 100.0
+
+
+@pytest.mark.slow  # 8 captures of 20 s in one batch (about 30 s)
+def test_following_smc_captures_an_ensemble_of_paper_d(tmp_path: Path) -> None:
+    # Over 64 copies (two sets of BLAS kernels) following captured 63; with that rate 8 copies
+    # give 7 or 8 captures with probability 0.995, the default gains' 14 of 32 with 0.015.
+    from train.paper import ensemble_command
+
+    spec = f"bag_depth={FOLLOW.bag_depth},bag_max_speed={FOLLOW.bag_max_speed}"
+    assert ensemble_command(
+        tmp_path, scenarios=["paper-d"], copies=8, smc=spec, progress=False
+    ) == 0  # fmt: skip
+    data = json.loads((tmp_path / "ensemble.json").read_text())["scenarios"]["paper-d"]
+    assert data["captured"] >= 7, data["failed"]
 
 
 _cli = run_cli
@@ -146,6 +165,15 @@ def test_ensemble_members_are_the_scenario_and_its_offset_copies(tmp_path: Path)
         assert m["offset_m"] == list(copy.offset)
         assert np.hypot(*(np.subtract(copy.offset, sc.offset))) == pytest.approx(5e-4, rel=1e-12)
     assert len({tuple(m["offset_m"]) for m in members}) == 3
+    # Each member names the capture criteria it failed, in the robustness table's letters, and
+    # the scenario counts them: member 0's are those of the single run's summary.
+    from train.paper import _FAIL_CODE, CAPTURE, success
+
+    ok = success(alone, scenario="paper-a", allowable=model.net.allowable_tension)
+    assert members[0]["failed"] == "".join(_FAIL_CODE[k] for k in CAPTURE if not ok[k])
+    assert data["captured"] == sum(m["failed"] == "" for m in members)
+    for code in _FAIL_CODE.values():
+        assert data["failed"].get(code, 0) == sum(code in m["failed"] for m in members)
     assert "| paper-a | " in (tmp_path / "ensemble.md").read_text()
     with pytest.raises(ValueError, match="copies: must be an integer >= 1"):
         ensemble_command(tmp_path, scenarios=["paper-a"], copies=0, progress=False)

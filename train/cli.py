@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import platform
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -67,12 +66,9 @@ def _frames_arg(text: str) -> int:
 
 
 def _machine() -> str:
-    import os
+    from physics.bench import machine_summary
 
-    return (
-        f"{platform.node()} {platform.machine()} {platform.processor() or ''}".strip()
-        + f", {os.cpu_count()} CPUs, Python {platform.python_version()}"
-    )
+    return machine_summary()
 
 
 def _replace(scenario, **kw):  # type: ignore[no-untyped-def]

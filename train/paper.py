@@ -415,17 +415,22 @@ def ensemble_command(
             print(f"ensemble: {n}, {copies} members of {length:g} s", file=sys.stderr)
         model, _, rec = _run_group(members, length, policy, progress, step)
         allowable = model.net.allowable_tension
-        captured = [
-            all(success(s, scenario=n, allowable=allowable)[k] for k in CAPTURE)
-            for s in rec.summary
-        ]
+        oks = [success(s, scenario=n, allowable=allowable) for s in rec.summary]
+        failed = [[_FAIL_CODE[k] for k in CAPTURE if not ok[k]] for ok in oks]
+        captured = [not f for f in failed]
         spin = np.array([float(np.linalg.norm(s["residual_spin_rad_s"])) for s in rec.summary])
         tension = np.array([s["max_tension_N"] for s in rec.summary])
         contact = np.array([s["max_contact_force_N"] for s in rec.summary])
+        fail_counts = {
+            code: sum(code in f for f in failed)
+            for code in _FAIL_CODE.values()
+            if any(code in f for f in failed)
+        }
         results[n] = {
             "copies": copies,
             "duration_s": length,
             "captured": int(sum(captured)),
+            "failed": fail_counts,
             "spin_median_rad_s": float(np.median(spin)),
             "spin_min_rad_s": float(spin.min()),
             "spin_max_rad_s": float(spin.max()),
@@ -436,12 +441,13 @@ def ensemble_command(
                 {
                     "offset_m": list(m.offset),
                     "captured": bool(c),
+                    "failed": "".join(f),
                     "residual_spin_rad_s": float(w),
                     "envelopment_final": s["envelopment_final"],
                     "max_tension_N": s["max_tension_N"],
                     "max_contact_force_N": s["max_contact_force_N"],
                 }
-                for m, c, w, s in zip(members, captured, spin, rec.summary, strict=True)
+                for m, c, f, w, s in zip(members, captured, failed, spin, rec.summary, strict=True)
             ],
         }
         r = results[n]
@@ -449,6 +455,7 @@ def ensemble_command(
             [
                 n,
                 f"{r['captured']} of {copies}",
+                ", ".join(f"{k} {v}" for k, v in fail_counts.items()) or "-",
                 f"{r['spin_median_rad_s']:.3f} "
                 f"[{r['spin_min_rad_s']:.3f}, {r['spin_max_rad_s']:.3f}]",
                 str(r["spin_at_most_0.1"]),
@@ -460,6 +467,7 @@ def ensemble_command(
     head = [
         "scenario",
         "captured",
+        "failed (members)",
         "residual spin, median [min, max] [rad/s]",
         "spin <= 0.1",
         "member 0's spin",
@@ -475,7 +483,9 @@ def ensemble_command(
         f"SMC {'gains ' + smc if smc else 'defaults'}; XPBD direct, dt = {step * 1e3:g} ms; "
         + ("the paper's run lengths" if duration is None else f"{duration:g} s each")
         + ". Captured: enveloped at the end (>= 0.7), no escape, collision or "
-        "piercing, net intact. Member 0 is the scenario itself (`netcapture paper`'s run).",
+        "piercing, net intact; failed: how many members failed each (N not enveloped at the "
+        "end, E escaped, C actuators collided, P pierced, B net broken; a member may fail "
+        "several). Member 0 is the scenario itself (`netcapture paper`'s run).",
         "",
         _table(head, rows),
         "",
