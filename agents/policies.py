@@ -211,13 +211,13 @@ class SMCGains:
       use the default SMC.
 
       ``bag_max_speed`` (opt-in, with ``bag_depth``) lets the limit hold from both sides: the
-      corners drag faster than ``drag_speed`` when the debris gains on them. Why: the ensembles
-      of 8 above cannot measure d, whose capture is a coin toss; over 32 copies the default
-      holds it in 14 (44 %: the 6 of 8 was a lucky draw, and another CPU's BLAS kernels gave 3
-      of 8), and 17 of the 18 failures are its debris, thrown forward by the wrap, leaving
-      through the mouth (final envelopment 0.33-0.69; the other pierced the net). Other BLAS
-      kernels on the same CPU gave 14 of 32 again, with the same failures. Over 32-copy
-      ensembles of each scenario (captures of a / b / c / d, of 32):
+      corners drag faster than ``drag_speed`` when the debris gains on them. Why: the ensembles of 8
+      above cannot measure d, whose capture is a coin toss; over 32 copies the default holds it in
+      14 (44 %: the 6 of 8 above was a lucky draw; on another CPU, whose BLAS kernels round
+      differently, the same 8 gave 3), and 17 of the 18 failures are its debris, thrown forward by
+      the wrap, leaving through the mouth (final envelopment 0.33-0.69; the other pierced the net).
+      Other BLAS kernels on the same CPU gave 14 of 32 again, failing the same ways (17 N, 1 P).
+      Over 32-copy ensembles of each scenario (captures of a / b / c / d, of 32):
 
       ====================================  ===  ===  ===  ===
       setting                                a    b    c    d
@@ -232,11 +232,13 @@ class SMCGains:
       0.18 / 0.23 / 0.58 by default: the bag that keeps pushing the debris presses it, and
       friction needs that normal force (c: 29 of 32 copies at or below 0.1 rad/s). The depth is
       bounded by a's envelopment, which falls smoothly with it (0.72-0.78 at 0.30 m, 0.62-0.67 at
-      0.27 m, where a is lost). The price is fuel (15.1-16.8 against 12.1-12.2 N s on the
-      paper's runs) and a drag that speeds up with the debris (d: 9.9 cm/s at 20 s). On the 64
-      random episodes of ``netcapture evaluate --seed 2000`` it captured 45 against 38. Off by
-      default for the same reason as ``bag_depth``; ``smc:bag_depth=0.30,bag_max_speed=0.2`` is
-      the strongest SMC for the paper's scenarios (README, "Following the debris").
+      0.27 m, where a is lost); bag_gain 0.4 1/s brought b and c below 0.1 rad/s in 31 and 30 of
+      32 but left a at 0.27 and pierced d in 9, and 0.1 lost a and b. The price is fuel
+      (15.1-16.8 against 12.1-12.2 N s on the paper's runs) and a drag that speeds up with the
+      debris (d: 9.9 cm/s at 20 s). On the 64 random episodes of ``netcapture evaluate --seed
+      2000`` it captured 45 against 38. Off by default for the same reason as ``bag_depth``;
+      ``smc:bag_depth=0.30,bag_max_speed=0.2`` is the strongest SMC for the paper's scenarios
+      (README, "Following the debris").
     """
 
     alpha: float = 1.0
