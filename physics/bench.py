@@ -265,9 +265,10 @@ def machine_info() -> dict:
 
 def _numpy_simd() -> str:
     """The highest SIMD level numpy dispatches to on this CPU (e.g. ``X86_V3``: AVX2), or
-    ``"unknown"``. Why it is recorded: numpy's loops (einsum's sums of products, reductions,
-    transcendental functions) take different code paths, and round differently, at different
-    levels, and a capture amplifies round-off (see the README, "Reproducing the figures")."""
+    ``"unknown"``. Why it is recorded: numpy's loops take other code paths at other levels, and a
+    capture amplifies any round-off difference (README, "Reproducing the figures"); measured on an
+    AVX2 machine, its X86_V2 and X86_V3 loops gave the same captures bit for bit (AVX-512 was not
+    tried), so the BLAS kernels (``_lapack_kernels``) are what is known to matter."""
     try:
         from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
     except ImportError:  # numpy < 2 or another layout
