@@ -284,8 +284,9 @@ class SMCGains:
     """CLOSE_AND_DRAG with ``bag_depth``: the fastest [m/s] the corners may drag along +z to
     keep their lead when the debris gains on them: the desired z speed is then
     min(bag_max_speed, max(0, v_debris + bag_gain (bag_depth - lead))), so the limit holds from
-    both sides. None: ``drag_speed``, the limit only slows the drag (a debris thrown forward
-    faster than it leaves through the mouth)."""
+    both sides, and ``drag_speed`` no longer sets the drag (the same 32 copies of paper-d at 0.04
+    and 0.05 m/s gave the same figures). None: ``drag_speed``, the limit only slows the
+    drag (a debris thrown forward faster than it leaves through the mouth)."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.trajectory, SMCTrajectory):
