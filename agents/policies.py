@@ -484,7 +484,7 @@ class SMCPolicy(Policy):
             mem.offset[start] = 0.0
         thrust = np.zeros((b, 4, 3))
         on = mem.started
-        bag = self._bag_slowdown(o, pos)
+        bag = self._bag_depth_dv(o, pos)
         if bag is not None:
             dv = bag if dv is None else dv + bag
         mem.last_dv = np.zeros((b, 4, 3)) if dv is None else np.where(on[:, None, None], dv, 0.0)
@@ -507,7 +507,7 @@ class SMCPolicy(Policy):
         a = self.action_map.action(thrust.reshape(b, ACTION_DIM))
         return a[0] if single else a
 
-    def _bag_slowdown(self, o: np.ndarray, pos: np.ndarray) -> np.ndarray | None:
+    def _bag_depth_dv(self, o: np.ndarray, pos: np.ndarray) -> np.ndarray | None:
         """The change of the desired velocity [m/s] (B, 4, 3) that ``gains.bag_depth`` asks for
         (along z only, the same for the four corners), or None without it."""
         g = self.gains

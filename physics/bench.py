@@ -305,14 +305,21 @@ def _lapack_kernels() -> str:
     return "unknown"
 
 
-def machine_summary() -> str:
-    """One line naming what a figure was measured with: CPU, cores, Python, numpy (and the
-    SIMD level it runs), scipy (and the kernels of its LAPACK)."""
-    m = machine_info()
+def libraries(machine: dict) -> str:
+    """numpy (and the SIMD level it runs) and scipy (and the kernels of its LAPACK) of a
+    ``machine_info`` dict, e.g. ``"numpy 2.4.6 (X86_V3), scipy 1.17.1 (OpenBLAS 0.3.30, Haswell
+    kernels)"``; ``?`` for a field that a saved report lacks."""
+    m = machine
     return (
-        f"{m['cpu']}, {m['cores']} CPUs, Python {m['python']}, numpy {m['numpy']} ({m['simd']}),"
-        f" scipy {m['scipy']} ({m['lapack']})"
+        f"numpy {m.get('numpy', '?')} ({m.get('simd', '?')}),"
+        f" scipy {m.get('scipy', '?')} ({m.get('lapack', '?')})"
     )
+
+
+def machine_summary() -> str:
+    """One line naming what a figure was measured with: CPU, cores, Python and ``libraries``."""
+    m = machine_info()
+    return f"{m['cpu']}, {m['cores']} CPUs, Python {m['python']}, {libraries(m)}"
 
 
 def load_average() -> list[float] | None:
@@ -609,9 +616,7 @@ def report(
     )
     lines = [
         "physics.bench: throughput of physics.step with the debris in contact",
-        f"machine:  {machine['platform']}; Python {machine['python']};"
-        f" numpy {machine['numpy']} ({machine.get('simd', '?')});"
-        f" scipy {machine.get('scipy', '?')} ({machine.get('lapack', '?')})",
+        f"machine:  {machine['platform']}; Python {machine['python']}; {libraries(machine)}",
         f"cpu:      {machine['cpu']}; {machine['cores']} cores"
         + (
             f" ({machine['cores_usable']} usable)"

@@ -10,6 +10,7 @@ one shows up here and the list gets shorter.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -150,7 +151,10 @@ def test_ensemble_members_are_the_scenario_and_its_offset_copies(tmp_path: Path)
     assert ensemble_command(
         tmp_path, scenarios=["paper-a"], copies=3, progress=False, duration=1.5
     ) == 0  # fmt: skip
-    data = json.loads((tmp_path / "ensemble.json").read_text())["scenarios"]["paper-a"]
+    report = json.loads((tmp_path / "ensemble.json").read_text())
+    # The gains it ran, resolved (the defaults here), as paper's and robustness' reports have.
+    assert report["smc_gains"] == dataclasses.asdict(SMCGains()) | {"trajectory": "close_and_drag"}
+    data = report["scenarios"]["paper-a"]
     members = data["members"]
     assert len(members) == 3 and data["copies"] == 3 and data["duration_s"] == 1.5
     sc = paper_scenario("paper-a")

@@ -76,7 +76,7 @@ from typing import Any
 
 import numpy as np
 
-from physics.bench import command_line, load_average, machine_info
+from physics.bench import command_line, libraries, load_average, machine_info
 
 __all__ = ["bench", "main"]
 
@@ -416,8 +416,7 @@ def report(res: dict[str, Any]) -> str:
     lines = [
         "train.bench_env: env steps per second of NetCapture-v0, default physics vs baseline",
         f"machine: {m['platform']}; {m['cpu']}; {m['cores']} CPUs; "
-        f"Python {m['python']}; numpy {m['numpy']} ({m.get('simd', '?')});"
-        f" scipy {m.get('scipy', '?')} ({m.get('lapack', '?')})",
+        f"Python {m['python']}; {libraries(m)}",
         f"run:     bench took {m['bench_wall_s']} s wall; 1/5/15-min load average "
         f"{load['before']} before, {load['after']} after",
         f"command: {res['command']}",

@@ -155,6 +155,16 @@ def _gains_dict(gains: Any) -> dict[str, Any]:
     return {k: getattr(v, "value", v) for k, v in dataclasses.asdict(gains).items()}
 
 
+def _provenance(gains: Any) -> tuple[str, dict[str, Any]]:
+    """What produced a report: its footer line (machine and command) and the same as JSON
+    fields, with the SMC gains it ran (``agents.SMCGains``, resolved)."""
+    from train.cli import _machine
+
+    machine, command = _machine(), " ".join(sys.argv)
+    fields = {"machine": machine, "command": command, "smc_gains": _gains_dict(gains)}
+    return f"Machine: {machine}. Command: `{command}`", fields
+
+
 def captured_spins(spins: np.ndarray, captured: np.ndarray) -> tuple[float | None, float | None]:
     """Two readings of "the largest spin it captures" over ascending rates [rad/s] (R,) and their
     outcomes (R,) bool: the rate up to which every rate is captured, and the fastest captured at
@@ -204,7 +214,7 @@ def paper_command(
     from agents import SMCGains, smc_gains
     from physics import metrics, paper_scenario
     from physics.simulate import CaptureThresholds
-    from train.cli import _machine, _plots
+    from train.cli import _plots
 
     gains = smc_gains(smc) if smc else None  # checked before anything is written
     policy_name = f"smc:{smc}" if smc else "smc"
@@ -313,7 +323,7 @@ def paper_command(
         ],
         passive_rows,
     )
-    command = " ".join(sys.argv)
+    footer, provenance = _provenance(gains or SMCGains())
     md = [
         "# netcapture paper: scenarios a-d",
         "",
@@ -338,15 +348,13 @@ def paper_command(
         "",
         passive_table,
         "",
-        f"Machine: {_machine()}. Command: `{command}`",
+        footer,
         "",
     ]
     (out / "summary.md").write_text("\n".join(md))
     data = {
-        "machine": _machine(),
-        "command": command,
+        **provenance,
         "dt_s": step,
-        "smc_gains": _gains_dict(gains or SMCGains()),
         "paper": PAPER,
         "criteria": CRITERIA,
         "met": checks,
@@ -395,11 +403,10 @@ def ensemble_command(
     median peak by 40 %), so a setting is compared on ensembles; a batch equals its single runs bit
     for bit, so member 0 is ``netcapture paper``'s run. ``smc`` and ``dt`` as in
     ``paper_command``; ``duration`` [s], if given, replaces the paper's run lengths."""
-    from agents import smc_gains
+    from agents import SMCGains, smc_gains
     from physics import offset_copies, paper_scenario
-    from train.cli import _machine
 
-    gains = smc_gains(smc) if smc else None  # checked before anything runs
+    gains = smc_gains(smc) if smc else SMCGains()  # checked before anything runs
     step = _checked_run(scenarios, dt)
     if not (isinstance(copies, int) and copies >= 1):
         raise ValueError(f"copies: must be an integer >= 1, got {copies!r}")
@@ -474,7 +481,7 @@ def ensemble_command(
         "peak tension, median [N]",
         "peak contact force, median [N]",
     ]
-    command = " ".join(sys.argv)
+    footer, provenance = _provenance(gains)
     md = [
         "# netcapture ensemble: the paper's scenarios as ensembles of SMC captures",
         "",
@@ -489,17 +496,11 @@ def ensemble_command(
         "",
         _table(head, rows),
         "",
-        f"Machine: {_machine()}. Command: `{command}`",
+        footer,
         "",
     ]
     (out / "ensemble.md").write_text("\n".join(md))
-    payload = {
-        "machine": _machine(),
-        "command": command,
-        "dt_s": step,
-        "smc_gains": _gains_dict(gains) if gains is not None else {},
-        "scenarios": results,
-    }
+    payload = {**provenance, "dt_s": step, "scenarios": results}
     (out / "ensemble.json").write_text(json.dumps(payload, indent=2, default=float))
     print("\n".join(md[4:5]))
     print(f"ensemble: wrote ensemble.md, ensemble.json to {out}", file=sys.stderr)
@@ -524,7 +525,6 @@ def robustness_command(
     from agents import PolicyController, SMCGains, SMCPolicy, SMCTrajectory, smc_gains
     from physics import DEFAULT_DT, build_model, initial_state, paper_scenario
     from physics.simulate import run
-    from train.cli import _machine
 
     gains = smc_gains(smc) if smc else SMCGains()
     if trajectory is not None:
@@ -593,7 +593,7 @@ def robustness_command(
             ]
             rows.append([f"{gap * 100:g} cm", axes[ai], *cells, _fmt(top), _fmt(fast)])
     table = _table(head, rows)
-    command = " ".join(sys.argv)
+    footer, provenance = _provenance(gains)
     md = [
         "# netcapture robustness: SMC over spin rate, axis and gap",
         "",
@@ -608,17 +608,15 @@ def robustness_command(
         "",
         table,
         "",
-        f"Machine: {_machine()}. Command: `{command}`",
+        footer,
         "",
     ]
     (out / "robustness.md").write_text("\n".join(md))
     (out / "robustness.json").write_text(
         json.dumps(
             {
-                "machine": _machine(),
-                "command": command,
+                **provenance,
                 "trajectory": gains.trajectory.value,
-                "smc_gains": _gains_dict(gains),
                 "largest": largest,
                 "fastest": fastest,
                 "runs": results,
