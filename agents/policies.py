@@ -17,7 +17,7 @@ on the Gymnasium env, its batched vector env and the ``netcapture simulate`` loo
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from enum import Enum
 from typing import Any
 
@@ -236,9 +236,18 @@ class SMCGains:
       32 but left a at 0.27 and pierced d in 9, and 0.1 lost a and b. The price is fuel
       (15.1-16.8 against 12.1-12.2 N s on the paper's runs) and a drag that speeds up with the
       debris (d: 9.9 cm/s at 20 s). On the 64 random episodes of ``netcapture evaluate --seed
-      2000`` it captured 45 against 38. Off by default for the same reason as ``bag_depth``;
-      ``smc:bag_depth=0.30,bag_max_speed=0.2`` is the strongest SMC for the paper's scenarios
-      (README, "Following the debris").
+      2000`` it captured 45 against 38.
+
+      Why it is still not the default: its captures of a hold at the end of the paper's 20 s
+      run but not before it. The shallower bag leaves the debris nearer the mouth, and a's
+      envelopment dips below the 0.7 threshold in the middle of the run. For the scenario
+      itself it was 0.97-0.98 from 6 to 10 s, 0.92 at 12 s, 0.63 at 14 s, 0.55 at 16 s, then
+      0.67 at 18 s and 0.75 at 20 s. The default, over the same run: 0.97-1.0 from 6 s on, 0.78 at
+      14 s. The same 32 copies of a run for 16 s (``netcapture ensemble --scenario paper-a
+      --copies 32 --duration 16 --smc bag_depth=0.30,bag_max_speed=0.2``) were enveloped in 0
+      of 32, all failing on envelopment. So its a is captured only at the moment the paper's
+      run ends, which is no capture a user can rely on. ``smc:bag_depth=0.30,bag_max_speed=0.2``
+      stays the option for the paper's d and for a low spin (README, "Following the debris").
     """
 
     alpha: float = 1.0
@@ -277,7 +286,8 @@ class SMCGains:
     z less the debris' z): the desired z speed is min(drag_speed, v_debris + bag_gain
     (bag_depth - lead)), so past ``bag_depth - (drag_speed - v_debris) / bag_gain`` the drag
     slows towards the debris' own speed and the bag deepens onto the debris
-    without snapping taut on it (see the class docstring). None: drag on at ``drag_speed``."""
+    without snapping taut on it (see the class docstring); with ``bag_max_speed`` the drag also
+    speeds up to hold the lead. None: drag on at ``drag_speed``."""
     bag_gain: float = 0.2
     """CLOSE_AND_DRAG with ``bag_depth``: rate [1/s] at which the lead closes onto bag_depth."""
     bag_max_speed: float | None = None
@@ -286,7 +296,14 @@ class SMCGains:
     min(bag_max_speed, max(0, v_debris + bag_gain (bag_depth - lead))), so the limit holds from
     both sides, and ``drag_speed`` no longer sets the drag (the same 32 copies of paper-d at 0.04
     and 0.05 m/s gave the same figures). None: ``drag_speed``, the limit only slows the
-    drag (a debris thrown forward faster than it leaves through the mouth)."""
+    drag (a debris thrown forward faster than it leaves through the mouth). Unused without
+    ``bag_depth``."""
+    bag_min_speed: float = 0.0
+    """CLOSE_AND_DRAG with ``bag_depth`` and ``bag_max_speed``: the slowest [m/s] the corners
+    drag along +z while following: the desired z speed is min(bag_max_speed,
+    max(bag_min_speed, v_debris + bag_gain (bag_depth - lead))). 0: they may stop for a debris
+    at rest; ``drag_speed``: they follow a debris that gains on them but never drag slower
+    than without the limit."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.trajectory, SMCTrajectory):
@@ -317,12 +334,20 @@ class SMCGains:
             )
         if not (np.isfinite(self.bag_gain) and self.bag_gain > 0):
             raise ValueError(f"bag_gain: must be finite and > 0 1/s, got {self.bag_gain!r}")
+        # Checked against drag_speed only where it is used (with bag_depth).
         if self.bag_max_speed is not None and not (
-            np.isfinite(self.bag_max_speed) and self.bag_max_speed >= self.drag_speed
+            np.isfinite(self.bag_max_speed)
+            and (self.bag_depth is None or self.bag_max_speed >= self.drag_speed)
         ):
             raise ValueError(
                 "bag_max_speed: must be finite and >= drag_speed "
                 f"({self.drag_speed!r} m/s), or None, got {self.bag_max_speed!r}"
+            )
+        top = np.inf if self.bag_max_speed is None else self.bag_max_speed
+        if not (np.isfinite(self.bag_min_speed) and 0.0 <= self.bag_min_speed <= top):
+            raise ValueError(
+                f"bag_min_speed: must be finite and in [0, bag_max_speed] m/s, "
+                f"got {self.bag_min_speed!r}"
             )
         if not (np.isfinite(self.xi) and self.xi >= 0):
             raise ValueError(f"xi: must be finite and >= 0, got {self.xi!r}")
@@ -334,6 +359,11 @@ class SMCGains:
             np.isfinite(self.traj_duration) and self.traj_duration > 0
         ):
             raise ValueError(f"traj_duration: must be finite and > 0 s, got {self.traj_duration!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """Every field as a JSON / YAML value (the trajectory by its value); ``SMCGains(**d)``
+        gives these gains back."""
+        return {k: getattr(v, "value", v) for k, v in asdict(self).items()}
 
 
 @dataclass
@@ -522,7 +552,7 @@ class SMCPolicy(Policy):
             speed = np.minimum(g.drag_speed, follow)
         else:
             follow = debris_vz + g.bag_gain * (g.bag_depth - lead)
-            speed = np.minimum(g.bag_max_speed, np.maximum(follow, 0.0))
+            speed = np.minimum(g.bag_max_speed, np.maximum(follow, g.bag_min_speed))
         out = np.zeros(pos.shape)
         out[:, :, 2] = (speed - g.drag_speed)[:, None]
         return out

@@ -317,6 +317,18 @@ def test_smc_bag_max_speed_keeps_the_lead_from_both_sides() -> None:
     np.testing.assert_allclose(desired_vz(follow, 0.01), 0.02, rtol=1e-6)
     # Lead 1.0 m: 0.2 x (0.4 - 1.0) = -0.12 m/s asked, floored at rest.
     np.testing.assert_allclose(desired_vz(follow, 0.0, lead=1.0), 0.0, atol=1e-12)
+    # bag_min_speed = drag_speed: the same following of a debris that gains on the corners, but
+    # a bag deeper than D drags on at the drag speed (0.04 m/s) instead of stopping.
+    up = SMCGains(bag_depth=0.4, bag_max_speed=0.2, bag_min_speed=0.04)
+    np.testing.assert_allclose(desired_vz(up, 0.08), 0.09, rtol=1e-6)
+    np.testing.assert_allclose(desired_vz(up, 0.0, lead=1.0), 0.04, rtol=1e-6)
+    np.testing.assert_allclose(desired_vz(up, 0.01), 0.04, rtol=1e-6)  # 0.02 asked, floored
+    for bad in (-0.01, 0.3, float("nan")):
+        with pytest.raises(ValueError, match=r"bag_min_speed: must be finite and in \[0, "):
+            SMCGains(bag_depth=0.4, bag_max_speed=0.2, bag_min_speed=bad)
+    # Without bag_depth, bag_max_speed is unused: any drag speed goes.
+    assert make_policy("smc:drag_speed=0.3,bag_max_speed=0.2").gains.drag_speed == 0.3
+    assert make_policy("smc:bag_max_speed=none").gains == SMCGains()
     for bad in (0.03, float("nan"), float("inf")):
         with pytest.raises(ValueError, match="bag_max_speed: must be finite and >= drag_speed"):
             SMCGains(bag_depth=0.4, bag_max_speed=bad)

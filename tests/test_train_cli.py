@@ -182,6 +182,52 @@ def test_train_rejects_bad_config(tmp_path: Path) -> None:
     assert load_config("ppo", ["residual=trajectory"])["residual_speed"] == 0.05
 
 
+def test_residual_smc_is_recorded_in_the_run_config_and_rebuilt_from_it() -> None:
+    """``residual_smc``: the SMC a residual acts through, resolved into every ``SMCGains`` field
+    in the run's config, rebuilt from it by training (``make_vec_env``) and by ``evaluate``
+    (``_actor``); a config without the key (a run from before it) gets the gains of that time,
+    the shipped policy's among them."""
+    import dataclasses
+
+    import yaml
+
+    from agents import SMCGains
+    from train.rl import (
+        SHIPPED,
+        SMC_BEFORE_RESIDUAL_SMC,
+        _actor,
+        make_vec_env,
+        residual_gains,
+    )
+
+    assert load_config("ppo")["residual_smc"] == SMCGains().to_dict()
+    follow = ["residual_smc.bag_depth=0.3", "residual_smc.bag_max_speed=0.2"]
+    cfg = load_config("ppo", ["residual=trajectory", *follow])
+    expect = SMCGains(bag_depth=0.3, bag_max_speed=0.2)
+    assert cfg["residual_smc"] == expect.to_dict()
+    # What the run folder's config.yaml holds gives the same gains back.
+    assert residual_gains(yaml.safe_load(yaml.safe_dump(cfg, sort_keys=False))) == expect
+    cfg.update(n_envs=1, env={"net_nodes": 6})
+    venv = make_vec_env(cfg, seed=0)
+    assert venv.venv.smc.gains == expect  # VecMonitor(_Residual)
+    venv.close()
+    for bad, match in (
+        (["residual_smc.bag_dept=0.3"], r"residual_smc: unknown field\(s\) \['bag_dept'\]"),
+        (["residual_smc.bag_depth=-1"], r"residual_smc\.bag_depth: must be finite and > 0"),
+        (["residual_smc=3"], "residual_smc: must be a mapping"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            load_config("ppo", bad)
+    # The runs before the key: every field written out, the shipped policy's config alike.
+    names = {f.name for f in dataclasses.fields(SMCGains)}
+    assert set(SMC_BEFORE_RESIDUAL_SMC) == names
+    before = SMCGains(**SMC_BEFORE_RESIDUAL_SMC)
+    assert residual_gains({"residual": "trajectory"}) == before
+    shipped = yaml.safe_load((SHIPPED / "config.yaml").read_text())
+    assert residual_gains(shipped) == before
+    assert _actor("shipped", 0)[3][2] == before
+
+
 def test_trajectory_residual_moves_the_smc_reference() -> None:
     """``residual: trajectory``: the policy's action in [-1, 1]^12 times ``residual_speed`` is a
     reference velocity for the SMC, so +0.4 on every z at 0.05 m/s per unit is the SMC dragging

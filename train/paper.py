@@ -150,18 +150,13 @@ def _run_group(  # type: ignore[no-untyped-def]
     return model, state, rec
 
 
-def _gains_dict(gains: Any) -> dict[str, Any]:
-    """An ``agents.SMCGains`` as JSON-ready values (its trajectory by name)."""
-    return {k: getattr(v, "value", v) for k, v in dataclasses.asdict(gains).items()}
-
-
 def _provenance(gains: Any) -> tuple[str, dict[str, Any]]:
     """What produced a report: its footer line (machine and command) and the same as JSON
     fields, with the SMC gains it ran (``agents.SMCGains``, resolved)."""
     from train.cli import _machine
 
     machine, command = _machine(), " ".join(sys.argv)
-    fields = {"machine": machine, "command": command, "smc_gains": _gains_dict(gains)}
+    fields = {"machine": machine, "command": command, "smc_gains": gains.to_dict()}
     return f"Machine: {machine}. Command: `{command}`", fields
 
 

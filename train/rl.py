@@ -23,6 +23,12 @@ Residual policies (``ResidualSMCVecEnv``; ``evaluate`` applies the same to a res
   feedback cancels a constant thrust offset with a constant tracking error (1 cm per 0.1 N), and
   a faster drag is what captures more random debris (``smc:drag_speed=0.06``). Before contact the
   SMC is off and such an action does nothing.
+* ``residual_smc``: the SMC's gains, ``agents.SMCGains`` fields changed from the defaults (e.g.
+  ``--set residual_smc.bag_depth=0.30 --set residual_smc.bag_max_speed=0.2`` for the SMC that
+  follows the debris); the run's ``config.yaml`` records all of them, resolved, and
+  ``evaluate`` and ``--resume`` rebuild the residual's SMC from them, so that a change of the
+  defaults cannot change what a trained policy acts through (a config without the key is a run
+  trained before it: ``SMC_BEFORE_RESIDUAL_SMC``).
 
 Evaluation. The suite is the paper's four scenarios plus ``--episodes`` random ones (seeded:
 random episode i is ``reset(seed=seed + i)`` of the registered env), the same episodes for every
@@ -103,7 +109,47 @@ def load_config(algo: str, overrides: list[str] | None = None) -> dict[str, Any]
         if not isinstance(v, int) or isinstance(v, bool) or v < 1:
             raise ValueError(f"{name}: must be an integer >= 1, got {v!r}")
     residual_of(cfg)
+    cfg.setdefault("residual_smc", {})  # a new run acts through today's defaults
+    # The resolved gains, every field, so that the run's config.yaml says what its residual
+    # acts through even if the defaults change later.
+    cfg["residual_smc"] = residual_gains(cfg).to_dict()
     return cfg
+
+
+SMC_BEFORE_RESIDUAL_SMC: dict[str, Any] = {
+    "alpha": 1.0, "rho1": 0.05, "rho2": 1.0, "lam": 0.5, "xi": 0.0, "v_traj": 0.04,
+    "traj_duration": None, "decel": 0.02, "actuator_mass": 10.0, "max_thrust": 100.0,
+    "cancel_tether": True, "trajectory": "close_and_drag", "close_time": 4.0,
+    "drag_speed": 0.04, "bag_depth": None, "bag_gain": 0.2, "bag_max_speed": None,
+    "bag_min_speed": 0.0,
+}  # fmt: skip
+"""The SMC gains (every ``agents.SMCGains`` field) of the runs trained before their config
+recorded ``residual_smc``: the defaults of that time, written out so that a later change of the
+defaults does not change what those runs' policies act through."""
+
+
+def residual_gains(cfg: dict[str, Any]) -> Any:
+    """The SMC (``agents.SMCGains``) a residual run acts through: its config's
+    ``residual_smc``, the fields changed from ``agents.SMCGains``'s defaults (a run folder's
+    ``config.yaml`` has all of them, resolved by :func:`load_config`). A config without the key
+    is a run trained before it existed, on the SMC of that time: ``SMC_BEFORE_RESIDUAL_SMC``.
+    A ValueError names the field for an unknown one or a value out of its range."""
+    import dataclasses
+
+    from agents import SMCGains
+
+    raw = cfg["residual_smc"] if "residual_smc" in cfg else SMC_BEFORE_RESIDUAL_SMC
+    raw = raw or {}
+    names = sorted(f.name for f in dataclasses.fields(SMCGains))
+    if not isinstance(raw, dict):
+        raise ValueError(f"residual_smc: must be a mapping of agents.SMCGains fields, got {raw!r}")
+    unknown = sorted(set(raw) - set(names))
+    if unknown:
+        raise ValueError(f"residual_smc: unknown field(s) {unknown}; the fields are {names}")
+    try:
+        return dataclasses.replace(SMCGains(), **raw)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"residual_smc.{err}") from None
 
 
 def residual_of(cfg: dict[str, Any]) -> tuple[str, np.ndarray] | None:
@@ -169,7 +215,7 @@ def make_vec_env(cfg: dict[str, Any], *, seed: int):  # type: ignore[no-untyped-
     venv.seed(seed)
     res = residual_of(cfg)
     if res is not None:
-        venv = ResidualSMCVecEnv(venv, mode=res[0], speed=res[1])
+        venv = ResidualSMCVecEnv(venv, mode=res[0], speed=res[1], gains=residual_gains(cfg))
     # Episode returns and lengths for SB3's rollout/ep_rew_mean and ep_len_mean.
     return VecMonitor(venv)
 
@@ -209,7 +255,9 @@ def _residual_class():  # type: ignore[no-untyped-def]
         per-env memory is reset with each finished episode.
         """
 
-        def __init__(self, venv, mode: str = "thrust", speed: Any = RESIDUAL_SPEED):  # type: ignore[no-untyped-def]
+        def __init__(  # type: ignore[no-untyped-def]
+            self, venv, mode: str = "thrust", speed: Any = RESIDUAL_SPEED, gains: Any = None
+        ):
             space = None
             if mode == "trajectory":
                 space = spaces.Box(-1.0, 1.0, venv.action_space.shape, np.float32)
@@ -217,7 +265,7 @@ def _residual_class():  # type: ignore[no-untyped-def]
             from agents import SMCPolicy
 
             amap = venv.get_attr("config")[0].actions if hasattr(venv, "get_attr") else None
-            self.smc = SMCPolicy(action_map=amap)
+            self.smc = SMCPolicy(gains, action_map=amap)
             self.amap = self.smc.action_map
             self.mode, self.speed = mode, speed
             self._obs: np.ndarray | None = None
@@ -244,13 +292,16 @@ def _residual_class():  # type: ignore[no-untyped-def]
     return _Residual
 
 
-def ResidualSMCVecEnv(venv, *, mode: str = "thrust", speed: Any = RESIDUAL_SPEED):  # type: ignore[no-untyped-def]
-    """Wrap an SB3 VecEnv of NetCapture-v0 so that actions are corrections to the SMC: to its
-    thrust (``mode="thrust"``) or to its desired trajectory (``"trajectory"``, ``speed`` [m/s]
-    per unit of action, one number or (x, y, z)); see ``residual_env_action``."""
+def ResidualSMCVecEnv(  # type: ignore[no-untyped-def]
+    venv, *, mode: str = "thrust", speed: Any = RESIDUAL_SPEED, gains: Any = None
+):
+    """Wrap an SB3 VecEnv of NetCapture-v0 so that actions are corrections to the SMC (``gains``,
+    an ``agents.SMCGains``; None: its defaults): to its thrust (``mode="thrust"``) or to its
+    desired trajectory (``"trajectory"``, ``speed`` [m/s] per unit of action, one number or
+    (x, y, z)); see ``residual_env_action``."""
     if mode not in RESIDUAL_MODES:
         raise ValueError(f"mode: must be one of {list(RESIDUAL_MODES)}, got {mode!r}")
-    return _residual_class()(venv, mode, _speed_xyz(speed, "speed"))
+    return _residual_class()(venv, mode, _speed_xyz(speed, "speed"), gains)
 
 
 # --- train ---------------------------------------------------------------------------------------
@@ -500,7 +551,8 @@ def training_env_mismatch(run_env: dict[str, Any], config: Any) -> list[str]:
 def _actor(spec: str, seed: int):  # type: ignore[no-untyped-def]
     """(name, act(obs) -> action, reset(mask), residual, action map, training env) for a policy
     spec: smc, passive, random, or a model path (a run folder or a .zip; residual if its run's
-    config says so: residual is then (mode, residual_speed), else None). The action map is the
+    config says so: residual is then (mode, residual_speed, the SMC's gains from
+    :func:`residual_gains`), else None). The action map is the
     one the model was trained with (its run's ``env.action_map`` and ``env.action_limit``), None
     for the hand-written policies, which act for the env's; the training env is the run's
     ``env`` overrides ({} for those policies)."""
@@ -528,7 +580,9 @@ def _actor(spec: str, seed: int):  # type: ignore[no-untyped-def]
         import yaml
 
         c = yaml.safe_load(cfg_path.read_text())
-        algo, residual = c.get("algo"), residual_of(c)
+        algo, res = c.get("algo"), residual_of(c)
+        if res is not None:
+            residual = (*res, residual_gains(c))
         env_cfg = c.get("env") or {}
     amap = ActionMap(
         env_cfg.get("action_map", NetCaptureConfig.action_map), env_cfg.get("action_limit")
@@ -599,7 +653,7 @@ def _run_suite(spec: str, *, episodes: int, seed: int, env_kwargs: dict[str, Any
                     stacklevel=2,
                 )
         amap = cfg.actions
-        smc = SMCPolicy(action_map=amap) if residual else None
+        smc = SMCPolicy(residual[2], action_map=amap) if residual else None
         # A trajectory residual's action is a reference velocity, not thrust: no action map.
         traj = residual is not None and residual[0] == "trajectory"
         obs, _ = vec.reset(seed=[seed + i for i in range(n)])

@@ -7,6 +7,8 @@ total_timesteps: 200000
 residual: false       # true (thrust): the policy's thrust is added to the SMC's (clipped together at 100 N);
                       # trajectory: its action in [-1, 1] moves the SMC's desired trajectory
 residual_speed: 0.05  # trajectory: m/s of desired velocity per unit of action (one number or [x, y, z])
+residual_smc: {}      # the SMC a residual acts through: agents.SMCGains fields changed from the defaults
+                      # (e.g. --set residual_smc.bag_depth=null); the run's config.yaml records them all
 checkpoint_every: 20000   # env steps between checkpoints (all envs together)
 env: {}               # NetCapture-v0 keyword arguments (netcapture_env.NetCaptureConfig fields)
 hyperparams:

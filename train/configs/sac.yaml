@@ -5,6 +5,7 @@ n_envs: 16
 total_timesteps: 100000
 residual: false       # true / thrust / trajectory (see ppo.yaml)
 residual_speed: 0.05
+residual_smc: {}      # see ppo.yaml
 checkpoint_every: 20000
 env: {}
 hyperparams:

@@ -7,6 +7,25 @@ residual_speed:
 - 0.005
 - 0.005
 - 0.05
+residual_smc:  # the SMC it was trained on (every agents.SMCGains field)
+  alpha: 1.0
+  rho1: 0.05
+  rho2: 1.0
+  lam: 0.5
+  xi: 0.0
+  v_traj: 0.04
+  traj_duration: null
+  decel: 0.02
+  actuator_mass: 10.0
+  max_thrust: 100.0
+  cancel_tether: true
+  trajectory: close_and_drag
+  close_time: 4.0
+  drag_speed: 0.04
+  bag_depth: null
+  bag_gain: 0.2
+  bag_max_speed: null
+  bag_min_speed: 0.0
 checkpoint_every: 20000
 env:
   w_drag: 0
