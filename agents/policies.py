@@ -149,7 +149,9 @@ class SMCGains:
       the bag while the debris keeps the momentum it took from the net, so it drifts to the mouth:
       final envelopment 0.77 / 0.36 / 0.73 in a / b / c, and in d the debris, thrown out of the
       wide-open bag when the net winds round it (at 4 s, area still 2700 cm^2), escapes.
-    * ``CLOSE_AND_DRAG`` (default): the corners close in (x, y) to the targets over
+    * ``CLOSE_AND_DRAG`` (default; in what follows, up to the last two paragraphs, "the
+      default" is the drag-only SMC, ``bag_depth=None``, the default of the time): the corners
+      close in (x, y) to the targets over
       ``close_time`` while z keeps the approach speed as the drag speed, so the bag's bottom keeps
       pushing the debris and the mouth is small (1500 cm^2 at 4 s, 798 cm^2 from 5 s) before the
       debris, despun by the wrap, is thrown. A first sweep, on single runs of paper a-d (20 s,
@@ -238,16 +240,31 @@ class SMCGains:
       debris (d: 9.9 cm/s at 20 s). On the 64 random episodes of ``netcapture evaluate --seed
       2000`` it captured 45 against 38.
 
-      Why it is still not the default: its captures of a hold at the end of the paper's 20 s
-      run but not before it. The shallower bag leaves the debris nearer the mouth, and a's
-      envelopment dips below the 0.7 threshold in the middle of the run. For the scenario
-      itself it was 0.97-0.98 from 6 to 10 s, 0.92 at 12 s, 0.63 at 14 s, 0.55 at 16 s, then
-      0.67 at 18 s and 0.75 at 20 s. The default, over the same run: 0.97-1.0 from 6 s on, 0.78 at
-      14 s. The same 32 copies of a run for 16 s (``netcapture ensemble --scenario paper-a
-      --copies 32 --duration 16 --smc bag_depth=0.30,bag_max_speed=0.2``) were enveloped in 0
-      of 32, all failing on envelopment. So its a is captured only at the moment the paper's
-      run ends, which is no capture a user can rely on. ``smc:bag_depth=0.30,bag_max_speed=0.2``
-      stays the option for the paper's d and for a low spin (README, "Following the debris").
+      But its captures of a hold at the end of the paper's 20 s run and not before it: the
+      shallower bag leaves the debris nearer the mouth, and a's envelopment dips below the 0.7
+      threshold in mid-run (the scenario itself: 0.97-0.98 from 6 to 10 s, 0.92 at 12 s, 0.63
+      at 14 s, 0.55 at 16 s, 0.67 at 18 s, 0.75 at 20 s; the drag-only SMC over the same run
+      0.92-1.0 except 0.78 at 14 s). The same 32 copies of a run for 14 and 16 s (``netcapture
+      ensemble --scenario paper-a --copies 32 --duration T --smc
+      bag_depth=0.30,bag_max_speed=0.2,bag_min_speed=0``) were enveloped in 0 of 32, all failing
+      on envelopment: no capture a user can rely on.
+
+      **The default: following with a floor** (bag_depth 0.30 m, bag_max_speed 0.2 m/s,
+      ``bag_min_speed`` None, i.e. ``drag_speed``). The corners follow a debris that gains on
+      them, as above, but never drag slower than the drag-only SMC, so a's debris, which the
+      wrap leaves nearly at rest, gets the drag-only SMC's deep bag. Over the same 32-copy
+      ensembles it captured 32 / 32 / 32 / 32 of a / b / c / d at the paper's run length
+      (median spin 0.34 / 0.13 / 0.24 / 0.58 rad/s; final envelopment at least 0.98 / 0.91 /
+      0.81 / 0.80), and a in 32 of 32 at 14, 16 and 18 s too (envelopment 0.77-0.86,
+      0.84-0.94 and 0.92-0.98). Against the drag-only SMC: the same a and c, b's spin 0.13
+      against 0.18 rad/s, d held in 32 of 32 against 14; on the 64 random episodes of
+      ``netcapture evaluate --seed 2000`` 46 captures against 38 (mean residual spin 1.25
+      against 1.47 rad/s); ``netcapture robustness`` 16 of 42 cells against 13. The price:
+      fuel 14.2-16.7 N s on the paper's runs against 12.1-12.2, and harder snaps in d (peak
+      tension 42 against 22 N on its single run). With it ``drag_speed`` is the floor of the
+      following (``smc:drag_speed=0.06`` still drags faster). The drag-only SMC is
+      ``smc:bag_depth=none``; residual policies trained on it record it in their run config
+      (``train.rl.residual_gains``).
     """
 
     alpha: float = 1.0
@@ -281,29 +298,31 @@ class SMCGains:
     """CLOSE_AND_DRAG: time to close each actuator's (x, y) onto its target's [s]."""
     drag_speed: float = 0.04
     """CLOSE_AND_DRAG: speed along +z from first contact on [m/s] (the approach speed)."""
-    bag_depth: float | None = None
-    """CLOSE_AND_DRAG: if set, the most the corners lead the debris along +z [m] (mean actuator
-    z less the debris' z): the desired z speed is min(drag_speed, v_debris + bag_gain
-    (bag_depth - lead)), so past ``bag_depth - (drag_speed - v_debris) / bag_gain`` the drag
-    slows towards the debris' own speed and the bag deepens onto the debris
-    without snapping taut on it (see the class docstring); with ``bag_max_speed`` the drag also
-    speeds up to hold the lead. None: drag on at ``drag_speed``."""
+    bag_depth: float | None = 0.30
+    """CLOSE_AND_DRAG: if set, the lead [m] (mean actuator z less the debris' z) that the
+    corners keep on the debris along +z. With ``bag_max_speed`` (the default) they drag faster
+    than ``drag_speed`` to keep it when the debris gains on them; without it the desired z speed
+    is min(drag_speed, v_debris + bag_gain (bag_depth - lead)), so past ``bag_depth -
+    (drag_speed - v_debris) / bag_gain`` the drag slows towards the debris' own speed and the
+    bag deepens onto the debris without snapping taut on it (see the class docstring). None:
+    drag on at ``drag_speed`` whatever the debris does (the drag-only SMC, the default before
+    following; ``smc:bag_depth=none``)."""
     bag_gain: float = 0.2
     """CLOSE_AND_DRAG with ``bag_depth``: rate [1/s] at which the lead closes onto bag_depth."""
-    bag_max_speed: float | None = None
+    bag_max_speed: float | None = 0.2
     """CLOSE_AND_DRAG with ``bag_depth``: the fastest [m/s] the corners may drag along +z to
     keep their lead when the debris gains on them: the desired z speed is then
-    min(bag_max_speed, max(0, v_debris + bag_gain (bag_depth - lead))), so the limit holds from
-    both sides, and ``drag_speed`` no longer sets the drag (the same 32 copies of paper-d at 0.04
-    and 0.05 m/s gave the same figures). None: ``drag_speed``, the limit only slows the
-    drag (a debris thrown forward faster than it leaves through the mouth). Unused without
-    ``bag_depth``."""
-    bag_min_speed: float = 0.0
+    min(bag_max_speed, max(bag_min_speed, v_debris + bag_gain (bag_depth - lead))), so the
+    corners follow a debris thrown forward by the wrap. None: the limit only slows the drag
+    below ``drag_speed`` (and a debris thrown forward faster than the corners leaves through
+    the mouth). Unused without ``bag_depth``."""
+    bag_min_speed: float | None = None
     """CLOSE_AND_DRAG with ``bag_depth`` and ``bag_max_speed``: the slowest [m/s] the corners
-    drag along +z while following: the desired z speed is min(bag_max_speed,
-    max(bag_min_speed, v_debris + bag_gain (bag_depth - lead))). 0: they may stop for a debris
-    at rest; ``drag_speed``: they follow a debris that gains on them but never drag slower
-    than without the limit."""
+    drag along +z while following. None (the default): ``drag_speed``, so they follow a debris
+    that gains on them but never drag slower than without the limit, and a debris the wrap
+    leaves at rest gets the deep bag of the drag-only SMC. 0: they may stop for it, which holds
+    the lead at ``bag_depth`` from both sides (lower spin in a and c, but a's envelopment dips
+    below the threshold in mid-run; see the class docstring)."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.trajectory, SMCTrajectory):
@@ -344,10 +363,12 @@ class SMCGains:
                 f"({self.drag_speed!r} m/s), or None, got {self.bag_max_speed!r}"
             )
         top = np.inf if self.bag_max_speed is None else self.bag_max_speed
-        if not (np.isfinite(self.bag_min_speed) and 0.0 <= self.bag_min_speed <= top):
+        if self.bag_min_speed is not None and not (
+            np.isfinite(self.bag_min_speed) and 0.0 <= self.bag_min_speed <= top
+        ):
             raise ValueError(
-                f"bag_min_speed: must be finite and in [0, bag_max_speed] m/s, "
-                f"got {self.bag_min_speed!r}"
+                f"bag_min_speed: must be finite and in [0, bag_max_speed] m/s (or None: "
+                f"drag_speed), got {self.bag_min_speed!r}"
             )
         if not (np.isfinite(self.xi) and self.xi >= 0):
             raise ValueError(f"xi: must be finite and >= 0, got {self.xi!r}")
@@ -392,7 +413,8 @@ class SMCPolicy(Policy):
     Zero thrust until the observation reports first contact (``time_since_contact >= 0``); then,
     per env, it remembers where each actuator is and when, and tracks the desired trajectory from
     there (``gains.trajectory``): by default it closes (x, y) onto the actuator's target (obs
-    "target") over ``gains.close_time`` while dragging along +z at ``gains.drag_speed``.
+    "target") over ``gains.close_time`` while dragging along +z at ``gains.drag_speed`` or
+    faster, to keep ``gains.bag_depth`` of lead on a debris that gains on the corners.
 
     ``act(obs, reference_velocity=dv)`` moves the desired trajectory: dv [m/s], (B, 4, 3) or
     (B, 12), is added to the desired velocity and its integral over the control ticks (dv held
@@ -551,8 +573,9 @@ class SMCPolicy(Policy):
             follow = debris_vz + np.maximum(g.bag_gain * (g.bag_depth - lead), 0.0)
             speed = np.minimum(g.drag_speed, follow)
         else:
+            floor = g.drag_speed if g.bag_min_speed is None else g.bag_min_speed
             follow = debris_vz + g.bag_gain * (g.bag_depth - lead)
-            speed = np.minimum(g.bag_max_speed, np.maximum(follow, g.bag_min_speed))
+            speed = np.minimum(g.bag_max_speed, np.maximum(follow, floor))
         out = np.zeros(pos.shape)
         out[:, :, 2] = (speed - g.drag_speed)[:, None]
         return out

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import types
+from dataclasses import replace
 
 import gymnasium as gym
 import numpy as np
@@ -33,6 +34,9 @@ def _env_slices() -> dict[str, slice] | None:
         return None
     return dict(OBS_SLICES)
 
+
+DRAG_ONLY = SMCGains(bag_depth=None)
+"""The drag-only SMC (``smc:bag_depth=none``): close, then drag on at ``drag_speed``."""
 
 # The env's layout when it is importable, else the contract's local copy.
 SL = _env_slices() or layout_slices(CONTRACT_LAYOUT)
@@ -193,11 +197,12 @@ def test_smc_rejects_a_constant_net_pull_and_supports_xi_and_duration() -> None:
 
 
 def test_smc_close_and_drag_closes_xy_and_drags_at_the_drag_speed() -> None:
-    # The default trajectory on four free 10 kg actuators (contact at 1 s, at z = 0.04 m after
-    # the 0.04 m/s approach): (x, y) reach the targets' within the close time, z moves at the
-    # drag speed from contact on, so it passes the targets' z at 1 s + (0.45 - 0.04) / drag_speed
-    # (9.2 s at 0.05 m/s); the thrust stays far below the limit.
-    g = SMCGains()
+    # The default trajectory without the bag-depth limit (the drag-only SMC) on four free 10 kg
+    # actuators (contact at 1 s, at z = 0.04 m after the 0.04 m/s approach): (x, y) reach the
+    # targets' within the close time, z moves at the drag speed from contact on, so it passes
+    # the targets' z at 1 s + (0.45 - 0.04) / drag_speed (11.25 s at 0.04 m/s); the thrust
+    # stays far below the limit.
+    g = DRAG_ONLY
     assert g.trajectory is SMCTrajectory.CLOSE_AND_DRAG
     out = _double_integrator(g, duration=15.0)
     t, xs = out["t"], out["xs"]
@@ -221,26 +226,51 @@ def test_smc_close_and_drag_closes_xy_and_drags_at_the_drag_speed() -> None:
         SMCGains(drag_speed=-0.01)
 
 
+def test_smc_default_follows_a_debris_that_gains_and_never_drags_slower() -> None:
+    # The default (bag_depth 0.30 m, bag_max_speed 0.2 m/s, the floor at drag_speed) on the same
+    # free actuators, the debris at rest at z = 0 (its fields are zero): the desired z speed is
+    # max(0.04, bag_gain (0.30 - lead)), so from the lead of 0.04 m at contact it is
+    # 0.2 (0.30 - lead) (0.052 m/s at contact) until the lead reaches 0.10 m, at
+    # 1 + ln(0.26 / 0.2) / 0.2 = 2.31 s, then the drag-only SMC's 0.04 m/s: at 15 s the lead is
+    # 0.10 + 0.04 (15 - 2.31) = 0.608 m. The loop lags its reference by v / alpha (0.4 mm at
+    # 0.04 m/s, the same for the drag-only SMC) plus the decaying transient of the jump of the
+    # desired speed at contact: 1 mm. (x, y) close as without the limit.
+    g = SMCGains()
+    assert (g.bag_depth, g.bag_max_speed, g.bag_min_speed) == (0.30, 0.2, None)
+    out = _double_integrator(g, duration=15.0)
+    lead = out["xs"][:, :, 2].mean(axis=1)
+    t1 = 1.0 + np.log(0.26 / 0.2) / 0.2
+    assert abs(lead[-1] - (0.10 + 0.04 * (15.0 - t1))) < 1e-3
+    np.testing.assert_allclose(out["v"][:, 2], 0.04, atol=1e-4)
+    drag = _double_integrator(DRAG_ONLY, duration=15.0)
+    np.testing.assert_allclose(out["xs"][:, :, :2], drag["xs"][:, :, :2], atol=1e-12)
+    # It leads the drag-only SMC by the head start of the first 1.3 s: about
+    # 0.10 - 0.04 - 0.04 (t1 - 1) = 0.0076 m.
+    gain = float(lead[-1] - drag["xs"][-1, :, 2].mean())
+    assert abs(gain - (0.06 - 0.04 * (t1 - 1.0))) < 1e-3
+    assert out["fmax"] < 5.0
+
+
 def test_smc_reference_velocity_moves_the_desired_trajectory() -> None:
     # The trajectory residual's interface: a reference velocity dv is added to the desired
     # velocity and its integral to the desired position, so +0.02 m/s on every z is the drag at
     # 0.06 m/s (the make_policy test below), on the same free actuators and to the same
     # tolerance; dv = 0 is the plain SMC, bit for bit.
     dv = np.tile([0.0, 0.0, 0.02], (4, 1))
-    out = _double_integrator(SMCGains(), duration=8.0, reference_velocity=dv)
+    out = _double_integrator(DRAG_ONLY, duration=8.0, reference_velocity=dv)
     np.testing.assert_allclose(out["v"][:, 2], 0.06, atol=1e-4)
-    ref = _double_integrator(SMCGains(drag_speed=0.06), duration=8.0)
+    ref = _double_integrator(replace(DRAG_ONLY, drag_speed=0.06), duration=8.0)
     # Both track z = p0 + 0.06 tau. The offset sums the ticks between the float32 times, whose
     # float64 differences and sums are exact, so the references differ only by the rounding of
     # 0.04 tau + 0.02 tau against 0.06 tau (an ulp of 0.5 m, 1e-16 m), which the stable loop
     # does not amplify: 1e-12 m leaves four orders for the summation order.
     np.testing.assert_allclose(out["xs"], ref["xs"], atol=1e-12)
-    plain = _double_integrator(SMCGains(), duration=3.0)
-    zero = _double_integrator(SMCGains(), duration=3.0, reference_velocity=np.zeros((4, 3)))
+    plain = _double_integrator(DRAG_ONLY, duration=3.0)
+    zero = _double_integrator(DRAG_ONLY, duration=3.0, reference_velocity=np.zeros((4, 3)))
     assert np.array_equal(plain["xs"], zero["xs"])
     # desired() reports the moved trajectory: 0.05 s after contact the reference is 0.02 m/s
     # faster and 0.02 m/s x 0.05 s = 1 mm further along z than the plain SMC's.
-    pol, plain_pol = SMCPolicy(), SMCPolicy()
+    pol, plain_pol = SMCPolicy(DRAG_ONLY), SMCPolicy(DRAG_ONLY)
     for t in (1.0, 1.05):
         o = make_obs(1, t=t, tsc=t - 1.0, pos=CORNERS)
         pol.act(o, dv)
@@ -262,9 +292,9 @@ def test_smc_bag_depth_stops_the_corners_gaining_on_the_debris() -> None:
     # desired z speed is min(drag_speed, v_debris + bag_gain (D - lead)): the drag is the plain
     # SMC's, bit for bit, until the lead reaches D - drag_speed / bag_gain (0.3 m, at
     # 1 + (0.3 - 0.04) / 0.04 = 7.5 s), then the lead closes onto D as exp(-bag_gain t).
-    g = SMCGains(bag_depth=0.5)
+    g = SMCGains(bag_depth=0.5, bag_max_speed=None)
     out = _double_integrator(g, duration=30.0)
-    plain = _double_integrator(SMCGains(), duration=30.0)
+    plain = _double_integrator(DRAG_ONLY, duration=30.0)
     t = out["t"]
     before = t < 7.5 - 0.05  # the slowdown starts within a control tick of 7.5 s
     assert np.array_equal(out["xs"][before], plain["xs"][before])
@@ -279,7 +309,7 @@ def test_smc_bag_depth_stops_the_corners_gaining_on_the_debris() -> None:
     np.testing.assert_allclose(out["v"][:, 2], 0.2 * 0.2 * np.exp(-0.2 * 22.5), atol=1e-4)
     np.testing.assert_allclose(out["v"][:, 2], 0.2 * (0.5 - lead[-1]), atol=1e-4)
     # One tick with a moving debris: lead D - 0.05 m, debris at 0.01 m/s along z.
-    pol = SMCPolicy(SMCGains(bag_depth=0.4))
+    pol = SMCPolicy(SMCGains(bag_depth=0.4, bag_max_speed=None))
     pos = CORNERS + np.array([0.0, 0.0, 0.35])
     for tick in (1.0, 1.05):
         o = make_obs(1, t=tick, tsc=tick - 1.0, pos=pos)
@@ -291,7 +321,7 @@ def test_smc_bag_depth_stops_the_corners_gaining_on_the_debris() -> None:
         with pytest.raises(ValueError, match=next(iter(bad))):
             SMCGains(**bad)
     assert make_policy("smc:bag_depth=0.33").gains == SMCGains(bag_depth=0.33)
-    assert make_policy("smc:bag_depth=none").gains == SMCGains()
+    assert make_policy("smc:bag_depth=none").gains == DRAG_ONLY
 
 
 def test_smc_bag_max_speed_keeps_the_lead_from_both_sides() -> None:
@@ -308,10 +338,11 @@ def test_smc_bag_max_speed_keeps_the_lead_from_both_sides() -> None:
             pol.act(o)
         return pol.desired(o)[1][..., 2]
 
-    follow = SMCGains(bag_depth=0.4, bag_max_speed=0.2)
+    follow = SMCGains(bag_depth=0.4, bag_max_speed=0.2, bag_min_speed=0.0)
     # 0.08 + 0.2 x 0.05 = 0.09 m/s, past the 0.04 m/s drag; without bag_max_speed the drag caps it.
     np.testing.assert_allclose(desired_vz(follow, 0.08), 0.09, rtol=1e-6)
-    np.testing.assert_allclose(desired_vz(SMCGains(bag_depth=0.4), 0.08), 0.04, rtol=1e-6)
+    without = SMCGains(bag_depth=0.4, bag_max_speed=None)
+    np.testing.assert_allclose(desired_vz(without, 0.08), 0.04, rtol=1e-6)
     np.testing.assert_allclose(desired_vz(follow, 0.3), 0.2, rtol=1e-6)  # capped
     # Below the drag speed both read the same: 0.01 + 0.2 x 0.05 = 0.02 m/s.
     np.testing.assert_allclose(desired_vz(follow, 0.01), 0.02, rtol=1e-6)
@@ -319,16 +350,23 @@ def test_smc_bag_max_speed_keeps_the_lead_from_both_sides() -> None:
     np.testing.assert_allclose(desired_vz(follow, 0.0, lead=1.0), 0.0, atol=1e-12)
     # bag_min_speed = drag_speed: the same following of a debris that gains on the corners, but
     # a bag deeper than D drags on at the drag speed (0.04 m/s) instead of stopping.
-    up = SMCGains(bag_depth=0.4, bag_max_speed=0.2, bag_min_speed=0.04)
+    # The default's floor (bag_min_speed None) is drag_speed itself.
+    up = SMCGains(bag_depth=0.4)
+    assert up == SMCGains(bag_depth=0.4, bag_max_speed=0.2, bag_min_speed=None)
     np.testing.assert_allclose(desired_vz(up, 0.08), 0.09, rtol=1e-6)
     np.testing.assert_allclose(desired_vz(up, 0.0, lead=1.0), 0.04, rtol=1e-6)
     np.testing.assert_allclose(desired_vz(up, 0.01), 0.04, rtol=1e-6)  # 0.02 asked, floored
+    fast = SMCGains(bag_depth=0.4, drag_speed=0.06)
+    np.testing.assert_allclose(desired_vz(fast, 0.0, lead=1.0), 0.06, rtol=1e-6)
     for bad in (-0.01, 0.3, float("nan")):
         with pytest.raises(ValueError, match=r"bag_min_speed: must be finite and in \[0, "):
             SMCGains(bag_depth=0.4, bag_max_speed=0.2, bag_min_speed=bad)
     # Without bag_depth, bag_max_speed is unused: any drag speed goes.
-    assert make_policy("smc:drag_speed=0.3,bag_max_speed=0.2").gains.drag_speed == 0.3
-    assert make_policy("smc:bag_max_speed=none").gains == SMCGains()
+    assert make_policy("smc:bag_depth=none,drag_speed=0.3").gains.drag_speed == 0.3
+    with pytest.raises(ValueError, match=r"bag_max_speed: must be finite and >= drag_speed \(0.3"):
+        make_policy("smc:drag_speed=0.3")  # following (the default) caps it at 0.2 m/s
+    assert make_policy("smc:bag_max_speed=none").gains == SMCGains(bag_max_speed=None)
+    assert make_policy("smc:bag_min_speed=0").gains.bag_min_speed == 0.0
     for bad in (0.03, float("nan"), float("inf")):
         with pytest.raises(ValueError, match="bag_max_speed: must be finite and >= drag_speed"):
             SMCGains(bag_depth=0.4, bag_max_speed=bad)
@@ -363,9 +401,9 @@ def test_smc_gains_are_validated() -> None:
 def test_make_policy_takes_smc_gains_by_name() -> None:
     # "smc:KEY=VALUE,..." reaches the controller: on the free actuators the drag runs at the
     # given speed from contact on (the trajectory test above, at 0.06 m/s).
-    pol = make_policy("smc:drag_speed=0.06, close_time=3")
+    pol = make_policy("smc:bag_depth=none, drag_speed=0.06, close_time=3")
     assert isinstance(pol, SMCPolicy)
-    assert pol.gains == SMCGains(drag_speed=0.06, close_time=3.0)
+    assert pol.gains == SMCGains(bag_depth=None, drag_speed=0.06, close_time=3.0)
     out = _double_integrator(pol.gains, duration=8.0)
     np.testing.assert_allclose(out["v"][:, 2], 0.06, atol=1e-4)
     assert make_policy("smc:cancel_tether=false,traj_duration=none").gains == SMCGains(

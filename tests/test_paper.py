@@ -24,22 +24,22 @@ from physics.simulate import run
 from train.paper import CRITERIA, PAPER, captured_spins, success
 
 OPEN = {"spin", "tension", "contact"}
-"""Targets not reached in paper-d (20 s, default physics), with the SMC following the debris
-(``FOLLOW``) as with the default gains: residual spin 0.35 rad/s, peak thread tension 33 N and
-peak contact force 8.7 N when the net winds round the 6.28 rad/s debris."""
+"""Targets not reached in paper-d (20 s, default physics) with the default SMC: residual spin
+0.34 rad/s, peak thread tension 42 N and peak contact force 8.7 N when the net winds round the
+6.28 rad/s debris."""
 
-FOLLOW = SMCGains(bag_depth=0.30, bag_max_speed=0.2)
-"""The SMC that this test runs: the bag-depth limit held from both sides (README, "Following the
-debris"). Why not the default gains: their capture of d is a coin toss (14 of 32 copies of d with
-the net's offset moved by 0.5 mm, on two sets of BLAS kernels), so whether the single run is
-captured depends on the CPU the test runs on; following, 63 of 64 such copies were captured."""
+SMC = SMCGains()
+"""The default SMC, which follows a debris that gains on the corners (README, "Following the
+debris"): it captured 32 of 32 copies of d with the net's offset moved by 0.5 mm. The drag-only
+SMC that was the default before it captured 14 of 32, so whether its single run of d was
+captured depended on the CPU (the BLAS kernels) the test ran on."""
 
 
 def test_smc_captures_paper_d_at_the_default_physics() -> None:
     sc = paper_scenario("paper-d")
     model = build_model(sc.debris())
     state = initial_state(model, [sc], [0])
-    ctl = PolicyController(SMCPolicy(FOLLOW), model, np.asarray(sc.targets))
+    ctl = PolicyController(SMCPolicy(SMC), model, np.asarray(sc.targets))
     rec = run(model, state, duration=PAPER["paper-d"]["duration_s"], controller=ctl, progress=False)
     s = rec.summary[0]
     met = success(s, scenario="paper-d", allowable=model.net.allowable_tension)
@@ -54,15 +54,13 @@ def test_smc_captures_paper_d_at_the_default_physics() -> None:
 
 
 @pytest.mark.slow  # 8 captures of 20 s in one batch (about 30 s)
-def test_following_smc_captures_an_ensemble_of_paper_d(tmp_path: Path) -> None:
-    # Over 64 copies (two sets of BLAS kernels) following captured 63; with that rate 8 copies
-    # give 7 or 8 captures with probability 0.995, the default gains' 14 of 32 with 0.015.
+def test_the_smc_captures_an_ensemble_of_paper_d(tmp_path: Path) -> None:
+    # Over 32 copies the default SMC captured 32; at a rate of 31 of 32, 8 copies give 7 or 8
+    # captures with probability 0.976, at the drag-only SMC's 14 of 32 with 0.015.
     from train.paper import ensemble_command
 
-    spec = f"bag_depth={FOLLOW.bag_depth},bag_max_speed={FOLLOW.bag_max_speed}"
-    assert ensemble_command(
-        tmp_path, scenarios=["paper-d"], copies=8, smc=spec, progress=False
-    ) == 0  # fmt: skip
+    assert SMC == SMCGains()  # the default, run with no --smc
+    assert ensemble_command(tmp_path, scenarios=["paper-d"], copies=8, progress=False) == 0
     data = json.loads((tmp_path / "ensemble.json").read_text())["scenarios"]["paper-d"]
     assert data["captured"] >= 7, data["failed"]
 
@@ -87,7 +85,7 @@ def test_paper_command_writes_the_tables_and_time_series(tmp_path: Path) -> None
     bad = _cli("paper", "--scenario", "paper-e", "--out", str(out))
     assert bad.returncode != 0 and "paper-e" in bad.stderr
     assert data["dt_s"] == 0.025 and "dt = 25 ms" in md
-    assert data["smc_gains"]["bag_depth"] is None and "defaults" in md
+    assert data["smc_gains"] == SMCGains().to_dict() and "defaults" in md
 
 
 def test_paper_command_takes_a_finer_step_and_rejects_one_out_of_range(tmp_path: Path) -> None:

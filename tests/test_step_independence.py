@@ -27,6 +27,15 @@ estimate's error: paper-d's contact force did so only once a strike's pulse was 
 points touching before its peak rather than all the points a 25 ms step ends with
 (``physics.peaks._share_at_touch``; x 0.63 before, x 0.80 after).
 
+Which SMC: the drag-only one (``smc:bag_depth=none``, the default SMC until the following
+default of ``agents.SMCGains``), on which the bounds above were derived and hold. Under the
+default SMC, whose corners start the drag faster (6.5 cm/s at contact against 4) and follow
+the debris, the other figures agree as well, but the peaks do not: the 25 ms step's medians are
+x 0.74 (paper-d's tension; x 0.72 over 16 members) and x 0.68 (paper-a's contact force) of the
+1 ms step's, beyond the estimate's 1 / 1.30 (the drag-only SMC: x 0.78 and within it). That
+gap is open; ``test_peaks_under_the_default_smc_agree`` (slow, strict xfail) holds it, so that
+closing it shows.
+
 What agreement between the two steps cannot show: that both are right. Paper-d's spin at 2.5 s
 agrees within 10 % (5.55 against 5.97 rad/s), but both steps miss most of the despin of the first
 wrap, which the reference integrator resolves and XPBD reaches only as its step falls to 0.1 ms
@@ -57,12 +66,16 @@ MEMBERS = 8
 OFFSET = 5e-4  # [m], the perturbation of the ensemble's members 1..7
 
 
-def _run(name: str, dt: float):
+SMC = "smc:bag_depth=none"
+"""The drag-only SMC (see the module docstring for why, and for the default SMC's figures)."""
+
+
+def _run(name: str, dt: float, smc: str = SMC):
     sc = paper_scenario(name)
     model = build_model(sc.debris())
     members = offset_copies(sc, MEMBERS, OFFSET)  # as `netcapture ensemble` makes them
     state = initial_state(model, members, [0] * MEMBERS)
-    ctrl = PolicyController(make_policy("smc"), model, np.asarray(sc.targets))
+    ctrl = PolicyController(make_policy(smc), model, np.asarray(sc.targets))
     rec = run(model, state, duration=DURATION, dt=dt, controller=ctrl, progress=False)
     return model, rec.summary[0], rec.series
 
@@ -114,9 +127,36 @@ def _peak_ratio(pair, key: str) -> tuple[float, float]:
     return a, b
 
 
-@pytest.mark.parametrize("key", ["max_tension_N", "max_contact_force_N"])
+PEAKS = ("max_tension_N", "max_contact_force_N")
+
+
+@pytest.mark.parametrize("key", PEAKS)
 def test_resolved_peaks_agree_within_the_estimates_error(pair, key):
     factor = 1.0 + float(thread_restitution(0.5))
     a, b = _peak_ratio(pair, key)
     agree = 1.0 / factor <= b / a <= factor
     assert agree, f"{pair[0]} {key}: baseline {a:.4g}, default {b:.4g} (x {b / a:.3g})"
+
+
+@pytest.fixture(scope="module", params=["paper-a", "paper-d"])
+def pair_default_smc(request):
+    model, base, base_series = _run(request.param, BASELINE_DT, "smc")
+    _, default, default_series = _run(request.param, DEFAULT_DT, "smc")
+    return request.param, model, (base, base_series), (default, default_series)
+
+
+@pytest.mark.slow
+def test_figures_under_the_default_smc_agree(pair_default_smc):
+    test_figures_agree_within_ten_percent(pair_default_smc)
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    reason="open: under the default (following) SMC the 25 ms step's peak medians are x 0.68-0.74 "
+    "of the 1 ms step's (paper-a's contact force, paper-d's tension), beyond 1 / 1.30",
+)
+def test_peaks_under_the_default_smc_agree(pair_default_smc):
+    factor = 1.0 + float(thread_restitution(0.5))
+    ratios = [np.divide(*_peak_ratio(pair_default_smc, k)[::-1]) for k in PEAKS]
+    assert all(1.0 / factor <= r <= factor for r in ratios), ratios

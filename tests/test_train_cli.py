@@ -230,9 +230,11 @@ def test_residual_smc_is_recorded_in_the_run_config_and_rebuilt_from_it() -> Non
 
 def test_trajectory_residual_moves_the_smc_reference() -> None:
     """``residual: trajectory``: the policy's action in [-1, 1]^12 times ``residual_speed`` is a
-    reference velocity for the SMC, so +0.4 on every z at 0.05 m/s per unit is the SMC dragging
-    at 0.06 m/s: the env gets that SMC's actions on the same observations (paper-a, contact at
-    about 1 s, 1.5 s of capture)."""
+    reference velocity for the SMC, so +0.4 on every z at 0.05 m/s per unit is the drag-only SMC
+    dragging at 0.06 m/s: the env gets that SMC's actions on the same observations (paper-a,
+    contact at about 1 s, 1.5 s of capture)."""
+    from dataclasses import replace
+
     import gymnasium as gym
     import numpy as np
 
@@ -244,10 +246,12 @@ def test_trajectory_residual_moves_the_smc_reference() -> None:
         "NetCapture-v0", num_envs=2, vectorization_mode="vector_entry_point", scenario="paper-a"
     )
     sb3 = SB3NetCaptureVecEnv(vec)
-    env = ResidualSMCVecEnv(sb3, mode="trajectory", speed=0.05)
+    drag_only = SMCGains(bag_depth=None)
+    env = ResidualSMCVecEnv(sb3, mode="trajectory", speed=0.05, gains=drag_only)
     assert env.action_space.shape == (12,)
     assert env.action_space.low.min() == -1.0 and env.action_space.high.max() == 1.0
-    fast = SMCPolicy(SMCGains(drag_speed=0.06), action_map=vec.config.actions)
+    assert ResidualSMCVecEnv(sb3, mode="trajectory").smc.gains == SMCGains()  # None: defaults
+    fast = SMCPolicy(replace(drag_only, drag_speed=0.06), action_map=vec.config.actions)
     own = np.zeros((2, 12), np.float32)
     own[:, 2::3] = 0.4
     sent = []

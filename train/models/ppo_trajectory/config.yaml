@@ -25,7 +25,7 @@ residual_smc:  # the SMC it was trained on (every agents.SMCGains field)
   bag_depth: null
   bag_gain: 0.2
   bag_max_speed: null
-  bag_min_speed: 0.0
+  bag_min_speed: null
 checkpoint_every: 20000
 env:
   w_drag: 0
