@@ -198,7 +198,7 @@ class SMCGains:
       itself not among them, with its median peak tension at 34 against 23 N; over the evaluate
       suite's 12 s episodes the four scenarios kept more spin (mean 0.76 against 0.43 rad/s).
       The default stays at the approach speed for the paper's d; for random debris
-      ``SMCGains(drag_speed=0.06)`` is the stronger baseline.
+      ``SMCGains(bag_depth=None, drag_speed=0.06)`` is the stronger baseline.
 
       ``bag_depth`` (opt-in) limits how far the corners lead the debris along +z. Without it a
       debris that the wrap has left nearly at rest (paper-a: 0.2-1.4 cm/s along z from 3 to

@@ -125,10 +125,11 @@ class NetCaptureConfig:
     that is not a capture. Why no radius by default: the close-and-drag SMC keeps the net
     moving to hold the debris (a net that stops lets it drift out through the mouth), and
     captured debris does not sit at the drag target. Measured at the end of 12 s over 16 random
-    episodes (seeds 0-15 / 1000-1015): the SMC wrapped 7 / 4 with the mouth at 798 cm^2, of
-    which 4 / 1 lay within 0.10 m of the drag target (all of them within 0.04-0.29 m); the
-    passive net wrapped 9 / 10 with the mouth at 2778-3213 cm^2. With 0.10 m (the old default)
-    success measured where in the bag the debris sat at 12 s, not whether it was caught."""
+    episodes (seeds 0-15 / 1000-1015): the SMC (the drag-only one, the default of the time)
+    wrapped 7 / 4 with the mouth at 798 cm^2, of which 4 / 1 lay within 0.10 m of the drag
+    target (all of them within 0.04-0.29 m); the passive net wrapped 9 / 10 with the mouth at
+    2778-3213 cm^2. With 0.10 m (the old default) success measured where in the bag the debris
+    sat at 12 s, not whether it was caught."""
     terminate_on_success: bool = False
     """End the episode (reason ``"success"``) at the first successful step."""
 
@@ -149,8 +150,9 @@ class NetCaptureConfig:
     after first contact).
 
     It rewards bringing the debris to the target and then holding it there, and so penalises
-    the default SMC, whose drag goes on past the target, and a faster drag more, although that
-    captures more. Measured over 16 random episodes (seeds 5000-5015, 12 s): under the SMC the
+    the SMC, whose drag goes on past the target, and a faster drag more, although that
+    captures more. Measured over 16 random episodes (seeds 5000-5015, 12 s): under the
+    drag-only SMC (the default of the time, ``smc:bag_depth=none``) the
     term sums to +0.001 per episode over the first 3 s, then -0.05, -0.15, -0.31 and -0.34 over
     4-6, 6-8, 8-10 and 10-12 s, -0.85 in all (3 captures); the SMC dragging at 0.06 m/s ends
     at -1.86 (8 captures), and the two returns were 0.64 and -0.87. A policy
@@ -168,8 +170,9 @@ class NetCaptureConfig:
     step's share of the fuel that ``netcapture evaluate`` reports (the sum over the 12 axes of
     |thrust| [N], times the step [s]). 0 by default: the paper's task has none, and the effort
     term above is quadratic in thrust / 100 N, 1e-5 of a 0.3 N thrust, so it does not see the
-    SMC's fuel at all; it is there for training a policy on the fuel (the SMC spends 12 N s
-    in an episode, nearly all of it while closing the net)."""
+    SMC's fuel at all; it is there for training a policy on the fuel (the drag-only SMC spends
+    12 N s in an episode, nearly all of it while closing the net; the default, which follows the
+    debris, 14-17 N s)."""
     failure_penalty: float = 10.0
     """Reward subtracted once when the episode ends in failure (any termination but success)."""
 
