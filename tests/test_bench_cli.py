@@ -122,6 +122,9 @@ def test_bench_despin_json_has_a_reference_row_and_xpbd_rows_per_scenario():
         for r in mine:
             assert r["spin_start"] > 0
             assert r["normal_impulse"] == 0.0 and r["friction_impulse"] == 0.0
+            # No 50 ms record touched: no median; the window's largest tension is the net's own
+            # (the threads' flight, well under a newton).
+            assert r["peak_tension_median"] is None and 0.0 <= r["peak_tension_max"] < 1.0
             assert {"machine", "command"} <= r.keys()
 
 

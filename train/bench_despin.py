@@ -17,14 +17,19 @@ Per scenario and integrator it prints the debris' spin rate at the start of the 
 its end, the despin (their difference) and its ratio to the reference's, and the impulses the
 net's contacts gave the debris over the window: normal, integral of F_n dt [N s], and
 tangential, integral of |F_t| dt [N s] (friction), from each step's contact forces (the step
-averages, ``StepInfo.contact_force``, times the step). The reference takes most of the time
+averages, ``StepInfo.contact_force``, times the step); and the thread tension's resolved peak
+(``StepInfo.tension_peak``; the reference's own tension): the median over the window's 50 ms
+records in contact of each record's largest, and the window's largest. The reference takes most
+of the time
 (2 min 14 s for the default window on the 2-core machine of the README's figures); ``--json``
 prints the rows instead of the table, with the machine and the command.
 
 How to read it. The window holds paper-d's first wrap (1.25-1.45 s), where the reference loses
 2 of its 6.28 rad/s. A despin ratio well below 1 means the contacts pass too little of the net's
 load: Coulomb friction is bounded by the normal force, so the normal impulse column says
-whether the friction law or the normal force is short.
+whether the friction law or the normal force is short. A peak tension ratio well below 1 means
+the step does not build the load that the reference's threads carry, which no estimate of a
+snap's peak can recover.
 """
 
 from __future__ import annotations
@@ -49,6 +54,8 @@ XPBD_DTS = (1e-3, 5e-3, 25e-3)
 """XPBD steps compared [s]: the baseline, an intermediate one and ``physics.DEFAULT_DT``."""
 CONTROL_PERIOD = 0.05
 """The SMC acts every 50 ms [s], as in the env and ``netcapture simulate``."""
+RECORD_PERIOD = 0.05
+"""The records over which the peak tension is taken [s], as ``netcapture simulate`` keeps them."""
 
 
 @dataclass(frozen=True)
@@ -65,6 +72,12 @@ class DespinRow:
     """Integral of the contacts' normal force on the debris over the window [N s]."""
     friction_impulse: float
     """Integral of the magnitude of their tangential force [N s]."""
+    peak_tension_median: float | None
+    """Median over the window's 50 ms records in contact (any step touched) of each record's
+    largest thread tension [N]: the resolved peak (``StepInfo.tension_peak``, the reference's
+    own tension), as ``netcapture simulate`` records it; None if no record touched."""
+    peak_tension_max: float
+    """The window's largest thread tension [N], the same estimate."""
 
     @property
     def despin(self) -> float:
@@ -102,14 +115,23 @@ def run_window(
     info = None
     thrust = np.zeros((bsz, 4, 3))
     n = round(duration / dt)
+    # Per 50 ms record (as ``netcapture simulate`` keeps them): the largest peak tension, and
+    # whether any step touched.
+    records = max(1, round(duration / RECORD_PERIOD))
+    rec_tension = np.zeros((records, bsz))
+    rec_touched = np.zeros((records, bsz), dtype=bool)
     label = f"{integrator.value} {dt * 1e3:.3g} ms"
     for k in tqdm(range(n), desc=label, unit="step", disable=not progress, mininterval=1.0):
         if k % per == 0:
             thrust = ctrl(state, info, first)
-        state, info = step(model, state, thrust, dt, integrator=integrator)
+        state, info = step(model, state, thrust, dt, integrator=integrator, peak_forces=True)
+        r = min(int(k * dt / RECORD_PERIOD + 1e-9), records - 1)
+        peak = info.tension_peak if info.tension_peak is not None else info.tension
+        rec_tension[r] = np.maximum(rec_tension[r], np.asarray(peak).max(axis=1))
         con = info.contacts
         if con.count:
             touched = np.unique(con.env)
+            rec_touched[r, touched] = True
             first[touched] = np.where(np.isnan(first[touched]), state.t[touched], first[touched])
             f = np.asarray(info.contact_force, dtype=float)
             fn = np.einsum("ci,ci->c", f, con.normal)
@@ -126,9 +148,17 @@ def run_window(
             float(spin1[b]),
             float(normal[b]),
             float(friction[b]),
+            float(np.median(rec_tension[rec_touched[:, b], b]))
+            if rec_touched[:, b].any()
+            else None,
+            float(rec_tension[:, b].max()),
         )
         for b in range(bsz)
     ]
+
+
+def _median_or_none(values: np.ndarray) -> float | None:
+    return float(np.median(values)) if values.size else None
 
 
 def report(rows: list[DespinRow], args: argparse.Namespace, machine: dict, command: str) -> str:
@@ -143,12 +173,15 @@ def report(rows: list[DespinRow], args: argparse.Namespace, machine: dict, comma
     head = (
         f"{'scenario':<9} {'integrator':<10} {'dt [ms]':>8} {'spin0':>7} {'spin1':>7} "
         f"{'despin':>7} {'x ref':>6} {'normal [N s]':>12} {'x ref':>6} {'friction [N s]':>14} "
-        f"{'x ref':>6}"
+        f"{'x ref':>6} {'peak T median [N]':>17} {'x ref':>6} {'peak T max [N]':>14}"
     )
     lines += [head, "-" * len(head)]
 
     def x(a: float, b: float) -> str:
         return f"{a / b:6.3f}" if b > 0 else f"{'-':>6}"
+
+    def med(v: float | None) -> str:
+        return "-" if v is None else f"{v:.4g}"
 
     for name in SCENARIOS:
         mine = [r for r in rows if r.scenario == name]
@@ -158,7 +191,10 @@ def report(rows: list[DespinRow], args: argparse.Namespace, machine: dict, comma
                 f"{r.scenario:<9} {r.integrator:<10} {r.dt * 1e3:8.3g} {r.spin_start:7.3f} "
                 f"{r.spin_end:7.3f} {r.despin:7.3f} {x(r.despin, ref.despin)} "
                 f"{r.normal_impulse:12.4g} {x(r.normal_impulse, ref.normal_impulse)} "
-                f"{r.friction_impulse:14.4g} {x(r.friction_impulse, ref.friction_impulse)}"
+                f"{r.friction_impulse:14.4g} {x(r.friction_impulse, ref.friction_impulse)} "
+                f"{med(r.peak_tension_median):>17} "
+                f"{x(r.peak_tension_median or 0.0, ref.peak_tension_median or 0.0)} "
+                f"{r.peak_tension_max:14.4g}"
             )
     return "\n".join(lines)
 
