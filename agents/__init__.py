@@ -84,9 +84,7 @@ def smc_gains(spec: str) -> SMCGains:
             )
         if key == "trajectory":
             changes[key] = text
-        elif key in ("traj_duration", "bag_depth", "bag_max_speed", "bag_min_speed") and (
-            text.lower() == "none"
-        ):
+        elif "None" in str(fields[key].type) and text.lower() == "none":
             changes[key] = None
         elif key == "cancel_tether":
             if text.lower() not in ("true", "false"):

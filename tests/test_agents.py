@@ -325,10 +325,11 @@ def test_smc_bag_depth_stops_the_corners_gaining_on_the_debris() -> None:
 
 
 def test_smc_bag_max_speed_keeps_the_lead_from_both_sides() -> None:
-    # With bag_max_speed the desired z speed is min(bag_max_speed, max(0, v_debris + bag_gain
-    # (D - lead))): a debris that gains on the corners (paper-d's, thrown forward by the wrap)
-    # is followed faster than drag_speed, up to bag_max_speed; a bag deeper than D slows the
-    # corners down to rest at most, never backwards. One tick each, lead 0.35 m, D = 0.4 m.
+    # With bag_max_speed the desired z speed is min(bag_max_speed, max(bag_min_speed, v_debris +
+    # bag_gain (D - lead))), here with bag_min_speed = 0: a debris that gains on the corners
+    # (paper-d's, thrown forward by the wrap) is followed faster than drag_speed, up to
+    # bag_max_speed; a bag deeper than D slows the corners down to rest at most, never backwards.
+    # One tick each, lead 0.35 m, D = 0.4 m.
     def desired_vz(gains: SMCGains, debris_vz: float, lead: float = 0.35) -> np.ndarray:
         pol = SMCPolicy(gains)
         pos = CORNERS + np.array([0.0, 0.0, lead])
@@ -367,6 +368,10 @@ def test_smc_bag_max_speed_keeps_the_lead_from_both_sides() -> None:
         make_policy("smc:drag_speed=0.3")  # following (the default) caps it at 0.2 m/s
     assert make_policy("smc:bag_max_speed=none").gains == SMCGains(bag_max_speed=None)
     assert make_policy("smc:bag_min_speed=0").gains.bag_min_speed == 0.0
+    # Every optional field takes "none" (decel too: stop abruptly at the target).
+    assert make_policy("smc:decel=none,bag_min_speed=none").gains == SMCGains(decel=None)
+    with pytest.raises(ValueError, match="drag_speed: must be a number"):
+        make_policy("smc:drag_speed=none")  # not optional
     for bad in (0.03, float("nan"), float("inf")):
         with pytest.raises(ValueError, match="bag_max_speed: must be finite and >= drag_speed"):
             SMCGains(bag_depth=0.4, bag_max_speed=bad)

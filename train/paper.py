@@ -22,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import sys
+from collections import Counter
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -423,11 +424,8 @@ def ensemble_command(
         spin = np.array([float(np.linalg.norm(s["residual_spin_rad_s"])) for s in rec.summary])
         tension = np.array([s["max_tension_N"] for s in rec.summary])
         contact = np.array([s["max_contact_force_N"] for s in rec.summary])
-        fail_counts = {
-            code: sum(code in f for f in failed)
-            for code in _FAIL_CODE.values()
-            if any(code in f for f in failed)
-        }
+        counts = Counter(code for f in failed for code in f)
+        fail_counts = {code: counts[code] for code in _FAIL_CODE.values() if counts[code]}
         results[n] = {
             "copies": copies,
             "duration_s": length,
