@@ -517,6 +517,8 @@ def run(
                     # Predict from B = 1 (at most linear in B) before paying for a step.
                     guess = single.get(cfg.name, 0.0) * b
                     try:
+                        if np.isinf(guess):
+                            raise Unaffordable("over the step budget at a smaller B")
                         if guess > STEP_BUDGET_S:
                             raise Unaffordable(
                                 f"about {guess:.3g} s a step from B = 1 x {b} "
@@ -525,6 +527,9 @@ def run(
                         plans.append(plan(model, state, cfg, seconds, repeat, quick))
                     except Unaffordable as e:
                         skipped.append(Skipped(cfg.name, b, model.num_nodes, net, str(e)))
+                        # Over budget at this B is over it at every larger one: skip those
+                        # unpaid (a 64 x 64 step at B = 64 took 464 s to find that out).
+                        single[cfg.name] = np.inf
                         bar.update()
                 bar.set_postfix_str(f"{net} B={b} timing {len(plans)} configs in turns")
                 measure_interleaved(model, state, plans)

@@ -303,3 +303,52 @@ def test_the_contact_passes_push_a_sunk_patch_out_at_the_jacobi_rate(monkeypatch
     left = (0.8 / 7.0) ** passes
     v_out = left * (depth0 - expected) / DEFAULT_DT
     np.testing.assert_allclose(state.v[0, :, 2], v_out, rtol=6e-5)  # both passes' errors
+
+
+def _fast_spinner_depths(duration: float) -> tuple[np.ndarray, np.ndarray]:
+    """Paper-a's net and debris, the debris spinning at 4 pi rad/s about z (``netcapture
+    robustness``'s fastest cell, 4 cm gap), with the default SMC at the default step: per step,
+    the deepest net point inside the debris at its end [m] and the steps it took."""
+    from dataclasses import replace
+
+    from agents import PolicyController, SMCPolicy
+    from physics import initial_state, metrics, paper_scenario
+
+    base = paper_scenario("paper-a")
+    scen = replace(base, spin=(0.0, 0.0, 4.0 * np.pi), gap=0.04)
+    model = build_model(base.debris())
+    state = initial_state(model, [scen], [0])
+    ctl = PolicyController(SMCPolicy(), model, np.asarray(base.targets))
+    first = np.full(1, np.nan)
+    info, thrust = None, np.zeros((1, 4, 3))
+    depth, substeps = [], []
+    for i in range(round(duration / DEFAULT_DT)):
+        if i % 2 == 0:  # the 50 ms control period
+            thrust = ctl(state, info, first)
+        state, info = step(model, state, thrust, DEFAULT_DT)
+        if info.contacts.count and np.isnan(first[0]):
+            first[0] = state.t[0]
+        depth.append(info.penetration[0])
+        substeps.append(info.substeps[0])
+    # The measure by which ``physics.simulate`` counts piercing, on the same state.
+    assert info is not None and info.penetration[0] == metrics.penetration(model, state)[0]
+    return np.array(depth), np.array(substeps)
+
+
+def test_the_threads_do_not_pull_the_net_into_a_fast_spinner(monkeypatch):
+    """The threads, projected after the contacts, pull the points that the contacts pushed out
+    back in by about T dt^2 / m_node: at 25 ms a few millinewtons sink a 0.3 g node by
+    millimetres. A step that ends with a point deeper than ``SPLIT_DEPTH`` is redone in halves,
+    so every step that is not at the smallest halving ends within it."""
+    import physics.solvers as solvers
+
+    limit = solvers.SPLIT_DEPTH
+    smallest = 2 ** int(np.floor(np.log2(DEFAULT_DT / solvers.SPLIT_MIN_DT) + 1e-9))
+    depth, substeps = _fast_spinner_depths(3.5)
+    assert (depth[substeps < smallest] <= limit).all()
+    assert (substeps > 1).any()  # the split acted
+    # Without the split the same capture sinks into the debris (the check can fail): 3.9 mm
+    # by 3.5 s measured, more than twice the limit.
+    monkeypatch.setattr(solvers, "SPLIT_DEPTH", np.inf)
+    depth_free, _ = _fast_spinner_depths(3.5)
+    assert depth_free.max() > 2 * limit

@@ -30,11 +30,13 @@ points touching before its peak rather than all the points a 25 ms step ends wit
 Which SMC: the drag-only one (``smc:bag_depth=none``, the default SMC until the following
 default of ``agents.SMCGains``), on which the bounds above were derived and hold. Under the
 default SMC, whose corners start the drag faster (6.5 cm/s at contact against 4) and follow
-the debris, the other figures agree as well, but the peaks do not: the 25 ms step's medians are
-x 0.74 (paper-d's tension; x 0.72 over 16 members) and x 0.68 (paper-a's contact force) of the
-1 ms step's, beyond the estimate's 1 / 1.30 (the drag-only SMC: x 0.78 and within it). That
-gap is open; ``test_peaks_under_the_default_smc_agree`` (slow, strict xfail) holds it, so that
-closing it shows.
+the debris, the other figures agree as well, and so do paper-d's peaks since
+``physics.solvers.SPLIT_DEPTH`` (a step whose threads pull the net more than 1 mm into the
+debris is redone in halves): the 25 ms step's medians are x 0.99 (tension) and x 0.80 (contact
+force) of the 1 ms step's, where they were x 0.74 and within the bound before. Paper-a's are
+not: x 1.08 (tension) and x 0.68 (contact force, unchanged by the split), beyond the estimate's
+1 / 1.30. That gap is open; ``test_peaks_under_the_default_smc_agree`` holds it as a strict
+xfail for paper-a (slow), so that closing it shows.
 
 What agreement between the two steps cannot show: that both are right. Paper-d's spin at 2.5 s
 agrees within 10 % (5.55 against 5.97 rad/s), but both steps miss most of the despin of the first
@@ -138,6 +140,13 @@ def test_resolved_peaks_agree_within_the_estimates_error(pair, key):
     assert agree, f"{pair[0]} {key}: baseline {a:.4g}, default {b:.4g} (x {b / a:.3g})"
 
 
+_OPEN_PEAKS = pytest.mark.xfail(
+    strict=True,
+    reason="open: under the default (following) SMC the 25 ms step's median contact-force peak "
+    "in paper-a is x 0.68 of the 1 ms step's, beyond 1 / 1.30",
+)
+
+
 @pytest.fixture(scope="module", params=["paper-a", "paper-d"])
 def pair_default_smc(request):
     model, base, base_series = _run(request.param, BASELINE_DT, "smc")
@@ -151,12 +160,9 @@ def test_figures_under_the_default_smc_agree(pair_default_smc):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="open: under the default (following) SMC the 25 ms step's peak medians are x 0.68-0.74 "
-    "of the 1 ms step's (paper-a's contact force, paper-d's tension), beyond 1 / 1.30",
-)
-def test_peaks_under_the_default_smc_agree(pair_default_smc):
+def test_peaks_under_the_default_smc_agree(pair_default_smc, request):
+    if pair_default_smc[0] == "paper-a":
+        request.applymarker(_OPEN_PEAKS)
     factor = 1.0 + float(thread_restitution(0.5))
     ratios = [np.divide(*_peak_ratio(pair_default_smc, k)[::-1]) for k in PEAKS]
     assert all(1.0 / factor <= r <= factor for r in ratios), ratios
