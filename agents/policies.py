@@ -259,7 +259,7 @@ class SMCGains:
       0.84-0.94 and 0.92-0.98). Against the drag-only SMC: the same a and c, b's spin 0.13
       against 0.18 rad/s, d held in 32 of 32 against 14; on the 64 random episodes of
       ``netcapture evaluate --seed 2000`` 46 captures against 38 (mean residual spin 1.25
-      against 1.47 rad/s); ``netcapture robustness`` 16 of 42 cells against 13 (23 of 42 since
+      against 1.47 rad/s); ``netcapture robustness`` 16 of 42 cells against 13 (27 of 42 since
       ``physics.solvers.SPLIT_DEPTH``). The price:
       fuel 14.2-16.7 N s on the paper's runs against 12.1-12.2, and harder snaps in d (peak
       tension 42 against 22 N on its single run). With it ``drag_speed`` is the floor of the

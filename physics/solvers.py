@@ -177,8 +177,10 @@ class StepInfo:
     direct thread solve or a net pulled into the debris made it redo the step in halves (see
     ``SPLIT_STRAIN`` and ``SPLIT_DEPTH``)."""
     penetration: np.ndarray | None = None
-    """XPBD: the deepest penetration of a net point into the debris at the step's end [m], shape
-    (B,), 0 where none is inside (``physics.metrics.penetration`` of the new state)."""
+    """XPBD with ``ThreadSolver.DIRECT`` at a step that can be halved (dt >= 2 ``SPLIT_MIN_DT``):
+    the deepest penetration of a net point into the debris at the step's end [m], shape (B,), 0
+    where none is inside (``physics.metrics.penetration`` of the new state, which decides
+    ``SPLIT_DEPTH``); None otherwise."""
 
 
 def clip_thrust(model: Model, thrust: np.ndarray, batch: int) -> np.ndarray:
@@ -813,22 +815,23 @@ simulation's step as two half steps."""
 SPLIT_GROSS = 1e-2
 """A residual above this (as strain) means the Newton iterations diverged rather than fell
 short: the step goes straight to its smallest halves (``_xpbd_adaptive``)."""
-SPLIT_DEPTH = 1e-3
-"""A step that ends with a point of the net deeper than this inside the debris [m] (the
-thread's own radius, a fifth of the 5 mm at which ``physics.simulate`` counts the net as
+SPLIT_DEPTH = 2e-3
+"""A step that ends with a point of the net deeper than this inside the debris [m] (twice the
+thread's radius, 2.5 times within the 5 mm at which ``physics.simulate`` counts the net as
 pierced; ``StepInfo.penetration``) is redone as two half steps. Why: the threads are projected
 after the contacts and pull the points that the contacts pushed out back in by about
 T dt^2 / m_node, which needs only millinewtons at 25 ms (0.3 g nodes move 5 mm under 2 mN). On
 the five cells of ``netcapture robustness`` that failed by piercing alone (2.09 rad/s about x,
 8.4-12.6 rad/s about z) the net sank 5.1-8.3 mm into the debris at 25 ms, step after step
 (after the contact passes the deepest point was up to 2 mm inside, after the threads up to
-6.4 mm), against at
-most 1.5-3.3 mm at 12.5 ms, 0.4-0.8 mm at 5 ms and nothing at 1 ms. With the split the deepest
-point there is 1.0 mm and no cell fails by piercing (23 of 42 captured against 16). The
-depth is measured on the new state by a distance query of the whole net (a point that the
-step did not find in contact can be drawn in too: with only the step's contact points queried
-4.8 mm were left). Cost: on the env at B = 16 with the SMC, 8 % fewer env steps per second
-(README, "Env throughput"); over the four paper runs 58 more split steps in 3200."""
+6.4 mm), against at most 1.5-3.3 mm at 12.5 ms, 0.4-0.8 mm at 5 ms and nothing at 1 ms
+(where nothing is split and the depth is not queried). With the split the deepest point
+there is 2.0 mm and no cell fails by piercing (27 of 42 captured against 16). The depth is
+measured on the new state by a distance query of the whole net (a point that the step did not
+find in contact can be drawn in too: with only the step's contact points queried, and a 1 mm
+limit, 4.8 mm were left). Why 2 mm and not the thread's radius: on the env (B = 64, the SMC,
+the same states, alternating in one process) 2 mm costs x 0.91 env steps per second, 1 mm
+x 0.85 (the query alone x 0.96), and 1 mm removed the piercing as well (23 of 42 captured)."""
 SPLIT_MIN_DT = BASELINE_DT
 """A step is not halved below this [s] (25 ms: down to 1.6 ms, four halvings): a solve that
 fails there (random 100 N thrusts whip the light nodes by a quarter of a thread per step) takes
@@ -863,9 +866,11 @@ def _xpbd_adaptive(
     )
     if not split or info.thread_residual is None:
         return out, info
-    redo = info.thread_residual > SPLIT_STRAIN
-    if info.penetration is not None:
-        redo |= info.penetration > SPLIT_DEPTH
+    # The threads, projected last, can pull the points that the contacts pushed out back in
+    # (``SPLIT_DEPTH``): measured on the new state, as ``physics.simulate`` counts piercing.
+    # Only where the step can be split: the 1 ms baseline would pay for a query it cannot use.
+    info.penetration = metrics.penetration(model, out)
+    redo = (info.thread_residual > SPLIT_STRAIN) | (info.penetration > SPLIT_DEPTH)
     if not redo.any():
         return out, info
     # A solve that failed outright (more than SPLIT_GROSS: the Newton iterations diverged, as
@@ -887,6 +892,7 @@ def _xpbd_adaptive(
             infos.append(one)
         out.assign(idx, sub)  # its tension: the last part's, which its geometry satisfies
         info = _merge_info(info, idx, infos)
+    info.penetration = metrics.penetration(model, out)  # the redone ones' final states
     return out, info
 
 
@@ -936,11 +942,6 @@ def _merge_info(info: StepInfo, redo: np.ndarray, parts: list[StepInfo]) -> Step
         tension_peak=replaced("tension_peak", stack("tension_peak").max(axis=0)) if peaks else None,
         contact_peak=replaced("contact_peak", stack("contact_peak").max(axis=0)) if peaks else None,
         substeps=replaced("substeps", stack("substeps").sum(axis=0)),
-        penetration=(
-            None
-            if last.penetration is None or info.penetration is None
-            else replaced("penetration", last.penetration)
-        ),
     )
 
 
@@ -1040,9 +1041,6 @@ def _xpbd_step(
         thread_iterations=solver["iterations"],
         thread_residual=solver["residual"],
         substeps=np.ones(bsz, dtype=np.int64),
-        # The threads, projected last, can pull the points that the contacts pushed out back in
-        # (``SPLIT_DEPTH``): measured on the new state, as ``physics.simulate`` counts piercing.
-        penetration=metrics.penetration(model, out),
     )
     if peak_forces:
         # Imported here: physics.peaks reads StepInfo from this module.

@@ -347,8 +347,8 @@ def test_the_threads_do_not_pull_the_net_into_a_fast_spinner(monkeypatch):
     depth, substeps = _fast_spinner_depths(3.5)
     assert (depth[substeps < smallest] <= limit).all()
     assert (substeps > 1).any()  # the split acted
-    # Without the split the same capture sinks into the debris (the check can fail): 3.9 mm
-    # by 3.5 s measured, more than twice the limit.
+    # Without the split the same capture sinks further into the debris (the check can fail):
+    # 3.9 mm by 3.5 s measured, where the split holds it to the 2 mm limit.
     monkeypatch.setattr(solvers, "SPLIT_DEPTH", np.inf)
     depth_free, _ = _fast_spinner_depths(3.5)
-    assert depth_free.max() > 2 * limit
+    assert depth_free.max() > limit

@@ -31,9 +31,9 @@ Which SMC: the drag-only one (``smc:bag_depth=none``, the default SMC until the 
 default of ``agents.SMCGains``), on which the bounds above were derived and hold. Under the
 default SMC, whose corners start the drag faster (6.5 cm/s at contact against 4) and follow
 the debris, the other figures agree as well, and so do paper-d's peaks since
-``physics.solvers.SPLIT_DEPTH`` (a step whose threads pull the net more than 1 mm into the
-debris is redone in halves): the 25 ms step's medians are x 0.99 (tension) and x 0.80 (contact
-force) of the 1 ms step's, where they were x 0.74 and within the bound before. Paper-a's are
+``physics.solvers.SPLIT_DEPTH`` (a step whose threads pull the net more than 2 mm into the
+debris is redone in halves): the 25 ms step's medians are x 0.84 (tension) and x 0.83 (contact
+force) of the 1 ms step's, where the tension's was x 0.74 before. Paper-a's are
 not: x 1.08 (tension) and x 0.68 (contact force, unchanged by the split), beyond the estimate's
 1 / 1.30. That gap is open; ``test_peaks_under_the_default_smc_agree`` holds it as a strict
 xfail for paper-a (slow), so that closing it shows.
