@@ -869,8 +869,9 @@ def _xpbd_adaptive(
     # The threads, projected last, can pull the points that the contacts pushed out back in
     # (``SPLIT_DEPTH``): measured on the new state, as ``physics.simulate`` counts piercing.
     # Only where the step can be split: the 1 ms baseline would pay for a query it cannot use.
-    info.penetration = metrics.penetration(model, out)
-    redo = (info.thread_residual > SPLIT_STRAIN) | (info.penetration > SPLIT_DEPTH)
+    depth = metrics.penetration(model, out)
+    info.penetration = depth
+    redo = (info.thread_residual > SPLIT_STRAIN) | (depth > SPLIT_DEPTH)
     if not redo.any():
         return out, info
     # A solve that failed outright (more than SPLIT_GROSS: the Newton iterations diverged, as
@@ -892,7 +893,11 @@ def _xpbd_adaptive(
             infos.append(one)
         out.assign(idx, sub)  # its tension: the last part's, which its geometry satisfies
         info = _merge_info(info, idx, infos)
-    info.penetration = metrics.penetration(model, out)  # the redone ones' final states
+    # Only the redone simulations have new final states (a simulation's depth does not depend on
+    # the rest of the batch).
+    again = np.flatnonzero(redo)
+    depth[again] = metrics.penetration(model, out.select(again))
+    info.penetration = depth
     return out, info
 
 

@@ -126,8 +126,8 @@ def run_window(
             thrust = ctrl(state, info, first)
         state, info = step(model, state, thrust, dt, integrator=integrator, peak_forces=True)
         r = min(int(k * dt / RECORD_PERIOD + 1e-9), records - 1)
-        peak = info.tension_peak if info.tension_peak is not None else info.tension
-        rec_tension[r] = np.maximum(rec_tension[r], np.asarray(peak).max(axis=1))
+        assert info.tension_peak is not None  # peak_forces=True: both integrators set it
+        rec_tension[r] = np.maximum(rec_tension[r], info.tension_peak.max(axis=1))
         con = info.contacts
         if con.count:
             touched = np.unique(con.env)
@@ -148,9 +148,7 @@ def run_window(
             float(spin1[b]),
             float(normal[b]),
             float(friction[b]),
-            float(np.median(rec_tension[rec_touched[:, b], b]))
-            if rec_touched[:, b].any()
-            else None,
+            _median_or_none(rec_tension[rec_touched[:, b], b]),
             float(rec_tension[:, b].max()),
         )
         for b in range(bsz)
