@@ -61,6 +61,7 @@ __all__ = [
     "contact_peak_force",
     "contact_peak_force_per_sim",
     "contact_pulse_coefficient",
+    "contact_strike",
     "pulse_peak_factor",
     "thread_peak_tension",
     "thread_pulse_coefficient",
@@ -365,7 +366,22 @@ def _share_at_touch(con: Contacts, touch: np.ndarray, rise: np.ndarray, nodes: i
 
 
 def contact_peak_force(model: Model, state: State, info: StepInfo, dt: float) -> np.ndarray:
-    """Estimated resolved peak normal force of each contact point over an XPBD step [N], (C,).
+    """Estimated resolved peak normal force of each contact point over an XPBD step [N], (C,):
+    the first of :func:`contact_strike`'s two arrays (its docstring has the estimate)."""
+    return contact_strike(model, state, info, dt)[0]
+
+
+def contact_strike(
+    model: Model, state: State, info: StepInfo, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Estimated resolved peak normal force [N] and arrival speed [m/s] of each contact point
+    over an XPBD step, both (C,).
+
+    The arrival speed is v0 below: the normal closing speed at the moment the point touches,
+    0 for resting contact (at most ``contact.restitution_threshold``). It tells the two kinds
+    of contact apart: a strike, whose peak is the soft-sphere pulse, and a point resting on the
+    debris, whose peak is its average force (``tests/test_step_independence.py`` compares the
+    two steps' pulses over the records with a strike).
 
     Args:
         model: the static model.
@@ -394,7 +410,7 @@ def contact_peak_force(model: Model, state: State, info: StepInfo, dt: float) ->
     """
     con = info.contacts
     if con.count == 0:
-        return np.zeros(0)
+        return np.zeros(0), np.zeros(0)
     bsz, nn, _ = state.x.shape
     env, nrm, tc = con.env, con.normal, con.t[:, None]
     ia, ib = env * nn + con.a, env * nn + con.b
@@ -436,8 +452,8 @@ def contact_peak_force(model: Model, state: State, info: StepInfo, dt: float) ->
     f_n = np.einsum("ci,ci->c", np.asarray(info.contact_force, dtype=float), nrm)
     sustained = np.maximum(f_n - collision / dt, 0.0)
     if not v0.any():  # resting contact only: no pulse to share
-        return sustained
-    return sustained + _share_at_touch(con, touch, rise, nn) * coef * v0
+        return sustained, v0
+    return sustained + _share_at_touch(con, touch, rise, nn) * coef * v0, v0
 
 
 def contact_peak_force_per_sim(model: Model, state: State, info: StepInfo, dt: float) -> np.ndarray:

@@ -97,7 +97,10 @@ def run(
     points, ``contact_fraction`` the fraction of the record period's steps that touched: the
     windows "in contact" are those with ``contact_fraction > 0``, a condition that means the same
     at any dt (the last step of a window touches in 28 % of such windows at 1 ms on paper-d, a
-    bouncing contact, against 72 % at 25 ms).
+    bouncing contact, against 72 % at 25 ms). Series ``max_strike_speed_m_s`` is the fastest
+    normal speed at which a point struck the debris in the record period
+    (``StepInfo.strike_speed``), 0 where the contact only rested: a window with a strike has a
+    pulse for its contact force, one without only the load of the points resting on the debris.
 
     Stops early for a simulation whose state goes non-finite (its summary says so); the others go
     on. Raises ValueError for a non-positive duration, dt or period.
@@ -131,6 +134,7 @@ def run(
     max_contact_avg = np.zeros(bsz)
     window_tension = np.zeros(bsz)  # largest peaks since the last record
     window_contact = np.zeros(bsz)
+    window_strike = np.zeros(bsz)
     window_touch = np.zeros(bsz)  # steps in contact since the last record
     window_steps = 0
     max_strain = np.zeros(bsz)
@@ -172,6 +176,8 @@ def run(
         max_contact = np.maximum(max_contact, peak_c)
         window_tension = np.maximum(window_tension, peak_t)
         window_contact = np.maximum(window_contact, peak_c)
+        assert info.strike_speed is not None
+        window_strike = np.maximum(window_strike, np.where(alive, info.strike_speed, 0.0))
         max_tension_avg = np.where(
             alive, np.maximum(max_tension_avg, info.tension.max(axis=1)), max_tension_avg
         )
@@ -212,6 +218,7 @@ def run(
             record("contact_count", counts)
             record("contact_fraction", window_touch / window_steps)
             record("max_contact_force_N", window_contact)
+            record("max_strike_speed_m_s", window_strike)
             record("debris_pos_m", state.debris_pos)
             record("debris_vel_m_s", state.debris_vel)
             record("debris_omega_rad_s", omega_w)
@@ -225,6 +232,7 @@ def run(
             contact_points.append(con.p_body[sel].copy())
             window_tension = np.zeros(bsz)
             window_contact = np.zeros(bsz)
+            window_strike = np.zeros(bsz)
             window_touch = np.zeros(bsz)
             window_steps = 0
         bar.update(1)

@@ -172,6 +172,12 @@ class StepInfo:
     """Estimated resolved peak contact force of each simulation over the step [N], shape (B,),
     the largest over its contact points, when ``step(..., peak_forces=True)``
     (``physics.peaks.contact_peak_force``; normal force, the reference's own full force)."""
+    strike_speed: np.ndarray | None = None
+    """Fastest normal speed at which a contact point of each simulation struck the debris over
+    the step [m/s], shape (B,), when ``step(..., peak_forces=True)``: 0 where every point rested
+    on it (approach at most ``contact.restitution_threshold``) or none touched. XPBD: the arrival
+    speed of ``physics.peaks.contact_strike``; the reference: its points' own approach speed.
+    It tells a strike, whose force is a pulse, from resting contact, whose force is its load."""
     substeps: np.ndarray | None = None
     """XPBD: how many steps the step was taken in, shape (B,), int: 1, or more where a failed
     direct thread solve or a net pulled into the debris made it redo the step in halves (see
@@ -252,11 +258,13 @@ def step(
         out, info = _reference_step(model, state, f, float(dt))
         if peak_forces:  # the reference resolves them
             info.tension_peak = info.tension
+            con = info.contacts
             info.contact_peak = _per_sim_max(
                 np.sqrt(np.einsum("ci,ci->c", info.contact_force, info.contact_force)),
-                info.contacts.env,
+                con.env,
                 bsz,
             )
+            info.strike_speed = _per_sim_max(_reference_approach(model, state, con), con.env, bsz)
         return out, info
     raise ValueError(
         f"integrator: must be one of {[i.value for i in Integrator]}, got {integrator!r}"
@@ -946,6 +954,7 @@ def _merge_info(info: StepInfo, redo: np.ndarray, parts: list[StepInfo]) -> Step
         thread_residual=replaced("thread_residual", stack("thread_residual").max(axis=0)),
         tension_peak=replaced("tension_peak", stack("tension_peak").max(axis=0)) if peaks else None,
         contact_peak=replaced("contact_peak", stack("contact_peak").max(axis=0)) if peaks else None,
+        strike_speed=replaced("strike_speed", stack("strike_speed").max(axis=0)) if peaks else None,
         substeps=replaced("substeps", stack("substeps").sum(axis=0)),
     )
 
@@ -1052,10 +1061,26 @@ def _xpbd_step(
         from physics import peaks
 
         info.tension_peak = peaks.thread_peak_tension(model, state, out, info, dt)
-        info.contact_peak = _per_sim_max(
-            peaks.contact_peak_force(model, state, info, dt), con.env, bsz
-        )
+        peak_c, arrival = peaks.contact_strike(model, state, info, dt)
+        info.contact_peak = _per_sim_max(peak_c, con.env, bsz)
+        info.strike_speed = _per_sim_max(arrival, con.env, bsz)
     return out, info
+
+
+def _reference_approach(model: Model, state: State, con: Contacts) -> np.ndarray:
+    """Normal speed at which each of the reference step's contact points approaches the debris
+    at the step's start [m/s], (C,); 0 at or below ``contact.restitution_threshold`` (resting
+    contact) and where it recedes."""
+    if con.count == 0:
+        return np.zeros(0)
+    bsz, nn, _ = state.x.shape
+    vf = state.v.reshape(bsz * nn, 3)
+    tc = con.t[:, None]
+    v_pt = vf[con.env * nn + con.a] * (1.0 - tc) + vf[con.env * nn + con.b] * tc
+    omega_w = body_to_world(state.debris_omega, quat_to_matrix(state.debris_quat))
+    v_rel = v_pt - state.debris_vel[con.env] - _cross(omega_w[con.env], con.r)
+    approach = -_dot(v_rel, con.normal)
+    return np.where(approach > model.contact.restitution_threshold, approach, 0.0)
 
 
 def _per_sim_max(values: np.ndarray, env: np.ndarray, bsz: int) -> np.ndarray:

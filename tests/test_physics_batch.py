@@ -89,6 +89,7 @@ def test_a_batch_equals_single_runs_at_the_default_step_with_split_steps(model):
             np.testing.assert_array_equal(info.tension[b], one.tension[0])
             np.testing.assert_array_equal(info.tension_peak[b], one.tension_peak[0])
             np.testing.assert_array_equal(info.contact_peak[b], one.contact_peak[0])
+            np.testing.assert_array_equal(info.strike_speed[b], one.strike_speed[0])
             assert info.substeps[b] == one.substeps[0]
     assert split[0] > 0, "the violent simulation must split some steps"
     for b in range(3):

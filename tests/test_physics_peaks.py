@@ -8,7 +8,7 @@ from physics_helpers import four_node_model, state_for
 from scipy.integrate import solve_ivp
 
 from physics import Integrator, box_debris, step
-from physics.bench_peaks import CASES, DTS, REFERENCE_SAFETY, Case, run_case
+from physics.bench_peaks import CASES, DTS, REFERENCE_SAFETY, Case, _node_lands, run_case
 from physics.contact import Contacts
 from physics.peaks import (
     _share_at_touch,
@@ -223,3 +223,39 @@ def test_reference_is_the_resolved_force_the_estimate_is_compared_with():
     cv = model.damping * 0.05
     assert cv < peaks[1] < peaks[0] <= cv + model.stiffness * 0.05 * h * 1.01
     assert peaks[1] - cv < model.stiffness * 0.05 * h / 10 * 1.01
+
+
+@pytest.mark.parametrize("dt", DTS)
+def test_strike_speed_is_the_arrival_speed_and_zero_at_rest(dt):
+    # A node falling at 0.1 m/s onto a 100 kg box touches inside a step at every dt; it flies
+    # freely until then (no thrust, no hooks, its threads slack), so it arrives at 0.1 m/s. The
+    # reference reads the same speed at its first step in contact.
+    model, state, thrust = _node_lands(0.25e-3)()
+    s, speeds = state, []
+    for _ in range(max(1, round(5e-3 / dt))):
+        s, info = step(model, s, thrust, dt, peak_forces=True)
+        speeds.append(float(info.strike_speed[0]))
+        if info.contacts.count:
+            break
+    assert speeds[-1] == pytest.approx(0.1, rel=1e-9)
+    assert all(v == 0.0 for v in speeds[:-1])  # no contact, no strike
+    h = REFERENCE_SAFETY * model.reference_dt_max()
+    s = state
+    for _ in range(round(5e-3 / h)):
+        s, info = step(model, s, thrust, h, integrator=Integrator.REFERENCE, peak_forces=True)
+        if info.contacts.count:
+            break
+    assert info.contacts.count
+    assert float(info.strike_speed[0]) == pytest.approx(0.1, rel=1e-3)
+
+
+def test_a_node_resting_on_the_debris_does_not_strike():
+    model = four_node_model(node_mass=1.0, debris=box_debris((0.2, 0.2, 0.2), mass=1e6))
+    x = np.array([[0.0, 0, 0.1 + 1e-3], [0.018, 0, 0.13], [0.018, 0.01, 0.13], [0.028, 0.01, 0.13]])
+    state = state_for(model, x, debris_pos=np.zeros(3))
+    thrust = np.zeros((1, 4, 3))
+    thrust[0, 0, 2] = -10.0
+    for i in range(20):
+        state, info = step(model, state, thrust, 1e-3, peak_forces=True)
+        if i >= 10:  # pressed with 10 N, at rest on the face (as in the test above)
+            assert info.contacts.count and info.strike_speed[0] == 0.0

@@ -10,12 +10,34 @@ thread solver. Every figure that ``netcapture simulate`` reports is compared:
   allowable tension);
 * the threads' strain below 1e-4 at both steps;
 * the resolved peak forces (``physics.peaks``): the median over 50 ms windows of the largest
-  estimated peak tension (contact force) in each window, during contact. The estimate at each
+  estimated peak tension in each window, during contact, and of the largest contact force in
+  each window with a strike (below). The estimate at each
   step is within [1 / (1 + e), 1] of the resolved peak in a cascade of light-node snaps (it
   drops the threads' rebound, e = ``thread_restitution(0.5)`` = 0.30; exact for single snaps,
   ``tests/test_physics_peaks.py``), so two steps' estimates agree within a factor 1 + e.
   The largest single window (the run's maximum, an extreme of the snaps' random arrival
-  speeds) is not held to this: it is reported in the README's accuracy table.
+  speeds) is not held to this: it is reported in the README's accuracy table;
+* the contact's two kinds of windows: the share of the windows in contact with a strike
+  within 10 %, and the load of the points resting on the debris (the windows without one)
+  within an absolute floor of 0.01 N.
+
+Why the contact force is compared over the windows with a strike. A window's contact force is
+one of two things: a strike's pulse (a point arriving faster than
+``contact.restitution_threshold``, 1 mm/s: 0.01-3 N) or, where every point rested, their load
+(0.6-1.1 mN here). The estimate's bound above is the pulse's; the median over all the windows
+in contact mixes the two and, where about a quarter of the windows only rest, falls among the
+weakest strikes, where a small change of the share moves it a lot. That is what held paper-a
+under the default SMC at x 0.68 (0.0897 N against 0.132 N): 74 % of the 1 ms windows in contact
+have a strike and 69 % of the 25 ms ones, and the median over the strikes is x 0.89 (0.279
+against 0.315 N). Measured on the four pairs (1 ms, then 25 ms; ``StepInfo.strike_speed``),
+over the windows with a strike / over all in contact / the share with a strike:
+
+| pair | strikes | all windows | share |
+|---|---|---|---|
+| paper-a, drag-only SMC | x 0.80 | x 0.93 | 0.70 / 0.69 |
+| paper-d, drag-only SMC | x 0.91 | x 0.79 | 0.96 / 0.95 |
+| paper-a, default SMC | x 0.89 | x 0.68 | 0.74 / 0.69 |
+| paper-d, default SMC | x 0.83 | x 0.83 | 0.95 / 0.95 |
 
 Why an ensemble for the peaks: the snaps' arrival speeds are chaotic (a change of the SMC's
 actions by 1e-7 relative moved one 1 ms run's median by 40 %), so one run per step cannot test a
@@ -30,13 +52,12 @@ points touching before its peak rather than all the points a 25 ms step ends wit
 Which SMC: the drag-only one (``smc:bag_depth=none``, the default SMC until the following
 default of ``agents.SMCGains``), on which the bounds above were derived and hold. Under the
 default SMC, whose corners start the drag faster (6.5 cm/s at contact against 4) and follow
-the debris, the other figures agree as well, and so do paper-d's peaks since
+the debris, the other figures agree as well, and so do the peaks (slow tests): paper-d's since
 ``physics.solvers.SPLIT_DEPTH`` (a step whose threads pull the net more than 2 mm into the
 debris is redone in halves): the 25 ms step's medians are x 0.84 (tension) and x 0.83 (contact
-force) of the 1 ms step's, where the tension's was x 0.74 before. Paper-a's are
-not: x 1.08 (tension) and x 0.68 (contact force, unchanged by the split), beyond the estimate's
-1 / 1.30. That gap is open; ``test_peaks_under_the_default_smc_agree`` holds it as a strict
-xfail for paper-a (slow), so that closing it shows.
+force) of the 1 ms step's, where the tension's was x 0.74 before; paper-a's x 1.08 (tension)
+and x 0.89 (contact force over the strikes; x 0.68 over all the windows in contact, which held
+it as a strict xfail until the strikes were told apart, above).
 
 What agreement between the two steps cannot show: that both are right. Paper-d's spin at 2.5 s
 agrees within 10 % (5.55 against 5.97 rad/s), but both steps miss most of the despin of the first
@@ -113,7 +134,8 @@ def test_figures_agree_within_ten_percent(pair):
 
 
 def _peak_ratio(pair, key: str) -> tuple[float, float]:
-    """Median of the 50 ms window peaks in contact, over all members: (baseline, default).
+    """Median of the 50 ms window peaks in contact, over all members: (baseline, default); for
+    the contact force, over the windows in which a point struck the debris (``_struck``).
 
     Each run's own windows in contact: the members' trajectories diverge, so the windows in
     which a baseline member and its default twin both touch are a chance subset of either.
@@ -123,10 +145,37 @@ def _peak_ratio(pair, key: str) -> tuple[float, float]:
     debris, that kept 52 of the baseline's 186 windows in contact and 125 of the default's 173,
     the baseline's being those of sustained contact, with larger peaks.)"""
     _, _, (_, sa), (_, sb) = pair
-    a = float(np.median(sa[key][sa["contact_fraction"] > 0]))
-    b = float(np.median(sb[key][sb["contact_fraction"] > 0]))
+    if key == "max_contact_force_N":
+        a, b = (float(np.median(s[key][_struck(s)])) for s in (sa, sb))
+    else:
+        a = float(np.median(sa[key][sa["contact_fraction"] > 0]))
+        b = float(np.median(sb[key][sb["contact_fraction"] > 0]))
     assert a > 0 and b > 0, key
     return a, b
+
+
+def _struck(series) -> np.ndarray:
+    """The windows in contact in which a point struck the debris (approached it faster than
+    ``contact.restitution_threshold``), per member and window, bool."""
+    return (series["contact_fraction"] > 0) & (series["max_strike_speed_m_s"] > 0)
+
+
+RESTING_FLOOR = 0.01
+"""[N] The absolute floor for the load of the points resting on the debris (windows without a
+strike: 0.6-1.1 mN at both steps), a figure near zero: the README's contact forces are given to
+0.01 N."""
+
+
+def test_strikes_and_resting_loads_agree(pair):
+    """The share of the windows in contact that hold a strike agrees within 10 %, and the
+    resting windows' median contact force within ``RESTING_FLOOR``."""
+    _, _, (_, sa), (_, sb) = pair
+    share = [float(_struck(s).sum() / (s["contact_fraction"] > 0).sum()) for s in (sa, sb)]
+    _close("share of contact windows with a strike", *share)
+    rest = [s["max_contact_force_N"][(s["contact_fraction"] > 0) & ~_struck(s)] for s in (sa, sb)]
+    if all(r.size for r in rest):
+        a, b = (float(np.median(r)) for r in rest)
+        assert abs(b - a) <= RESTING_FLOOR, f"resting load: baseline {a:.3g} N, default {b:.3g} N"
 
 
 PEAKS = ("max_tension_N", "max_contact_force_N")
@@ -138,13 +187,6 @@ def test_resolved_peaks_agree_within_the_estimates_error(pair, key):
     a, b = _peak_ratio(pair, key)
     agree = 1.0 / factor <= b / a <= factor
     assert agree, f"{pair[0]} {key}: baseline {a:.4g}, default {b:.4g} (x {b / a:.3g})"
-
-
-_OPEN_PEAKS = pytest.mark.xfail(
-    strict=True,
-    reason="open: under the default (following) SMC the 25 ms step's median contact-force peak "
-    "in paper-a is x 0.68 of the 1 ms step's, beyond 1 / 1.30",
-)
 
 
 @pytest.fixture(scope="module", params=["paper-a", "paper-d"])
@@ -160,9 +202,12 @@ def test_figures_under_the_default_smc_agree(pair_default_smc):
 
 
 @pytest.mark.slow
-def test_peaks_under_the_default_smc_agree(pair_default_smc, request):
-    if pair_default_smc[0] == "paper-a":
-        request.applymarker(_OPEN_PEAKS)
+def test_strikes_under_the_default_smc_agree(pair_default_smc):
+    test_strikes_and_resting_loads_agree(pair_default_smc)
+
+
+@pytest.mark.slow
+def test_peaks_under_the_default_smc_agree(pair_default_smc):
     factor = 1.0 + float(thread_restitution(0.5))
     ratios = [np.divide(*_peak_ratio(pair_default_smc, k)[::-1]) for k in PEAKS]
     assert all(1.0 / factor <= r <= factor for r in ratios), ratios
