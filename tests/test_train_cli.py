@@ -218,14 +218,19 @@ def test_residual_smc_is_recorded_in_the_run_config_and_rebuilt_from_it() -> Non
     ):
         with pytest.raises(ValueError, match=match):
             load_config("ppo", bad)
-    # The runs before the key: every field written out, the shipped policy's config alike.
+    # The runs before the key: every field written out.
     names = {f.name for f in dataclasses.fields(SMCGains)}
     assert set(SMC_BEFORE_RESIDUAL_SMC) == names
     before = SMCGains(**SMC_BEFORE_RESIDUAL_SMC)
     assert residual_gains({"residual": "trajectory"}) == before
+    # The shipped policy acts through the SMC its config records (every field): the one that
+    # follows the debris, today's default, on which it was trained.
     shipped = yaml.safe_load((SHIPPED / "config.yaml").read_text())
-    assert residual_gains(shipped) == before
-    assert _actor("shipped", 0)[3][2] == before
+    assert set(shipped["residual_smc"]) == names
+    recorded = SMCGains(**shipped["residual_smc"])
+    assert recorded.bag_depth == 0.3 and recorded.bag_max_speed == 0.2
+    assert residual_gains(shipped) == recorded
+    assert _actor("shipped", 0)[3][2] == recorded
 
 
 def test_trajectory_residual_moves_the_smc_reference() -> None:

@@ -22,9 +22,9 @@ residual_smc:  # the SMC it was trained on (every agents.SMCGains field)
   trajectory: close_and_drag
   close_time: 4.0
   drag_speed: 0.04
-  bag_depth: null
+  bag_depth: 0.3
   bag_gain: 0.2
-  bag_max_speed: null
+  bag_max_speed: 0.2
   bag_min_speed: null
 checkpoint_every: 20000
 env:
@@ -47,4 +47,4 @@ hyperparams:
   use_sde: true
   sde_sample_freq: -1
 seed: 0
-run: NetCapture-v0__trajG2__0__1797453356  # the run folder it was trained in (a scratch folder), shipped as train/models/ppo_trajectory
+run: NetCapture-v0__trajF__0__1797510252  # the run folder it was trained in (a scratch folder), shipped as train/models/ppo_trajectory
