@@ -60,7 +60,7 @@ and x 0.89 (contact force over the strikes; x 0.68 over all the windows in conta
 it as a strict xfail until the strikes were told apart, above).
 
 What agreement between the two steps cannot show: that both are right. Paper-d's spin at 2.5 s
-agrees within 10 % (5.55 against 5.97 rad/s), but both steps miss most of the despin of the first
+agrees within 10 % (5.55 against 5.75 rad/s), but both steps miss most of the despin of the first
 wrap, which the reference integrator resolves and XPBD reaches only as its step falls to 0.1 ms
 (``python -m train.bench_despin``: over 0.95-1.5 s a 1 ms step despins d by 0.17 of the
 reference's 2.23 rad/s, a 25 ms step by 0.017).
