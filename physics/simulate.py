@@ -170,13 +170,13 @@ def run(
         state = new_state
         fuel += np.where(alive, np.abs(info.thrust).sum(axis=(1, 2)) * dt, 0.0)
         assert info.tension_peak is not None and info.contact_peak is not None
+        assert info.strike_speed is not None
         peak_t = np.where(alive, info.tension_peak.max(axis=1), 0.0)
         peak_c = np.where(alive, info.contact_peak, 0.0)
         max_tension = np.maximum(max_tension, peak_t)
         max_contact = np.maximum(max_contact, peak_c)
         window_tension = np.maximum(window_tension, peak_t)
         window_contact = np.maximum(window_contact, peak_c)
-        assert info.strike_speed is not None
         window_strike = np.maximum(window_strike, np.where(alive, info.strike_speed, 0.0))
         max_tension_avg = np.where(
             alive, np.maximum(max_tension_avg, info.tension.max(axis=1)), max_tension_avg

@@ -150,11 +150,13 @@ def test_a_node_pressed_on_the_debris_gives_back_its_load():
     thrust = np.zeros((1, 4, 3))
     thrust[0, 0, 2] = -10.0
     for i in range(20):
-        new, info = step(model, state, thrust, 1e-3)
+        new, info = step(model, state, thrust, 1e-3, peak_forces=True)
         if i >= 10:
             fn = np.einsum("ci,ci->c", info.contact_force, info.contacts.normal)
             assert fn.sum() == pytest.approx(10.0, rel=1e-3)
             np.testing.assert_allclose(contact_peak_force(model, state, info, 1e-3), fn, rtol=1e-9)
+            # At rest on the face: no strike (``StepInfo.strike_speed``).
+            assert info.strike_speed[0] == 0.0
         state = new
 
 
@@ -247,15 +249,3 @@ def test_strike_speed_is_the_arrival_speed_and_zero_at_rest(dt):
             break
     assert info.contacts.count
     assert float(info.strike_speed[0]) == pytest.approx(0.1, rel=1e-3)
-
-
-def test_a_node_resting_on_the_debris_does_not_strike():
-    model = four_node_model(node_mass=1.0, debris=box_debris((0.2, 0.2, 0.2), mass=1e6))
-    x = np.array([[0.0, 0, 0.1 + 1e-3], [0.018, 0, 0.13], [0.018, 0.01, 0.13], [0.028, 0.01, 0.13]])
-    state = state_for(model, x, debris_pos=np.zeros(3))
-    thrust = np.zeros((1, 4, 3))
-    thrust[0, 0, 2] = -10.0
-    for i in range(20):
-        state, info = step(model, state, thrust, 1e-3, peak_forces=True)
-        if i >= 10:  # pressed with 10 N, at rest on the face (as in the test above)
-            assert info.contacts.count and info.strike_speed[0] == 0.0

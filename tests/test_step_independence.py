@@ -173,9 +173,9 @@ def test_strikes_and_resting_loads_agree(pair):
     share = [float(_struck(s).sum() / (s["contact_fraction"] > 0).sum()) for s in (sa, sb)]
     _close("share of contact windows with a strike", *share)
     rest = [s["max_contact_force_N"][(s["contact_fraction"] > 0) & ~_struck(s)] for s in (sa, sb)]
-    if all(r.size for r in rest):
-        a, b = (float(np.median(r)) for r in rest)
-        assert abs(b - a) <= RESTING_FLOOR, f"resting load: baseline {a:.3g} N, default {b:.3g} N"
+    assert all(r.size for r in rest), "both steps have windows of resting contact"
+    a, b = (float(np.median(r)) for r in rest)
+    assert abs(b - a) <= RESTING_FLOOR, f"resting load: baseline {a:.3g} N, default {b:.3g} N"
 
 
 PEAKS = ("max_tension_N", "max_contact_force_N")
