@@ -6,7 +6,9 @@ runs them in the physics loop or under Stable-Baselines3.
     action = policy.act(obs)          # (120,) -> (12,) or (B, 120) -> (B, 12): env actions
     thrust = policy.action_map.thrust(action)   # [N], through NetCapture-v0's action map
 
-``agents.sb3_vec_env.SB3NetCaptureVecEnv`` needs stable-baselines3 and is imported lazily.
+``agents.sb3_vec_env.SB3NetCaptureVecEnv`` (one batched env in process) and
+``agents.sharded_vec_env.ShardedVecEnv`` (one batch split over worker processes) need
+stable-baselines3 and are imported lazily.
 """
 
 import dataclasses
@@ -39,6 +41,7 @@ __all__ = [
     "SMCGains",
     "SMCPolicy",
     "SMCTrajectory",
+    "ShardedVecEnv",
     "build_observation",
     "layout_slices",
     "make_policy",
@@ -103,4 +106,8 @@ def __getattr__(name: str):  # type: ignore[no-untyped-def]
         from agents.sb3_vec_env import SB3NetCaptureVecEnv
 
         return SB3NetCaptureVecEnv
+    if name == "ShardedVecEnv":
+        from agents.sharded_vec_env import ShardedVecEnv
+
+        return ShardedVecEnv
     raise AttributeError(f"module 'agents' has no attribute {name!r}")

@@ -42,6 +42,7 @@ __all__ = [
     "NetCaptureCore",
     "dict_shapes",
     "get_model",
+    "validate_actions",
 ]
 
 # ------------------------------------------------------------------------------------------
@@ -188,6 +189,19 @@ def dict_shapes(nodes_per_side: int) -> dict[str, tuple[int, ...]]:
         "time": (1,),
         "time_since_contact": (1,),
     }
+
+
+def validate_actions(actions: Any, num_envs: int) -> np.ndarray:
+    """Actions of ``num_envs`` envs, shape (num_envs, 12), as float64; ValueError otherwise."""
+    try:
+        a = np.asarray(actions, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"action: must be numeric, got {type(actions).__name__}") from e
+    if a.shape != (num_envs, 12):
+        raise ValueError(f"action: expected shape {(num_envs, 12)}, got {np.shape(actions)}")
+    if not np.isfinite(a).all():
+        raise ValueError("action: must be finite (no NaN or inf)")
+    return a
 
 
 class NetCaptureCore:
@@ -417,17 +431,7 @@ class NetCaptureCore:
     # --- step ----------------------------------------------------------------------------------
     def validate_actions(self, actions: Any) -> np.ndarray:
         """Actions (B, 12) as float64, or ValueError (nothing is changed)."""
-        try:
-            a = np.asarray(actions, dtype=np.float64)
-        except (TypeError, ValueError) as e:
-            raise ValueError(f"action: must be numeric, got {type(actions).__name__}") from e
-        if a.shape != (self.num_envs, 12):
-            raise ValueError(
-                f"action: expected shape {(self.num_envs, 12)}, got {np.shape(actions)}"
-            )
-        if not np.isfinite(a).all():
-            raise ValueError("action: must be finite (no NaN or inf)")
-        return a
+        return validate_actions(actions, self.num_envs)
 
     def step(self, actions: np.ndarray) -> dict[str, Any]:
         """Advance every env by one control period. ``actions`` (B, 12), already validated.

@@ -48,4 +48,6 @@ def test_bench_env_quick_json_has_both_configs_and_speedups():
         (p, b) for p in ("smc", "random") for b in (1, 2)
     }
     assert all(s["speedup"] > 0 for s in res["speedups"])
-    assert {r["backend"] for r in rows} == {"batched", "sync", "subproc"}
+    assert {r["backend"] for r in rows} == {"batched", "sync", "subproc", "sharded"}
+    sharded = {r["B"]: r for r in res["results"] if r["backend"] == "sharded"}
+    assert "skipped" in sharded[1] and sharded[2]["workers"] == 2

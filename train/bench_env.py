@@ -52,7 +52,10 @@ Context. ``gymnasium.vector.SyncVectorEnv`` over B ``NetCapture-v0`` envs (a Pyt
 Stable-Baselines3's ``SubprocVecEnv`` over B single envs, one process each (``fork``, so the
 workers inherit the parent's debris library; capped at ``--subproc-max`` processes, because a
 process per env on a small machine only measures oversubscription), both with the default
-physics and the SMC, timed the same way: what the native batched env gains over them.
+physics and the SMC, timed the same way: what the native batched env gains over them. And
+``agents.ShardedVecEnv``, the batched env split over ``--workers`` processes (B / W envs each,
+the same episodes bit for bit): what the cores of the machine add to one process. It is not a
+faster solver, and the baseline is not sharded, so it does not enter the speed-up.
 
 How to read the figures. Env steps per second (all B envs together) depend on the machine and
 on what else runs on it, and vary from run to run: compare the ratios within one run (the
@@ -245,6 +248,29 @@ def _subproc(b: int, kw: dict[str, Any], run: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def _sharded(b: int, kw: dict[str, Any], run: dict[str, Any]) -> dict[str, Any]:
+    from agents import ShardedVecEnv
+
+    workers = min(run["workers"], b)
+    if workers < 2:
+        return {"skipped": "one worker: the batched row"}
+    t0 = time.perf_counter()
+    env = ShardedVecEnv(b, workers, env_kwargs=kw)
+    startup = time.perf_counter() - t0
+
+    def reset() -> Any:
+        env.seed(run["seed"])
+        return env.reset()
+
+    try:
+        out: dict[str, Any] = _measure([(reset, env.step)], b, **_m(run))[0]
+    finally:
+        env.close()
+    out["startup_s"] = startup
+    out["workers"] = workers
+    return out
+
+
 def _m(run: dict[str, Any]) -> dict[str, Any]:
     return {k: run[k] for k in ("policy", "warmup", "steps", "seed")}
 
@@ -252,6 +278,7 @@ def _m(run: dict[str, Any]) -> dict[str, Any]:
 BACKENDS: dict[str, Callable[[int, dict[str, Any], dict[str, Any]], dict[str, Any]]] = {
     "sync": _sync,
     "subproc": _subproc,
+    "sharded": _sharded,
 }
 """The context backends; the batched env's rows go through :func:`_batched_turns`."""
 CONTEXT_BACKENDS = tuple(BACKENDS)
@@ -317,6 +344,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
                 "warmup": warmup if smc else 1,
                 "steps": steps if smc else rsteps,
                 "seed": args.seed,
+                "workers": args.workers,
             }
             kws = [configs[j["config"]]["kwargs"] for j in unit]
             if backend == "subproc" and b > args.subproc_max:
@@ -390,19 +418,26 @@ def _table(res: dict[str, Any]) -> str:
 
 
 def _context(res: dict[str, Any]) -> list[str]:
-    """Batched against sync / subproc (default physics, SMC) at each B."""
+    """Batched against sync / subproc, and sharded against batched (default physics, SMC), at
+    each B."""
     by = {
         (r["backend"], r["B"]): r.get("env_steps_per_s")
         for r in res["results"]
         if r["config"] == "default" and r["policy"] == "smc"
     }
+    workers = {r["B"]: r.get("workers") for r in res["results"] if r["backend"] == "sharded"}
     lines = []
     for b in res["settings"]["sizes"]:
         base = by.get(("batched", b))
         parts = []
         for backend in CONTEXT_BACKENDS:
             other = by.get((backend, b))
-            if base and other:
+            if base and other and backend == "sharded":
+                # The other way round: what the workers add to the one process.
+                lines.append(
+                    f"  B = {b:>3d}: sharded over {workers[b]} workers = {_x(other / base)} batched"
+                )
+            elif base and other:
                 parts.append(f"{_x(base / other)} {backend}")
         if parts:
             lines.append(f"  B = {b:>3d}: batched = " + ", ".join(parts))
@@ -453,7 +488,7 @@ def report(res: dict[str, Any]) -> str:
         ]
     for r in res["results"]:
         if "startup_s" in r:
-            lines.append(f"  subproc B = {r['B']}: startup {r['startup_s']:.1f} s")
+            lines.append(f"  {r['backend']} B = {r['B']}: startup {r['startup_s']:.1f} s")
     lines += [
         "",
         "Compare ratios within this run: absolute rates vary with the machine and its load.",
@@ -505,6 +540,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--subproc-max", type=int, default=64, help="largest B for SubprocVecEnv (default 64)"
     )
     p.add_argument(
+        "--workers",
+        type=int,
+        default=2,
+        help="processes of the sharded context row (agents.ShardedVecEnv; default 2, at most B)",
+    )
+    p.add_argument(
         "--scenario", default=None, help="NetCapture-v0 scenario (default: the env's, random)"
     )
     p.add_argument(
@@ -530,6 +571,8 @@ def main(argv: list[str] | None = None) -> int:
         val = getattr(args, name)
         if val is not None and val < (0 if name == "warmup" else 1):
             parser.error(f"--{name.replace('_', '-')}: must be >= {0 if name == 'warmup' else 1}")
+    if args.workers < 1:
+        parser.error("--workers: must be >= 1")
     res = bench(args)
     print(json.dumps(res, indent=2) if args.json else report(res))
     return 0

@@ -6,6 +6,8 @@ of env steps on
 
 * ``batched``: ``agents.SB3NetCaptureVecEnv`` over one ``NetCaptureVectorEnv`` (all envs in one
   numpy step, in process), what ``netcapture train`` uses;
+* ``sharded``: ``agents.ShardedVecEnv``, the same batch split over ``--workers`` processes
+  (``netcapture train --set workers=W``; the same episodes, bit for bit, on W cores);
 * ``subproc``: ``stable_baselines3.common.vec_env.SubprocVecEnv`` of ``n_envs`` single
   ``gym.make("NetCapture-v0")`` envs, one process each,
 
@@ -19,7 +21,10 @@ import argparse
 import time
 from typing import Any
 
-__all__ = ["main"]
+__all__ = ["KINDS", "main"]
+
+KINDS = ("batched", "sharded", "subproc")
+"""The VecEnvs compared (see the module docstring)."""
 
 
 def _single() -> Any:
@@ -30,13 +35,13 @@ def _single() -> Any:
     return gym.make("NetCapture-v0")
 
 
-def _measure(kind: str, n_envs: int, steps: int, seed: int) -> float:
+def _measure(kind: str, n_envs: int, steps: int, seed: int, workers: int) -> float:
     import gymnasium as gym
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import SubprocVecEnv
 
     import netcapture_env  # noqa: F401
-    from agents import SB3NetCaptureVecEnv
+    from agents import SB3NetCaptureVecEnv, ShardedVecEnv
     from train.rl import load_config
 
     cfg = load_config("ppo")
@@ -48,6 +53,8 @@ def _measure(kind: str, n_envs: int, steps: int, seed: int) -> float:
         venv: Any = SB3NetCaptureVecEnv(
             gym.make_vec("NetCapture-v0", num_envs=n_envs, vectorization_mode="vector_entry_point")
         )
+    elif kind == "sharded":
+        venv = ShardedVecEnv(n_envs, workers)
     else:
         venv = SubprocVecEnv([_single for _ in range(n_envs)])
     venv.seed(seed)
@@ -67,18 +74,27 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--n-envs", type=int, default=16, help="envs in both (default 16)")
     p.add_argument("--steps", type=int, default=4096, help="env steps per measurement")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--kinds", nargs="+", default=["batched", "subproc"])
+    p.add_argument(
+        "--kinds", nargs="+", choices=list(KINDS), default=["batched", "sharded", "subproc"]
+    )
+    p.add_argument(
+        "--workers", type=int, default=2, help="processes of the sharded kind (default 2)"
+    )
     args = p.parse_args(argv)
     if args.n_envs < 1 or args.steps < args.n_envs:
         raise SystemExit("bench_train: --n-envs must be >= 1 and --steps >= --n-envs")
+    if not 1 <= args.workers <= args.n_envs:
+        raise SystemExit("bench_train: --workers must be in [1, --n-envs]")
     print(f"machine: {machine_info()}")
     print(f"command: {command_line()}")
     rates = {}
     for kind in args.kinds:
-        rates[kind] = _measure(kind, args.n_envs, args.steps, args.seed)
-        print(f"{kind:8s} n_envs={args.n_envs} steps={args.steps}: {rates[kind]:.1f} steps/s")
-    if "batched" in rates and "subproc" in rates:
-        print(f"batched / subproc: {rates['batched'] / rates['subproc']:.2f}x")
+        rates[kind] = _measure(kind, args.n_envs, args.steps, args.seed, args.workers)
+        label = f"{kind} ({args.workers} workers)" if kind == "sharded" else kind
+        print(f"{label:20s} n_envs={args.n_envs} steps={args.steps}: {rates[kind]:.1f} steps/s")
+    for other in ("sharded", "subproc"):
+        if "batched" in rates and other in rates:
+            print(f"{other} / batched: {rates[other] / rates['batched']:.2f}x")
     return 0
 
 

@@ -8,7 +8,9 @@ in ``train/configs`` and are overridden with ``--set key=value`` (dotted keys re
 TensorBoard logs (SB3's scalars plus the env's: success rate, envelopment, max tension, max
 contact force, opening area, fuel and the termination reasons, per finished episode),
 ``checkpoints/`` and ``model.zip``. The env is ``agents.SB3NetCaptureVecEnv`` over one
-``NetCaptureVectorEnv`` (all envs in one numpy step, no subprocesses). ``--resume RUN`` loads the
+``NetCaptureVectorEnv`` (all envs in one numpy step, in process), or with ``--set workers=W``
+``agents.ShardedVecEnv``, the same batch split over W processes (the same episodes, bit for bit,
+on W cores). ``--resume RUN`` loads the
 run's last model and continues its step count to the config's ``total_timesteps``. Ctrl-C or
 SIGTERM stops at the next env step, saves a checkpoint and the model, and exits with 0.
 
@@ -70,8 +72,9 @@ SHIPPED = Path(__file__).parent / "models" / "ppo_trajectory"
 ENV_METRICS = ("envelopment", "max_tension", "max_contact_force", "open_area")
 RESIDUAL_MODES = ("thrust", "trajectory")
 """What a residual policy's action changes: the SMC's thrust, or its desired trajectory."""
-RESUMABLE = ("total_timesteps", "checkpoint_every")
-"""Config keys that ``--set`` may change on ``--resume`` (to train a run further)."""
+RESUMABLE = ("total_timesteps", "checkpoint_every", "workers")
+"""Config keys that ``--set`` may change on ``--resume`` (to train a run further; ``workers``
+changes no result, only how many processes step the batch)."""
 
 
 # --- config --------------------------------------------------------------------------------------
@@ -108,12 +111,22 @@ def load_config(algo: str, overrides: list[str] | None = None) -> dict[str, Any]
         v = cfg.get(name)
         if not isinstance(v, int) or isinstance(v, bool) or v < 1:
             raise ValueError(f"{name}: must be an integer >= 1, got {v!r}")
+    check_workers(cfg)
     residual_of(cfg)
     cfg.setdefault("residual_smc", {})  # a new run acts through today's defaults
     # The resolved gains, every field, so that the run's config.yaml says what its residual
     # acts through even if the defaults change later.
     cfg["residual_smc"] = residual_gains(cfg).to_dict()
     return cfg
+
+
+def check_workers(cfg: dict[str, Any]) -> None:
+    """``cfg["workers"]`` (1 where a config has none, as the runs before it): an integer in
+    [1, n_envs], or ValueError."""
+    cfg.setdefault("workers", 1)
+    w, n = cfg["workers"], cfg["n_envs"]
+    if not isinstance(w, int) or isinstance(w, bool) or not 1 <= w <= n:
+        raise ValueError(f"workers: must be an integer in [1, n_envs = {n}], got {w!r}")
 
 
 SMC_BEFORE_RESIDUAL_SMC: dict[str, Any] = {
@@ -197,21 +210,30 @@ def _speed_xyz(raw: Any, name: str) -> np.ndarray:
 
 # --- envs ----------------------------------------------------------------------------------------
 def make_vec_env(cfg: dict[str, Any], *, seed: int):  # type: ignore[no-untyped-def]
-    """The SB3 VecEnv of a config: the batched env, wrapped for residual policies."""
+    """The SB3 VecEnv of a config: the batched env (split over ``workers`` processes when
+    that is above 1, ``agents.ShardedVecEnv``: the same episodes, bit for bit), wrapped for
+    residual policies."""
     import gymnasium as gym
 
     import netcapture_env  # noqa: F401  (registers the env)
-    from agents import SB3NetCaptureVecEnv
+    from agents import SB3NetCaptureVecEnv, ShardedVecEnv
 
-    vec = gym.make_vec(
-        cfg["env_id"],
-        num_envs=cfg["n_envs"],
-        vectorization_mode="vector_entry_point",
-        **cfg.get("env", {}),
-    )
+    workers = int(cfg.get("workers", 1))
+    venv: Any
+    if workers > 1:
+        venv = ShardedVecEnv(
+            cfg["n_envs"], workers, env_id=cfg["env_id"], env_kwargs=dict(cfg.get("env", {}))
+        )
+    else:
+        vec = gym.make_vec(
+            cfg["env_id"],
+            num_envs=cfg["n_envs"],
+            vectorization_mode="vector_entry_point",
+            **cfg.get("env", {}),
+        )
+        venv = SB3NetCaptureVecEnv(vec)
     from stable_baselines3.common.vec_env import VecMonitor
 
-    venv = SB3NetCaptureVecEnv(vec)
     venv.seed(seed)
     res = residual_of(cfg)
     if res is not None:
@@ -388,6 +410,7 @@ def train_command(
                     f"--set: with --resume only {list(RESUMABLE)} may change, got {item!r}"
                 )
             cfg[key] = _parse_value(text)
+        check_workers(cfg)
         if overrides:
             (run / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
         algo, seed = cfg["algo"], int(cfg["seed"])

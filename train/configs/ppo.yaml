@@ -2,7 +2,9 @@
 # `netcapture train ppo --set key=value`, e.g. --set learning_rate=1e-4 --set env.scenario=paper-a).
 algo: ppo
 env_id: NetCapture-v0
-n_envs: 16            # one batched NetCaptureVectorEnv, no subprocesses
+n_envs: 16            # one batched NetCaptureVectorEnv
+workers: 1            # processes the batch is split over (agents.ShardedVecEnv; the same
+                      # episodes bit for bit): up to one per free core, e.g. --set workers=4
 total_timesteps: 200000
 residual: false       # true (thrust): the policy's thrust is added to the SMC's (clipped together at 100 N);
                       # trajectory: its action in [-1, 1] moves the SMC's desired trajectory

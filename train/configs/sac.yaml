@@ -2,6 +2,7 @@
 algo: sac
 env_id: NetCapture-v0
 n_envs: 16
+workers: 1            # see ppo.yaml
 total_timesteps: 100000
 residual: false       # true / thrust / trajectory (see ppo.yaml)
 residual_speed: 0.05
