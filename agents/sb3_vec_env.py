@@ -3,9 +3,17 @@
 ``SB3NetCaptureVecEnv`` puts SB3's ``VecEnv`` interface on a ``gymnasium.vector.VectorEnv`` of the
 same batch, in process (no subprocesses): ``netcapture_env.NetCaptureVectorEnv`` steps all its
 simulations in one numpy call, so SB3 gets the batching for free. Any gymnasium VectorEnv works
-(``SyncVectorEnv`` included), whatever its autoreset mode (``metadata["autoreset_mode"]``); the
-contract itself (``terminal_observation``, ``TimeLimit.truncated``, same-step resets) is
-``agents.vec_contract.VecContract``, which ``agents.ShardedVecEnv``'s worker processes apply too.
+(``SyncVectorEnv`` included), whatever its autoreset mode (``metadata["autoreset_mode"]``):
+
+* SAME_STEP: the env already reset the finished sub-env; its last observation and info are in
+  ``info["final_obs"]`` / ``info["final_info"]`` and move to SB3's ``terminal_observation``.
+* NEXT_STEP and DISABLED: the wrapper resets the finished sub-envs itself, in the same step, with
+  ``reset(options={"reset_mask": dones})`` (gymnasium >= 1.1), so that the env never sees the
+  wasted "reset step" of NEXT_STEP and SB3 gets the first observation of the next episode.
+
+SB3's contract, per sub-env i, on ``dones[i]``: the returned observation is the first of the new
+episode, ``infos[i]["terminal_observation"]`` the last of the finished one and
+``infos[i]["TimeLimit.truncated"] = truncated and not terminated``.
 
 Requires stable-baselines3 (the ``train`` extra).
 """
@@ -24,9 +32,37 @@ from stable_baselines3.common.vec_env.base_vec_env import (
     tile_images,
 )
 
-from agents.vec_contract import VecContract, unbatch_infos
-
 __all__ = ["SB3NetCaptureVecEnv", "unbatch_infos"]
+
+
+def _autoreset_mode(venv: Any) -> str:
+    mode = getattr(venv, "metadata", {}).get("autoreset_mode", None)
+    if mode is None:
+        mode = getattr(venv, "autoreset_mode", "NextStep")
+    return str(getattr(mode, "value", mode))
+
+
+def unbatch_infos(infos: dict[str, Any], n: int) -> list[dict[str, Any]]:
+    """Gymnasium's vector info (dict of arrays with ``_name`` masks) -> one dict per sub-env."""
+    out: list[dict[str, Any]] = [{} for _ in range(n)]
+    for key, val in infos.items():
+        if key.startswith("_") and key[1:] in infos:
+            continue
+        mask = infos.get("_" + key)
+        if isinstance(val, dict):
+            sub = unbatch_infos(val, n)
+            for i in range(n):
+                if (mask is None or bool(mask[i])) and sub[i]:
+                    out[i][key] = sub[i]
+            continue
+        for i in range(n):
+            if mask is not None and not bool(mask[i]):
+                continue
+            try:
+                out[i][key] = val[i]
+            except (TypeError, IndexError, KeyError):
+                out[i][key] = val
+    return out
 
 
 def _get(env: Any, name: str) -> Any:
@@ -34,6 +70,25 @@ def _get(env: Any, name: str) -> Any:
     if hasattr(env, "get_wrapper_attr"):
         return env.get_wrapper_attr(name)
     return getattr(env, name)
+
+
+def _take(obs: Any, i: int) -> Any:
+    if isinstance(obs, np.ndarray) and obs.dtype == object:
+        item = obs[i]
+        if isinstance(item, dict):
+            return {k: np.array(v, copy=True) for k, v in item.items()}
+        return np.array(item, copy=True)
+    if isinstance(obs, dict):
+        return {k: _take(v, i) for k, v in obs.items()}
+    return np.array(obs[i], copy=True)
+
+
+def _put(dst: Any, src: Any, mask: np.ndarray) -> Any:
+    if isinstance(dst, dict):
+        return {k: _put(dst[k], src[k], mask) for k in dst}
+    out = np.array(dst, copy=True)
+    out[mask] = np.asarray(src)[mask]
+    return out
 
 
 class SB3NetCaptureVecEnv(VecEnv):
@@ -50,8 +105,12 @@ class SB3NetCaptureVecEnv(VecEnv):
 
     def __init__(self, venv: Any) -> None:
         self.venv = venv
-        self._contract = VecContract(venv)
-        self.autoreset_mode = self._contract.autoreset_mode
+        self.autoreset_mode = _autoreset_mode(venv)
+        if self.autoreset_mode not in ("NextStep", "SameStep", "Disabled"):
+            raise ValueError(
+                "autoreset_mode: must be NextStep, SameStep or Disabled, "
+                f"got {self.autoreset_mode!r}"
+            )
         self._actions: np.ndarray | None = None
         super().__init__(
             int(venv.num_envs), venv.single_observation_space, venv.single_action_space
@@ -66,9 +125,11 @@ class SB3NetCaptureVecEnv(VecEnv):
 
     # --- core -----------------------------------------------------------------------------------
     def reset(self) -> VecEnvObs:
+        seeds = self._seeds
+        seed: Any = None if all(s is None for s in seeds) else list(seeds)
         options = self._options[0] if self._options and self._options[0] else None
-        obs = self._contract.reset(list(self._seeds), options)
-        self.reset_infos = self._contract.reset_infos
+        obs, infos = self.venv.reset(seed=seed, options=options)
+        self.reset_infos = unbatch_infos(infos, self.num_envs)
         self._reset_seeds()
         self._reset_options()
         return obs
@@ -79,10 +140,45 @@ class SB3NetCaptureVecEnv(VecEnv):
     def step_wait(self) -> VecEnvStepReturn:
         if self._actions is None:
             raise RuntimeError("step_wait: call step_async first")
-        actions, self._actions = self._actions, None
-        out = self._contract.step(actions)
-        self.reset_infos = self._contract.reset_infos
-        return out
+        obs, rewards, terminated, truncated, infos = self.venv.step(self._actions)
+        self._actions = None
+        n = self.num_envs
+        terminated = np.asarray(terminated, dtype=bool)
+        truncated = np.asarray(truncated, dtype=bool)
+        dones = terminated | truncated
+        final_obs = infos.pop("final_obs", None)
+        infos.pop("_final_obs", None)
+        final_info = infos.pop("final_info", None)
+        infos.pop("_final_info", None)
+        info_list = unbatch_infos(infos, n)
+        if dones.any():
+            idx = np.nonzero(dones)[0]
+            if self.autoreset_mode == "SameStep":
+                if final_obs is None:
+                    raise RuntimeError(
+                        "SameStep autoreset: the env ended a sub-env without info['final_obs']"
+                    )
+                ends = unbatch_infos(final_info, n) if isinstance(final_info, dict) else None
+                for i in idx:
+                    self.reset_infos[i] = info_list[i]
+                    info_list[i] = dict(ends[i]) if ends is not None else {}
+                    info_list[i]["terminal_observation"] = _take(final_obs, int(i))
+            else:
+                for i in idx:
+                    info_list[i]["terminal_observation"] = _take(obs, int(i))
+                new_obs, reset_infos = self.venv.reset(options={"reset_mask": dones.copy()})
+                obs = _put(obs, new_obs, dones)
+                resets = unbatch_infos(reset_infos, n)
+                for i in idx:
+                    self.reset_infos[i] = resets[i]
+            for i in idx:
+                info_list[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+        return (
+            obs,
+            np.asarray(rewards, dtype=np.float32),
+            dones,
+            info_list,
+        )
 
     def close(self) -> None:
         self.venv.close()

@@ -9,6 +9,7 @@ Importing this package registers ``NetCapture-v0`` with Gymnasium (also reachabl
     env = gym.make("NetCapture-v0")                        # random scenarios
     env = gym.make("NetCapture-v0", scenario="paper-a", control_period=0.1)
     venv = gym.make_vec("NetCapture-v0", num_envs=64, vectorization_mode="vector_entry_point")
+    venv = netcapture_env.ShardedNetCaptureVectorEnv(num_envs=64, workers=4)  # on 4 cores
 
 Depends on physics, gymnasium, numpy and matplotlib (for rendering, imported when rendering);
 imageio (the ``render`` extra) only for recording episodes.
@@ -28,6 +29,7 @@ from netcapture_env.core import (
 )
 from netcapture_env.env import NetCaptureEnv
 from netcapture_env.rendering import record_episode
+from netcapture_env.sharded import ShardedNetCaptureVectorEnv
 from netcapture_env.vector import NetCaptureVectorEnv
 
 __all__ = [
@@ -42,6 +44,7 @@ __all__ = [
     "NetCaptureCore",
     "NetCaptureEnv",
     "NetCaptureVectorEnv",
+    "ShardedNetCaptureVectorEnv",
     "get_model",
     "record_episode",
 ]

@@ -311,6 +311,8 @@ class NetCaptureCore:
         """Start new episodes in envs ``idx`` (int array), drawing from their ``rngs``."""
         model = self.model
         idx = np.asarray(idx, dtype=np.intp)
+        if idx.size == 0 and self.state is not None:
+            return  # a reset mask with no env in it (a worker's share of a sharded reset)
         scs = [self.draw_scenario(self.rngs[i]) for i in idx]
         new = initial_state(model, scs, [sc.shape_seed for sc in scs])
         if self.state is None:

@@ -659,3 +659,22 @@ def test_spin_term_rewards_the_despin_after_first_contact():
     obs, _ = env.reset(seed=0)
     _, _, _, _, info = env.step(np.zeros(12, np.float32))
     assert info["reward_terms"]["spin"] == 0.0
+
+
+def test_vector_reset_mask_resets_only_its_envs() -> None:
+    """``reset(options={"reset_mask": m})`` starts new episodes in the envs of m only; an empty
+    mask (a worker's share of a sharded reset) changes nothing."""
+    from netcapture_env import NetCaptureVectorEnv
+
+    env = NetCaptureVectorEnv(num_envs=3, net_nodes=6, n_shapes=2)
+    env.reset(seed=4)
+    obs1, _, _, _, _ = env.step(np.full((3, 12), 0.5))
+    same, info = env.reset(options={"reset_mask": np.zeros(3, dtype=bool)})
+    np.testing.assert_array_equal(same, obs1)
+    assert not info["_scenario"].any()
+    part, info = env.reset(options={"reset_mask": np.array([False, True, False])})
+    np.testing.assert_array_equal(part[[0, 2]], obs1[[0, 2]])
+    assert not np.array_equal(part[1], obs1[1])
+    assert info["_scenario"].tolist() == [False, True, False]
+    with pytest.raises(ValueError, match="reset_mask"):
+        env.reset(options={"reset_mask": np.ones(4, dtype=bool)})

@@ -1,11 +1,11 @@
-"""agents.ShardedVecEnv: one batch over worker processes equals the batch in one process.
+"""One batch over worker processes equals the batch in one process, bit for bit.
 
-The claim it makes is exact: a simulation's step does not depend on the rest of its batch, and
-each env draws its episodes from its own generator, so splitting the batch changes nothing, bit
-for bit. These tests hold it to that against ``agents.SB3NetCaptureVecEnv`` over one
-``NetCaptureVectorEnv``, through episode ends (truncations every 3 steps, and whatever random
-actions end), and check its errors: bad arguments before any process starts, a bad action
-before any worker steps, a worker's exception raised here with the env still usable.
+``netcapture_env.ShardedNetCaptureVectorEnv`` against ``NetCaptureVectorEnv`` (the raw vector
+infos included: ``final_obs``, ``final_info``, reset infos) and ``agents.ShardedVecEnv`` against
+``agents.SB3NetCaptureVecEnv``, through episode ends (truncations every 3 steps, and whatever
+random actions end). The claim is exact: a simulation's step does not depend on the rest of its
+batch, and each env draws its episodes from its own generator. Also its errors: bad arguments
+before any process starts, a bad action before any worker steps, the env usable after them.
 """
 
 from __future__ import annotations
@@ -19,8 +19,8 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 from agents import SB3NetCaptureVecEnv, ShardedVecEnv
-from agents.sharded_vec_env import shard_sizes
-from netcapture_env import NetCaptureVectorEnv
+from netcapture_env import NetCaptureVectorEnv, ShardedNetCaptureVectorEnv
+from netcapture_env.sharded import shard_sizes
 
 # A small net (6 x 6 nodes, 60 threads), two debris shapes (each worker builds its own library)
 # and 3-step episodes: several episode ends in a few steps.
@@ -38,6 +38,10 @@ def _same(a: Any, b: Any, where: str) -> None:
         assert len(a) == len(b), where
         for i, (x, y) in enumerate(zip(a, b, strict=True)):
             _same(x, y, f"{where}[{i}]")
+    elif isinstance(a, np.ndarray) and a.dtype == object:
+        assert isinstance(b, np.ndarray) and b.dtype == object and a.shape == b.shape, where
+        for i, (x, y) in enumerate(zip(a.ravel(), b.ravel(), strict=True)):
+            _same(x, y, f"{where}[{i}]")
     elif isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=where, strict=True)
     else:
@@ -50,50 +54,68 @@ def test_shard_sizes_cover_the_batch() -> None:
     assert shard_sizes(4, 4) == [1, 1, 1, 1]
 
 
-def test_sharded_equals_one_process_bit_for_bit() -> None:
-    """5 envs over 3 workers (2, 2 and 1 envs) against one process, through episode ends, a
-    rejected action and a worker's exception."""
-    ref = SB3NetCaptureVecEnv(NetCaptureVectorEnv(num_envs=N, **KW))
-    env = ShardedVecEnv(N, 3, env_kwargs=KW)
+def _no_torch(procs: list[Any]) -> None:
+    """The workers run without torch (this process has it: SB3 imports it)."""
+    for proc in procs:
+        maps = Path(f"/proc/{proc.pid}/maps")
+        if maps.exists():
+            assert "libtorch" not in maps.read_text(), f"worker {proc.pid} loaded torch"
+
+
+def test_gymnasium_vector_env_equals_one_process_bit_for_bit() -> None:
+    """5 envs over 3 workers (2, 2 and 1 envs) against one process: observations, rewards,
+    flags and the raw vector infos, through episode ends, a masked reset and a rejected action."""
+    ref = NetCaptureVectorEnv(num_envs=N, **KW)
+    env = ShardedNetCaptureVectorEnv(num_envs=N, workers=3, **KW)
     try:
         assert env.sizes == [2, 2, 1]
         assert env.observation_space == ref.observation_space
         assert env.action_space == ref.action_space
-        ref.seed(11)
-        env.seed(11)
-        _same(env.reset(), ref.reset(), "reset obs")
-        _same(env.reset_infos, ref.reset_infos, "reset infos")
+        assert env.metadata == ref.metadata and env.config == ref.config
+        _same(list(env.reset(seed=11)), list(ref.reset(seed=11)), "reset")
         rng = np.random.default_rng(0)
         ends = 0
         for k in range(7):
             if k == 4:
                 bad = np.zeros((N, 12))
-                bad[N - 1, 0] = np.nan  # in the last shard only: the others must not step either
+                bad[N - 1, 0] = np.nan  # in the last worker only: the others must not step either
                 with pytest.raises(ValueError, match="finite"):
                     env.step(bad)
                 with pytest.raises(ValueError, match=r"shape \(5, 12\)"):
                     env.step(np.zeros((N, 11)))
-                with pytest.raises(AttributeError, match="no_such_method"):
-                    env.env_method("no_such_method")
+                mask = np.array([False, True, False, False, True])
+                opts = {"reset_mask": mask}
+                _same(list(env.reset(options=opts)), list(ref.reset(options=opts)), "masked")
             a = rng.uniform(-3.0, 3.0, size=(N, 12))
             got, want = env.step(a), ref.step(a)
             _same(list(got), list(want), f"step {k}")
-            _same(env.reset_infos, ref.reset_infos, f"step {k} reset infos")
-            ends += int(np.sum(want[2]))
-        assert ends >= N * 2  # every env truncated at steps 3 and 6, at least
-        # Attributes route to the shard that holds each index.
-        assert env.get_attr("num_envs") == [2, 2, 2, 2, 1]
-        assert env.get_attr("num_envs", indices=[N - 1]) == [1]
-        assert env.env_is_wrapped(object) == [False] * N
-        # The workers run without torch (the parent has it: SB3's VecEnv base class).
-        for proc in env._procs:
-            maps = Path(f"/proc/{proc.pid}/maps")
-            if maps.exists():
-                assert "libtorch" not in maps.read_text(), f"worker {proc.pid} loaded torch"
+            ends += int(np.sum(want[2] | want[3]))
+        assert ends >= N * 2  # every env truncated at least twice
+        _no_torch(env._procs)
     finally:
         env.close()
         ref.close()
     assert all(not p.is_alive() for p in env._procs)
+
+
+def test_sb3_vecenv_equals_one_process_bit_for_bit() -> None:
+    ref = SB3NetCaptureVecEnv(NetCaptureVectorEnv(num_envs=N, **KW))
+    env = ShardedVecEnv(N, 2, env_kwargs=KW)
+    try:
+        assert env.sizes == [3, 2]
+        ref.seed(11)
+        env.seed(11)
+        _same(env.reset(), ref.reset(), "reset obs")
+        _same(env.reset_infos, ref.reset_infos, "reset infos")
+        rng = np.random.default_rng(1)
+        for k in range(7):
+            a = rng.uniform(-3.0, 3.0, size=(N, 12))
+            _same(list(env.step(a)), list(ref.step(a)), f"step {k}")
+            _same(env.reset_infos, ref.reset_infos, f"step {k} reset infos")
+        assert env.get_attr("sizes") == [[3, 2]] * N
+    finally:
+        env.close()
+        ref.close()
 
 
 def test_bad_arguments_fail_before_any_worker_starts() -> None:

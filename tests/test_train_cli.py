@@ -61,14 +61,15 @@ def test_train_ppo_saves_resumes_and_evaluates(tmp_path: Path) -> None:
     assert (run / "checkpoints" / "model_256_steps.zip").is_file()
     bad = _cli("train", "ppo", "--resume", str(run), "--set", "hyperparams.gamma=0.5")
     assert bad.returncode == 2 and "resume" in bad.stderr
-    # evaluate: one row per policy and suite, the same numbers for the same seed.
+    # evaluate: one row per policy and suite, the same numbers for the same seed, also with the
+    # random episodes over two processes.
     outs = []
     for k in range(2):
         out = tmp_path / f"eval{k}"
         e = _cli(
             "evaluate", "smc", "random", str(run), "--episodes", "2", "--seed", "3",
             "--env", "max_episode_steps=20", "--out", str(out), "--json", "--no-progress",
-            "--no-plots",
+            "--no-plots", "--workers", str(k + 1),
         )  # fmt: skip
         assert e.returncode == 0, e.stderr
         outs.append(json.loads(e.stdout))
@@ -78,6 +79,8 @@ def test_train_ppo_saves_resumes_and_evaluates(tmp_path: Path) -> None:
     ]
     assert all(x["episodes"] == (4 if x["suite"] == "paper" else 2) for x in rows)
     assert outs[0]["summary"] == outs[1]["summary"]
+    csvs = [(tmp_path / f"eval{k}" / "episodes.csv").read_text() for k in range(2)]
+    assert csvs[0] == csvs[1]
     assert (tmp_path / "eval0" / "summary.csv").is_file()
     assert (tmp_path / "eval0" / "episodes.csv").read_text().count("\n") == 1 + 3 * 6
 

@@ -785,6 +785,13 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="NetCapture-v0 keyword argument for every episode (e.g. max_episode_steps=40)",
     )
+    e.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="processes the random episodes are split over (the same episodes, on that many "
+        "cores; default 1)",
+    )
     e.add_argument("--json", action="store_true", help="print the JSON instead of the table")
     e.add_argument("--no-plots", action="store_true", help="no evaluation.png")
     e.add_argument("--no-progress", action="store_true", help="hide the progress bar")
@@ -817,6 +824,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         plots=not args.no_plots,
         progress=not args.no_progress,
         env_kwargs=_key_values(args.env_kwargs),
+        workers=args.workers,
     )
 
 

@@ -221,9 +221,9 @@ def make_vec_env(cfg: dict[str, Any], *, seed: int):  # type: ignore[no-untyped-
     workers = int(cfg.get("workers", 1))
     venv: Any
     if workers > 1:
-        venv = ShardedVecEnv(
-            cfg["n_envs"], workers, env_id=cfg["env_id"], env_kwargs=dict(cfg.get("env", {}))
-        )
+        if cfg["env_id"] != "NetCapture-v0":
+            raise ValueError(f"workers: only NetCapture-v0 can be sharded, got {cfg['env_id']!r}")
+        venv = ShardedVecEnv(cfg["n_envs"], workers, env_kwargs=dict(cfg.get("env", {})))
     else:
         vec = gym.make_vec(
             cfg["env_id"],
@@ -645,13 +645,17 @@ def _merged(info: dict[str, Any], done: np.ndarray, key: str) -> np.ndarray:
     return np.where(done.reshape(shape), fin, v)
 
 
-def _run_suite(spec: str, *, episodes: int, seed: int, env_kwargs: dict[str, Any]) -> EvalResult:
-    """One policy on the suite: the paper's four scenarios, then ``episodes`` random ones."""
+def _run_suite(
+    spec: str, *, episodes: int, seed: int, env_kwargs: dict[str, Any], workers: int = 1
+) -> EvalResult:
+    """One policy on the suite: the paper's four scenarios, then ``episodes`` random ones (over
+    up to ``workers`` processes, ``netcapture_env.ShardedNetCaptureVectorEnv``: the same
+    episodes, bit for bit)."""
     import gymnasium as gym
 
     import netcapture_env  # noqa: F401  (registers the env)
     from agents import SMCPolicy
-    from netcapture_env import OBS_SLICES
+    from netcapture_env import MAX_EPISODE_STEPS, OBS_SLICES, ShardedNetCaptureVectorEnv
 
     name, act, reset, residual, own_map, trained_env = _actor(spec, seed)
     result = EvalResult(name)
@@ -662,9 +666,19 @@ def _run_suite(spec: str, *, episodes: int, seed: int, env_kwargs: dict[str, Any
         suites.append(("random", {}, episodes))
     check_env = bool(trained_env)  # once per policy, on the first suite's env
     for label, kw, n in suites:
-        vec: Any = gym.make_vec(
-            "NetCapture-v0", num_envs=n, vectorization_mode="vector_entry_point", **env_kwargs, **kw
-        )
+        vec: Any
+        if min(workers, n) > 1:
+            # gym.make_vec's registered time limit too, so that the config is the same.
+            kws = {"max_episode_steps": MAX_EPISODE_STEPS, **env_kwargs, **kw}
+            vec = ShardedNetCaptureVectorEnv(num_envs=n, workers=min(workers, n), **kws)
+        else:
+            vec = gym.make_vec(
+                "NetCapture-v0",
+                num_envs=n,
+                vectorization_mode="vector_entry_point",
+                **env_kwargs,
+                **kw,
+            )
         cfg = vec.config
         if check_env:
             check_env = False
@@ -770,19 +784,27 @@ def evaluate_command(
     plots: bool,
     env_kwargs: dict[str, Any] | None = None,
     progress: bool = True,
+    workers: int = 1,
 ) -> int:
     """Evaluate each policy on the same seeded suite; table on stdout (or JSON), CSV, JSON and
-    plots in ``out``."""
+    plots in ``out``. ``workers`` > 1 splits the random episodes over that many processes (the
+    same episodes, bit for bit)."""
     from tqdm.auto import tqdm
 
     if not policies:
         raise ValueError("policies: give at least one (smc, passive, random or a model path)")
     if episodes < 0:
         raise ValueError(f"episodes: must be >= 0, got {episodes}")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers: must be an integer >= 1, got {workers!r}")
     out.mkdir(parents=True, exist_ok=True)
     results = []
     for spec in tqdm(policies, desc="evaluate", unit="policy", disable=not progress):
-        results.append(_run_suite(spec, episodes=episodes, seed=seed, env_kwargs=env_kwargs or {}))
+        results.append(
+            _run_suite(
+                spec, episodes=episodes, seed=seed, env_kwargs=env_kwargs or {}, workers=workers
+            )
+        )
     suites = ["paper"] + (["random"] if episodes else [])
     rows = [_summary(r, s) for s in suites for r in results]
     with open(out / "episodes.csv", "w", newline="") as fh:
