@@ -42,12 +42,10 @@ from typing import Any
 
 import numpy as np
 from gymnasium.vector import VectorEnv
-from gymnasium.vector.utils import batch_space
 
 from netcapture_env.config import NetCaptureConfig
-from netcapture_env.core import check_render_mode, validate_actions
-from netcapture_env.env import make_spaces
-from netcapture_env.vector import NetCaptureVectorEnv
+from netcapture_env.core import validate_actions
+from netcapture_env.vector import NetCaptureVectorEnv, batch_seeds, reset_mask, set_up_batch
 
 __all__ = ["ShardedNetCaptureVectorEnv", "shard_sizes"]
 
@@ -152,6 +150,7 @@ class ShardedNetCaptureVectorEnv(VectorEnv):
             deadlock).
     """
 
+    config: NetCaptureConfig
     metadata: dict[str, Any] = dict(NetCaptureVectorEnv.metadata)  # noqa: RUF012
 
     def __init__(
@@ -164,8 +163,7 @@ class ShardedNetCaptureVectorEnv(VectorEnv):
         start_method: str | None = None,
         **kwargs: Any,
     ):
-        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
-            raise ValueError(f"num_envs: must be an integer >= 1, got {num_envs!r}")
+        set_up_batch(self, num_envs, config, render_mode, kwargs)
         if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
             raise ValueError(f"workers: must be an integer >= 1, got {workers!r}")
         if workers > num_envs:
@@ -175,18 +173,10 @@ class ShardedNetCaptureVectorEnv(VectorEnv):
             start_method = "forkserver" if "forkserver" in methods else "spawn"
         elif start_method not in methods:
             raise ValueError(f"start_method: must be one of {methods}, got {start_method!r}")
-        self.config = NetCaptureConfig.from_kwargs(config, **kwargs)
-        self.num_envs = num_envs
-        self.render_mode = check_render_mode(render_mode)
-        self.metadata = {**type(self).metadata, "render_fps": 1.0 / self.config.control_period}
-        self.single_observation_space, self.single_action_space = make_spaces(self.config)
-        self.observation_space = batch_space(self.single_observation_space, num_envs)
-        self.action_space = batch_space(self.single_action_space, num_envs)
         self.sizes = shard_sizes(num_envs, workers)
         self._bounds = np.cumsum([0, *self.sizes])
         self._remotes: list[Connection] = []
         self._procs: list[Any] = []
-        self._pending = False
         self._closed_workers = False
         ctx: Any = mp.get_context(start_method)
         try:
@@ -255,22 +245,8 @@ class ShardedNetCaptureVectorEnv(VectorEnv):
     ) -> tuple[Any, dict[str, Any]]:
         """Reset every env (or those of ``options["reset_mask"]``, a (B,) bool array); env i
         gets seed + i (i over the whole batch), a list seeds each env."""
-        b = self.num_envs
-        if isinstance(seed, int | np.integer):
-            super().reset(seed=int(seed))
-            seeds: list[int | None] = [int(seed) + i for i in range(b)]
-        elif seed is None:
-            super().reset(seed=None)
-            seeds = [None] * b
-        else:
-            seeds = list(seed)
-            if len(seeds) != b:
-                raise ValueError(f"seed: expected {b} seeds, got {len(seeds)}")
-        mask = None
-        if options and "reset_mask" in options:
-            mask = np.asarray(options["reset_mask"], dtype=bool)
-            if mask.shape != (b,):
-                raise ValueError(f"options['reset_mask']: expected shape ({b},), got {mask.shape}")
+        seeds = batch_seeds(self, seed)
+        mask = reset_mask(options, self.num_envs)
         data = []
         for sl in self._slices():
             opts = None

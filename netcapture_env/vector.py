@@ -40,10 +40,57 @@ _STEP_KEYS = (
 )
 
 
+def set_up_batch(
+    env: Any,
+    num_envs: int,
+    config: NetCaptureConfig | None,
+    render_mode: str | None,
+    kwargs: dict[str, Any],
+) -> None:
+    """A batched env's checked ``num_envs``, ``config``, ``render_mode``, ``metadata`` and
+    spaces (ValueError / TypeError naming the field otherwise)."""
+    if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+        raise ValueError(f"num_envs: must be an integer >= 1, got {num_envs!r}")
+    env.config = NetCaptureConfig.from_kwargs(config, **kwargs)
+    env.num_envs = num_envs
+    env.render_mode = check_render_mode(render_mode)
+    env.metadata = {**type(env).metadata, "render_fps": 1.0 / env.config.control_period}
+    env.single_observation_space, env.single_action_space = make_spaces(env.config)
+    env.observation_space = batch_space(env.single_observation_space, num_envs)
+    env.action_space = batch_space(env.single_action_space, num_envs)
+
+
+def batch_seeds(env: VectorEnv, seed: int | list[int | None] | None) -> list[int | None]:
+    """Each env's seed for ``env.reset(seed=...)``: seed + i for an int (which also seeds the
+    vector env's own generator, as ``VectorEnv.reset`` does), a list as given, None for none."""
+    b = env.num_envs
+    if isinstance(seed, int | np.integer):
+        VectorEnv.reset(env, seed=int(seed))
+        return [int(seed) + i for i in range(b)]
+    if seed is None:
+        VectorEnv.reset(env, seed=None)
+        return [None] * b
+    seeds = list(seed)
+    if len(seeds) != b:
+        raise ValueError(f"seed: expected {b} seeds, got {len(seeds)}")
+    return seeds
+
+
+def reset_mask(options: dict[str, Any] | None, num_envs: int) -> np.ndarray | None:
+    """``options["reset_mask"]`` as a (num_envs,) bool array, None if not given."""
+    if not options or "reset_mask" not in options:
+        return None
+    mask = np.asarray(options["reset_mask"], dtype=bool)
+    if mask.shape != (num_envs,):
+        raise ValueError(f"options['reset_mask']: expected shape ({num_envs},), got {mask.shape}")
+    return mask
+
+
 class NetCaptureVectorEnv(VectorEnv):
     """B NetCapture-v0 envs in one batch (see ``NetCaptureEnv`` for the task and this module's
     docstring for autoreset and seeding). Keyword arguments are ``NetCaptureConfig`` fields."""
 
+    config: NetCaptureConfig
     metadata: dict[str, Any] = {  # noqa: RUF012
         "render_modes": ["human", "rgb_array"],
         "render_fps": 20,
@@ -58,15 +105,7 @@ class NetCaptureVectorEnv(VectorEnv):
         render_mode: str | None = None,
         **kwargs: Any,
     ):
-        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
-            raise ValueError(f"num_envs: must be an integer >= 1, got {num_envs!r}")
-        self.config = NetCaptureConfig.from_kwargs(config, **kwargs)
-        self.num_envs = num_envs
-        self.render_mode = check_render_mode(render_mode)
-        self.metadata = {**type(self).metadata, "render_fps": 1.0 / self.config.control_period}
-        self.single_observation_space, self.single_action_space = make_spaces(self.config)
-        self.observation_space = batch_space(self.single_observation_space, num_envs)
-        self.action_space = batch_space(self.single_action_space, num_envs)
+        set_up_batch(self, num_envs, config, render_mode, kwargs)
         self.core = NetCaptureCore(self.config, num_envs)
         self._renderer: Any = None
 
@@ -125,21 +164,10 @@ class NetCaptureVectorEnv(VectorEnv):
     ) -> tuple[Any, dict[str, Any]]:
         """Reset every env (or those of ``options["reset_mask"]``, a (B,) bool array)."""
         b = self.num_envs
-        if isinstance(seed, int | np.integer):
-            super().reset(seed=int(seed))
-            seeds: list[int | None] = [int(seed) + i for i in range(b)]
-        elif seed is None:
-            super().reset(seed=None)
-            seeds = [None] * b
-        else:
-            seeds = list(seed)
-            if len(seeds) != b:
-                raise ValueError(f"seed: expected {b} seeds, got {len(seeds)}")
-        mask = np.ones(b, dtype=bool)
-        if options and "reset_mask" in options:
-            mask = np.asarray(options["reset_mask"], dtype=bool)
-            if mask.shape != (b,):
-                raise ValueError(f"options['reset_mask']: expected shape ({b},), got {mask.shape}")
+        seeds = batch_seeds(self, seed)
+        given = reset_mask(options, b)
+        mask = np.ones(b, dtype=bool) if given is None else given
+        if given is not None:
             if self.core.state is None and not mask.all():
                 raise ValueError("options['reset_mask']: the first reset must reset every env")
         idx = np.nonzero(mask)[0]

@@ -234,7 +234,12 @@ def _subproc(b: int, kw: dict[str, Any], run: dict[str, Any]) -> dict[str, Any]:
     get_model(cfg.n_shapes, cfg.sdf_spacing)  # build once; forked workers inherit it
     t0 = time.perf_counter()
     env = SubprocVecEnv([_make_single(kw) for _ in range(b)], start_method="fork")
-    startup = time.perf_counter() - t0
+    return _time_sb3(env, b, run, time.perf_counter() - t0)
+
+
+def _time_sb3(env: Any, b: int, run: dict[str, Any], startup: float) -> dict[str, Any]:
+    """``_measure`` on an SB3 VecEnv (seeded as SB3 seeds), which is closed after; with its
+    startup time [s]."""
 
     def reset() -> Any:
         env.seed(run["seed"])
@@ -256,19 +261,7 @@ def _sharded(b: int, kw: dict[str, Any], run: dict[str, Any]) -> dict[str, Any]:
         return {"skipped": "one worker: the batched row"}
     t0 = time.perf_counter()
     env = ShardedVecEnv(b, workers, env_kwargs=kw)
-    startup = time.perf_counter() - t0
-
-    def reset() -> Any:
-        env.seed(run["seed"])
-        return env.reset()
-
-    try:
-        out: dict[str, Any] = _measure([(reset, env.step)], b, **_m(run))[0]
-    finally:
-        env.close()
-    out["startup_s"] = startup
-    out["workers"] = workers
-    return out
+    return {**_time_sb3(env, b, run, time.perf_counter() - t0), "workers": workers}
 
 
 def _m(run: dict[str, Any]) -> dict[str, Any]:
