@@ -48,4 +48,8 @@ class ShardedVecEnv(SB3NetCaptureVecEnv):
             num_envs, workers, start_method=start_method, **dict(env_kwargs or {})
         )
         super().__init__(venv)
-        self.sizes = venv.sizes
+
+    @property
+    def sizes(self) -> list[int]:
+        """Envs per worker (``netcapture_env.sharded.shard_sizes``)."""
+        return list(self.venv.sizes)

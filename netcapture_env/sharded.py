@@ -178,6 +178,7 @@ class ShardedNetCaptureVectorEnv(VectorEnv):
         self._remotes: list[Connection] = []
         self._procs: list[Any] = []
         self._closed_workers = False
+        self._started = False  # whether every env has been reset once
         ctx: Any = mp.get_context(start_method)
         try:
             for size in self.sizes:
@@ -246,7 +247,8 @@ class ShardedNetCaptureVectorEnv(VectorEnv):
         """Reset every env (or those of ``options["reset_mask"]``, a (B,) bool array); env i
         gets seed + i (i over the whole batch), a list seeds each env."""
         seeds = batch_seeds(self, seed)
-        mask = reset_mask(options, self.num_envs)
+        # Checked here, so that no worker resets when another would refuse.
+        mask = reset_mask(options, self.num_envs, started=self._started)
         data = []
         for sl in self._slices():
             opts = None
@@ -256,6 +258,7 @@ class ShardedNetCaptureVectorEnv(VectorEnv):
                     opts["reset_mask"] = mask[sl]
             data.append((seeds[sl], opts))
         answers = self._send_all("reset", data)
+        self._started = True
         obs = np.concatenate([a[0] for a in answers])
         return obs, merge_infos([a[1] for a in answers], self.sizes)
 

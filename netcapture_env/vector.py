@@ -76,13 +76,18 @@ def batch_seeds(env: VectorEnv, seed: int | list[int | None] | None) -> list[int
     return seeds
 
 
-def reset_mask(options: dict[str, Any] | None, num_envs: int) -> np.ndarray | None:
-    """``options["reset_mask"]`` as a (num_envs,) bool array, None if not given."""
+def reset_mask(
+    options: dict[str, Any] | None, num_envs: int, *, started: bool
+) -> np.ndarray | None:
+    """``options["reset_mask"]`` as a (num_envs,) bool array, None if not given; ValueError for
+    another shape, or for a partial mask before the first reset (``started`` False)."""
     if not options or "reset_mask" not in options:
         return None
     mask = np.asarray(options["reset_mask"], dtype=bool)
     if mask.shape != (num_envs,):
         raise ValueError(f"options['reset_mask']: expected shape ({num_envs},), got {mask.shape}")
+    if not started and not mask.all():
+        raise ValueError("options['reset_mask']: the first reset must reset every env")
     return mask
 
 
@@ -165,11 +170,9 @@ class NetCaptureVectorEnv(VectorEnv):
         """Reset every env (or those of ``options["reset_mask"]``, a (B,) bool array)."""
         b = self.num_envs
         seeds = batch_seeds(self, seed)
-        given = reset_mask(options, b)
-        mask = np.ones(b, dtype=bool) if given is None else given
-        if given is not None:
-            if self.core.state is None and not mask.all():
-                raise ValueError("options['reset_mask']: the first reset must reset every env")
+        mask = reset_mask(options, b, started=self.core.state is not None)
+        if mask is None:
+            mask = np.ones(b, dtype=bool)
         idx = np.nonzero(mask)[0]
         for i in idx:
             if seeds[i] is not None:

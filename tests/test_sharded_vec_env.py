@@ -72,6 +72,10 @@ def test_gymnasium_vector_env_equals_one_process_bit_for_bit() -> None:
         assert env.observation_space == ref.observation_space
         assert env.action_space == ref.action_space
         assert env.metadata == ref.metadata and env.config == ref.config
+        # A partial first reset is refused before any worker resets.
+        for venv in (env, ref):
+            with pytest.raises(ValueError, match="first reset"):
+                venv.reset(seed=11, options={"reset_mask": np.array([1, 1, 0, 0, 0], bool)})
         _same(list(env.reset(seed=11)), list(ref.reset(seed=11)), "reset")
         rng = np.random.default_rng(0)
         ends = 0
@@ -158,8 +162,10 @@ def test_training_config_workers() -> None:
     one = make_vec_env(load_config("ppo", sets), seed=5)
     two = make_vec_env(load_config("ppo", [*sets, "workers=2"]), seed=5)
     try:
-        assert isinstance(two, VecMonitor) and isinstance(two.venv, ShardedVecEnv)
-        assert two.venv.sizes == [2, 1]
+        assert isinstance(two, VecMonitor)
+        sharded = two.venv.venv
+        assert isinstance(sharded, ShardedNetCaptureVectorEnv) and sharded.sizes == [2, 1]
+        assert sharded.config == one.venv.venv.config  # the registered time limit included
         # Under VecMonitor, whose episode info holds wall times: the envs it wraps compared.
         inner_two, inner_one = two.venv, one.venv
         _same(inner_two.reset(), inner_one.reset(), "reset")

@@ -9,8 +9,8 @@ TensorBoard logs (SB3's scalars plus the env's: success rate, envelopment, max t
 contact force, opening area, fuel and the termination reasons, per finished episode),
 ``checkpoints/`` and ``model.zip``. The env is ``agents.SB3NetCaptureVecEnv`` over one
 ``NetCaptureVectorEnv`` (all envs in one numpy step, in process), or with ``--set workers=W``
-``agents.ShardedVecEnv``, the same batch split over W processes (the same episodes, bit for bit,
-on W cores). ``--resume RUN`` loads the
+over ``netcapture_env.ShardedNetCaptureVectorEnv``, the same batch split over W processes (the
+same episodes, bit for bit, on W cores). ``--resume RUN`` loads the
 run's last model and continues its step count to the config's ``total_timesteps``. Ctrl-C or
 SIGTERM stops at the next env step, saves a checkpoint and the model, and exits with 0.
 
@@ -209,31 +209,38 @@ def _speed_xyz(raw: Any, name: str) -> np.ndarray:
 
 
 # --- envs ----------------------------------------------------------------------------------------
-def make_vec_env(cfg: dict[str, Any], *, seed: int):  # type: ignore[no-untyped-def]
-    """The SB3 VecEnv of a config: the batched env (split over ``workers`` processes when
-    that is above 1, ``agents.ShardedVecEnv``: the same episodes, bit for bit), wrapped for
-    residual policies."""
+def batched_env(env_id: str, num_envs: int, workers: int, env_kwargs: dict[str, Any]) -> Any:
+    """The batched vector env as ``gym.make_vec(env_id, ..., vectorization_mode=
+    "vector_entry_point")`` builds it, or, for ``workers`` > 1, the same batch over that many
+    processes (``netcapture_env.ShardedNetCaptureVectorEnv``: the same episodes, bit for bit),
+    given the registered time limit as ``make_vec`` gives it, so that the two configs are equal."""
     import gymnasium as gym
 
-    import netcapture_env  # noqa: F401  (registers the env)
-    from agents import SB3NetCaptureVecEnv, ShardedVecEnv
+    import netcapture_env
 
-    workers = int(cfg.get("workers", 1))
-    venv: Any
-    if workers > 1:
-        if cfg["env_id"] != "NetCapture-v0":
-            raise ValueError(f"workers: only NetCapture-v0 can be sharded, got {cfg['env_id']!r}")
-        venv = ShardedVecEnv(cfg["n_envs"], workers, env_kwargs=dict(cfg.get("env", {})))
-    else:
-        vec = gym.make_vec(
-            cfg["env_id"],
-            num_envs=cfg["n_envs"],
-            vectorization_mode="vector_entry_point",
-            **cfg.get("env", {}),
+    if workers <= 1:
+        return gym.make_vec(
+            env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", **env_kwargs
         )
-        venv = SB3NetCaptureVecEnv(vec)
+    if env_id != netcapture_env.ENV_ID:
+        raise ValueError(f"workers: only {netcapture_env.ENV_ID} can be sharded, got {env_id!r}")
+    limit = {"max_episode_steps": gym.spec(env_id).max_episode_steps}
+    return netcapture_env.ShardedNetCaptureVectorEnv(
+        num_envs=num_envs, workers=workers, **{**limit, **env_kwargs}
+    )
+
+
+def make_vec_env(cfg: dict[str, Any], *, seed: int):  # type: ignore[no-untyped-def]
+    """The SB3 VecEnv of a config: the batched env (split over ``workers`` processes when
+    that is above 1, see :func:`batched_env`), wrapped for residual policies."""
     from stable_baselines3.common.vec_env import VecMonitor
 
+    from agents import SB3NetCaptureVecEnv
+
+    vec = batched_env(
+        cfg["env_id"], cfg["n_envs"], int(cfg.get("workers", 1)), dict(cfg.get("env", {}))
+    )
+    venv = SB3NetCaptureVecEnv(vec)
     venv.seed(seed)
     res = residual_of(cfg)
     if res is not None:
@@ -651,11 +658,8 @@ def _run_suite(
     """One policy on the suite: the paper's four scenarios, then ``episodes`` random ones (over
     up to ``workers`` processes, ``netcapture_env.ShardedNetCaptureVectorEnv``: the same
     episodes, bit for bit)."""
-    import gymnasium as gym
-
-    import netcapture_env  # noqa: F401  (registers the env)
     from agents import SMCPolicy
-    from netcapture_env import MAX_EPISODE_STEPS, OBS_SLICES, ShardedNetCaptureVectorEnv
+    from netcapture_env import OBS_SLICES
 
     name, act, reset, residual, own_map, trained_env = _actor(spec, seed)
     result = EvalResult(name)
@@ -666,19 +670,7 @@ def _run_suite(
         suites.append(("random", {}, episodes))
     check_env = bool(trained_env)  # once per policy, on the first suite's env
     for label, kw, n in suites:
-        vec: Any
-        if min(workers, n) > 1:
-            # gym.make_vec's registered time limit too, so that the config is the same.
-            kws = {"max_episode_steps": MAX_EPISODE_STEPS, **env_kwargs, **kw}
-            vec = ShardedNetCaptureVectorEnv(num_envs=n, workers=min(workers, n), **kws)
-        else:
-            vec = gym.make_vec(
-                "NetCapture-v0",
-                num_envs=n,
-                vectorization_mode="vector_entry_point",
-                **env_kwargs,
-                **kw,
-            )
+        vec = batched_env("NetCapture-v0", n, min(workers, n), {**env_kwargs, **kw})
         cfg = vec.config
         if check_env:
             check_env = False
