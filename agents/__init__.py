@@ -23,6 +23,7 @@ from agents.observation import (
     tether_force,
 )
 from agents.policies import (
+    DespinAxes,
     PassivePolicy,
     Policy,
     RandomPolicy,
@@ -33,6 +34,7 @@ from agents.policies import (
 
 __all__ = [
     "CONTRACT_LAYOUT",
+    "DespinAxes",
     "PassivePolicy",
     "Policy",
     "PolicyController",
@@ -58,8 +60,8 @@ def make_policy(name: str, *, seed: int | None = 0, action_map: Any = None) -> P
 
     ``smc:KEY=VALUE,...`` is the SMC with those ``SMCGains`` fields changed, e.g.
     ``smc:drag_speed=0.06`` (numbers, ``true``/``false`` for ``cancel_tether``, a
-    ``SMCTrajectory`` value for ``trajectory``); an unknown field or a value out of its range
-    raises a ValueError naming it."""
+    ``SMCTrajectory`` value for ``trajectory``, a ``DespinAxes`` value for ``despin_axes``);
+    an unknown field or a value out of its range raises a ValueError naming it."""
     if name.startswith("smc:"):
         return SMCPolicy(gains=smc_gains(name[len("smc:") :]), action_map=action_map)
     if name == "smc":
@@ -85,7 +87,7 @@ def smc_gains(spec: str) -> SMCGains:
                 f"policy: smc:{spec}: {item.strip()!r} is not KEY=VALUE with KEY one of "
                 f"{sorted(fields)}"
             )
-        if key == "trajectory":
+        if key in ("trajectory", "despin_axes"):
             changes[key] = text
         elif "None" in str(fields[key].type) and text.lower() == "none":
             changes[key] = None

@@ -110,6 +110,18 @@ class SMCTrajectory(str, Enum):
     (or over ``traj_duration``), decelerating at ``decel``, then hold the target."""
 
 
+class DespinAxes(str, Enum):
+    """About which axes the despin twist (``SMCGains.despin_gain``) turns the corners."""
+
+    AXIAL = "axial"
+    """About the bag's axis (world z, the approach direction) only: the formation stays level.
+    The default: it brakes the spin about the axis that a-d keep (paper-d's 6.28 rad/s)."""
+    ALL = "all"
+    """About all three: the formation also tilts against a tumble about x and y (b and c), and
+    may then swing a corner into the debris (13-21 kN contact peaks in 2 of 64 random
+    episodes, measured)."""
+
+
 @dataclass(frozen=True)
 class SMCGains:
     """Gains of the sliding-mode controller (the paper gives none; these are our choices).
@@ -266,6 +278,41 @@ class SMCGains:
       following (``smc:drag_speed=0.06`` still drags faster). The drag-only SMC is
       ``smc:bag_depth=none``; residual policies trained on it record it in their run config
       (``train.rl.residual_gains``).
+
+      ``despin_gain`` (opt-in): the despin twist. Why: what the SMC leaves is spin inside a
+      closed bag (paper-d: 0.2 rad/s at 10 s, then back to 1.3 rad/s by 14 s about the bag's
+      axis while the bag drags it), and the paper's friction can only brake it if the bag does
+      not turn with the debris. First an open-loop turn of the post-capture targets about their
+      centroid after the close (8 copies each of a and d): 90 degrees over 4 s against the spin
+      left a / d at 0.26 / 0.42 rad/s (default 0.34 / 0.60), 180 degrees 0.21 / 0.23, but 180
+      over 8 s and 270 over 6 s spun a to 0.83-0.91 the other way, and 90 degrees with the spin
+      left d at 0.90: the right turn depends on the spin left, so the twist is fed back,
+      Omega = -k omega_debris after the close (k = 1 at 1 rad/s made the corners chase a
+      tumbling signal, 51-119 N s of fuel, and left 0.36 / 0.39; k = 0.2 too little, 0.31 /
+      0.51; k = 0.5 at 0.5 rad/s 0.12 / 0.48). Over 16 copies of d (twisting about all three
+      axes) the cap set d's median: 0.48 rad/s at a cap of 0.5 rad/s, 0.37 at 0.75, 0.21 at 1,
+      0.31 at 1.25 (2 not captured), 0.48 at 2; 32 copies at 1 rad/s: 0.28. About the bag's
+      axis only (``DespinAxes.AXIAL``, the default) against all three (``ALL``), 32 copies
+      each, captures and median residual spin [rad/s]:
+
+      =========================  ==========  ==========  ==========  ==========
+      SMC                         a           b           c           d
+      =========================  ==========  ==========  ==========  ==========
+      default (no twist)          32, 0.337   32, 0.125   32, 0.244   32, 0.563
+      despin_gain=0.5 (axial)     32, 0.126   32, 0.124   32, 0.239   31, 0.228
+      despin_gain=0.5, all axes   32, 0.136   32, 0.083   32, 0.172   32, 0.277
+      =========================  ==========  ==========  ==========  ==========
+
+      The axial twist brakes a and d, whose spin is about the bag's axis, 2.5-2.7 times; b and
+      c keep a tumble about x or y (|omega_z| 0.006 and 0.035 rad/s of their 0.12 and 0.24),
+      which only the tilt of ``ALL`` reaches (b: 29 of 32 copies at or below 0.1 rad/s), but
+      tilting the formation swung corners into the debris in 2 of the 64 random 12 s episodes
+      of ``netcapture evaluate --seed 2000`` (contact peaks of 13 and 21 kN), so the tilt is
+      not the default of the option. Why it is opt-in: it costs fuel (paper's single runs
+      26.3 / 15.0 / 15.8 / 55.2 N s against 14.2 / 14.5 / 14.2 / 17.7), and on the env's 12 s
+      episodes it starts 4 s after contact and has no time to act: on the 64 random episodes of
+      ``--seed 2000`` 52 captures against 51, mean residual spin 1.07 against 1.03 rad/s, 33.2
+      against 15.3 N s, and paper-a not enveloped at 12 s.
     """
 
     alpha: float = 1.0
@@ -324,8 +371,32 @@ class SMCGains:
     leaves at rest gets the deep bag of the drag-only SMC. 0: they may stop for it, which holds
     the lead at ``bag_depth`` from both sides (lower spin in a and c, but a's envelopment dips
     below the threshold in mid-run; see the class docstring)."""
+    despin_gain: float | None = None
+    """CLOSE_AND_DRAG: if set, k [-] of the despin twist (opt-in): from the end of the close
+    the desired positions of the four corners turn rigidly about their centroid at
+    Omega = -k omega_debris (world frame; at most ``despin_max_rate``, ramped in over
+    ``despin_ramp``), so the bag turns against the debris' spin and its friction brakes it (see
+    the class docstring). None: no twist (the default)."""
+    despin_max_rate: float = 1.0
+    """CLOSE_AND_DRAG with ``despin_gain``: the fastest the corners' formation turns [rad/s]
+    (0.2 m/s at a corner 0.2 m from the centroid). It binds only in d, whose debris still spins
+    at 3-4 rad/s at the end of the close (see the class docstring for the measured choice)."""
+    despin_axes: DespinAxes = DespinAxes.AXIAL
+    """CLOSE_AND_DRAG with ``despin_gain``: which components of the debris' spin the twist
+    acts on (``DespinAxes``)."""
+    despin_ramp: float = 1.0
+    """CLOSE_AND_DRAG with ``despin_gain``: the twist's rate rises linearly from zero over this
+    time [s] after the close, so the desired velocity stays continuous."""
 
     def __post_init__(self) -> None:
+        if not isinstance(self.despin_axes, DespinAxes):
+            try:
+                object.__setattr__(self, "despin_axes", DespinAxes(self.despin_axes))
+            except ValueError:
+                raise ValueError(
+                    f"despin_axes: must be one of {[a.value for a in DespinAxes]}, "
+                    f"got {self.despin_axes!r}"
+                ) from None
         if not isinstance(self.trajectory, SMCTrajectory):
             try:
                 object.__setattr__(self, "trajectory", SMCTrajectory(self.trajectory))
@@ -371,6 +442,18 @@ class SMCGains:
                 f"bag_min_speed: must be finite and in [0, bag_max_speed] m/s (or None: "
                 f"drag_speed), got {self.bag_min_speed!r}"
             )
+        if self.despin_gain is not None and not (
+            np.isfinite(self.despin_gain) and self.despin_gain > 0
+        ):
+            raise ValueError(
+                f"despin_gain: must be finite and > 0 (or None), got {self.despin_gain!r}"
+            )
+        if not (np.isfinite(self.despin_max_rate) and self.despin_max_rate > 0):
+            raise ValueError(
+                f"despin_max_rate: must be finite and > 0 rad/s, got {self.despin_max_rate!r}"
+            )
+        if not (np.isfinite(self.despin_ramp) and self.despin_ramp >= 0):
+            raise ValueError(f"despin_ramp: must be finite and >= 0 s, got {self.despin_ramp!r}")
         if not (np.isfinite(self.xi) and self.xi >= 0):
             raise ValueError(f"xi: must be finite and >= 0, got {self.xi!r}")
         if not 0.0 < self.lam < 1.0:
@@ -415,7 +498,8 @@ class SMCPolicy(Policy):
     per env, it remembers where each actuator is and when, and tracks the desired trajectory from
     there (``gains.trajectory``): by default it closes (x, y) onto the actuator's target (obs
     "target") over ``gains.close_time`` while dragging along +z at ``gains.drag_speed`` or
-    faster, to keep ``gains.bag_depth`` of lead on a debris that gains on the corners.
+    faster, to keep ``gains.bag_depth`` of lead on a debris that gains on the corners; with
+    ``gains.despin_gain`` the corners' formation then turns against the debris' spin.
 
     ``act(obs, reference_velocity=dv)`` moves the desired trajectory: dv [m/s], (B, 4, 3) or
     (B, 12), is added to the desired velocity and its integral over the control ticks (dv held
@@ -540,6 +624,9 @@ class SMCPolicy(Policy):
         bag = self._bag_depth_dv(o, pos)
         if bag is not None:
             dv = bag if dv is None else dv + bag
+        despin = self._despin_dv(o, tick)
+        if despin is not None:
+            dv = despin if dv is None else dv + despin
         mem.last_dv = np.zeros((b, 4, 3)) if dv is None else np.where(on[:, None, None], dv, 0.0)
         if on.any():
             xd, vd, ad = self._desired(o)
@@ -559,6 +646,45 @@ class SMCPolicy(Policy):
         thrust = np.clip(thrust, -g.max_thrust, g.max_thrust)
         a = self.action_map.action(thrust.reshape(b, ACTION_DIM))
         return a[0] if single else a
+
+    def _despin_dv(self, o: np.ndarray, tick: np.ndarray) -> np.ndarray | None:
+        """The change of the desired velocity [m/s] (B, 4, 3) that ``gains.despin_gain`` asks
+        for, or None without it: the chord velocity that turns each env's four desired corner
+        positions (this tick's) rigidly about their centroid by Omega tau, with
+        Omega = -despin_gain omega_debris [rad/s] (at most
+        ``despin_max_rate``, ramped in over ``despin_ramp`` after the close), tau the last
+        tick [s]. A chord, not Omega x r: over a 0.05 s tick at 0.5 rad/s the tangent would
+        widen the formation by 3e-4 a tick (9 % over 15 s)."""
+        g = self.gains
+        if g.despin_gain is None or g.trajectory is not SMCTrajectory.CLOSE_AND_DRAG:
+            return None
+        mem = self._mem
+        b = o.shape[0]
+        out = np.zeros((b, 4, 3))
+        tau = np.where(mem.started, o[:, self._sl["time"]][:, 0] - mem.t0, -np.inf)
+        after = tau - g.close_time
+        if not (after > 0).any():
+            return out
+        if g.despin_ramp > 0:
+            gate = np.clip(after / g.despin_ramp, 0.0, 1.0)
+        else:
+            gate = (after > 0).astype(float)
+        omega = -g.despin_gain * o[:, self._sl["debris_omega"]]
+        if g.despin_axes is DespinAxes.AXIAL:
+            omega[:, :2] = 0.0
+        rate = np.sqrt(np.sum(omega * omega, axis=1))
+        scale = np.minimum(1.0, g.despin_max_rate / np.maximum(rate, 1e-300)) * gate
+        omega = omega * scale[:, None]
+        xd, _, _ = self._desired(o)
+        xd = xd + mem.offset
+        r = xd - xd.mean(axis=1, keepdims=True)
+        # The chord over the coming tick, taken as long as the last one (the control period).
+        step = np.where(tick > 0, tick, 0.0)
+        rot = _rotation(omega * step[:, None])
+        chord = np.einsum("bij,bkj->bki", rot, r) - r
+        ok = (step > 0)[:, None, None]
+        out = np.divide(chord, step[:, None, None], out=np.zeros_like(chord), where=ok)
+        return np.where((after > 0)[:, None, None], out, 0.0)
 
     def _bag_depth_dv(self, o: np.ndarray, pos: np.ndarray) -> np.ndarray | None:
         """The change of the desired velocity [m/s] (B, 4, 3) that ``gains.bag_depth`` asks for
@@ -580,6 +706,17 @@ class SMCPolicy(Policy):
         out = np.zeros(pos.shape)
         out[:, :, 2] = (speed - g.drag_speed)[:, None]
         return out
+
+
+def _rotation(phi: np.ndarray) -> np.ndarray:
+    """Rotation matrices (B, 3, 3) of rotation vectors phi [rad] (B, 3) (Rodrigues' formula)."""
+    angle = np.sqrt(np.sum(phi * phi, axis=1))
+    axis = np.divide(phi, angle[:, None], out=np.zeros_like(phi), where=angle[:, None] > 0)
+    k = np.zeros((phi.shape[0], 3, 3))
+    k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -axis[:, 2], axis[:, 1], -axis[:, 0]
+    k[:, 1, 0], k[:, 2, 0], k[:, 2, 1] = axis[:, 2], -axis[:, 1], axis[:, 0]
+    s, c = np.sin(angle)[:, None, None], np.cos(angle)[:, None, None]
+    return np.eye(3) + s * k + (1.0 - c) * (k @ k)
 
 
 def _close_and_drag(

@@ -11,6 +11,7 @@ import pytest
 
 from agents import (
     CONTRACT_LAYOUT,
+    DespinAxes,
     PassivePolicy,
     PolicyController,
     RandomPolicy,
@@ -378,6 +379,86 @@ def test_smc_bag_max_speed_keeps_the_lead_from_both_sides() -> None:
     assert make_policy("smc:bag_depth=0.33,bag_max_speed=0.2").gains == SMCGains(
         bag_depth=0.33, bag_max_speed=0.2
     )
+
+
+def _despin_run(gains: SMCGains, omega, until: float) -> tuple[np.ndarray, np.ndarray]:
+    """The desired corner positions [m] (K, 4, 3) and times [s] (K,) of an SMC ticking every
+    0.05 s from contact at t = 1 s to ``until``, the debris spinning at ``omega`` [rad/s]."""
+    pol = SMCPolicy(gains)
+    ts, xs = [], []
+    for k in range(round((until - 1.0) / 0.05) + 1):
+        t = 1.0 + 0.05 * k
+        o = make_obs(1, t=t, tsc=t - 1.0, pos=CORNERS)
+        o[:, SL["debris_omega"]] = omega
+        pol.act(o)
+        ts.append(float(o[0, SL["time"]][0]))
+        xs.append(pol.desired(o)[0][0])
+    return np.array(ts), np.array(xs)
+
+
+def test_smc_despin_turns_the_corners_rigidly_against_the_spin() -> None:
+    # With despin_gain k the desired formation of the four corners turns about its centroid at
+    # Omega = -k omega (at most despin_max_rate), ramped in over despin_ramp after the close.
+    # The drag-only SMC keeps the formation's z level, so about z the turn is one of (x, y).
+    g = SMCGains(bag_depth=None, despin_gain=0.5)
+    end = 1.0 + g.close_time  # the end of the close
+    t, xs = _despin_run(g, [0.0, 0.0, 0.4], until=end + g.despin_ramp + 3.0)
+    _, plain = _despin_run(DRAG_ONLY, [0.0, 0.0, 0.4], until=end + g.despin_ramp + 3.0)
+    # Until the close ends it is the SMC without the twist, bit for bit.
+    before = t <= end + 1e-6
+    assert np.array_equal(xs[before], plain[before])
+    # Rigid after the close: the corners' distances and the centroid are kept (to round-off:
+    # the chord is an exact rotation of each tick's formation).
+    dist = np.linalg.norm(xs[:, :, None] - xs[:, None], axis=-1)[~before]
+    np.testing.assert_allclose(dist, np.broadcast_to(dist[0], dist.shape), atol=1e-9)
+    c = xs.mean(axis=1)
+    np.testing.assert_allclose(
+        c[:, :2], np.broadcast_to(plain.mean(axis=1)[:, :2], c[:, :2].shape), atol=1e-9
+    )
+    np.testing.assert_allclose(xs[:, :, 2], plain[:, :, 2], atol=1e-12)
+    # The angle turned: -k omega_z = -0.2 rad/s once ramped in, so over the last 3 s -0.6 rad;
+    # since the close the integral of the linear ramp, 0.2 (despin_ramp / 2 + 3 s) = 0.7 rad,
+    # which the reference's 0.05 s zero-order hold of the ramp misses by at most one tick of
+    # the rate, 0.01 rad.
+    r0 = xs[:, 0, :2] - c[:, :2]
+    ang = np.unwrap(np.arctan2(r0[:, 1], r0[:, 0]))
+    ramped = t >= end + g.despin_ramp + 0.05 - 1e-6
+    rate = np.diff(ang[ramped]) / np.diff(t[ramped])
+    np.testing.assert_allclose(rate, -0.2, rtol=1e-5)
+    turned = ang[-1] - ang[before][-1]
+    assert abs(turned - (-0.2 * (g.despin_ramp / 2 + 3.0))) <= 0.2 * 0.05 + 1e-9
+    # The rate is capped: omega_z = 4 rad/s asks 2 rad/s, the corners turn at despin_max_rate.
+    g = replace(g, despin_max_rate=0.5)
+    t, xs = _despin_run(g, [0.0, 0.0, 4.0], until=end + g.despin_ramp + 1.0)
+    r0 = xs[:, 0, :2] - xs[:, :, :2].mean(axis=1)
+    ang = np.unwrap(np.arctan2(r0[:, 1], r0[:, 0]))
+    ramped = t >= end + g.despin_ramp + 0.05 - 1e-6
+    np.testing.assert_allclose(np.diff(ang[ramped]) / np.diff(t[ramped]), -0.5, rtol=1e-5)
+    # By default (DespinAxes.AXIAL) a tumble about x changes nothing: the formation stays level.
+    _, plain = _despin_run(DRAG_ONLY, [0.4, 0.0, 0.0], until=end + g.despin_ramp + 1.0)
+    _, xs = _despin_run(g, [0.4, 0.0, 0.0], until=end + g.despin_ramp + 1.0)
+    assert np.array_equal(xs, plain)
+    # With DespinAxes.ALL it tilts the formation about x: y and z of each corner turn, x stays.
+    g = replace(g, despin_axes=DespinAxes.ALL)
+    t, xs = _despin_run(g, [0.4, 0.0, 0.0], until=end + g.despin_ramp + 1.0)
+    _, plain = _despin_run(DRAG_ONLY, [0.4, 0.0, 0.0], until=end + g.despin_ramp + 1.0)
+    np.testing.assert_allclose(xs[:, :, 0], plain[:, :, 0], atol=1e-12)
+    r = xs - xs.mean(axis=1, keepdims=True)
+    rp = plain - plain.mean(axis=1, keepdims=True)
+    ang = np.arctan2(r[:, 1, 2], r[:, 1, 1]) - np.arctan2(rp[:, 1, 2], rp[:, 1, 1])
+    assert abs(ang[-1] - (-0.2 * (g.despin_ramp / 2 + 1.0))) <= 0.2 * 0.05 + 1e-9
+    for bad in (
+        {"despin_gain": 0.0},
+        {"despin_gain": float("nan")},
+        {"despin_max_rate": 0.0},
+        {"despin_ramp": -1.0},
+        {"despin_axes": "diagonal"},
+    ):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            SMCGains(**bad)
+    assert make_policy("smc:despin_gain=0.5").gains == SMCGains(despin_gain=0.5)
+    assert make_policy("smc:despin_gain=0.5,despin_axes=all").gains.despin_axes is DespinAxes.ALL
+    assert SMCGains().despin_gain is None
 
 
 def test_smc_memory_reset_and_new_episode() -> None:

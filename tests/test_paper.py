@@ -65,6 +65,27 @@ def test_the_smc_captures_an_ensemble_of_paper_d(tmp_path: Path) -> None:
     assert data["captured"] >= 7, data["failed"]
 
 
+@pytest.mark.slow  # two ensembles of 8 captures of 20 s (about 50 s)
+def test_the_despin_twist_lowers_the_residual_spin_of_paper_a(tmp_path: Path) -> None:
+    # SMCGains.despin_gain turns the corners' formation against the debris' spin about the
+    # bag's axis after the close. On paper-a (whose spin is left about that axis) it kept every
+    # capture and lowered the median residual spin from 0.337 to 0.119 rad/s over these 8
+    # copies (x 0.35), and x 0.36 and x 0.37 over 16 and 32 (0.126 against 0.337 rad/s). The
+    # bound x 0.6 is what is left of the measured drop after allowing the default's median to
+    # fall and the twist's to rise by a quarter each on another CPU, whose rounding changes the
+    # chaotic runs (README, "The despin twist").
+    from train.paper import ensemble_command
+
+    medians = {}
+    for smc in ("", "despin_gain=0.5"):
+        out = tmp_path / (smc or "default")
+        assert ensemble_command(out, scenarios=["paper-a"], copies=8, progress=False, smc=smc) == 0
+        data = json.loads((out / "ensemble.json").read_text())["scenarios"]["paper-a"]
+        assert data["captured"] == 8, (smc, data["failed"])
+        medians[smc] = data["spin_median_rad_s"]
+    assert medians["despin_gain=0.5"] <= 0.6 * medians[""], medians
+
+
 _cli = run_cli
 
 
