@@ -119,7 +119,7 @@ class DespinAxes(str, Enum):
     ALL = "all"
     """About all three: the formation also tilts against a tumble about x and y (b and c), and
     may then swing a corner into the debris (13-21 kN contact peaks in 2 of 64 random
-    episodes, measured)."""
+    episodes, measured with the twist starting at the end of the close)."""
 
 
 @dataclass(frozen=True)
@@ -287,32 +287,37 @@ class SMCGains:
       left a / d at 0.26 / 0.42 rad/s (default 0.34 / 0.60), 180 degrees 0.21 / 0.23, but 180
       over 8 s and 270 over 6 s spun a to 0.83-0.91 the other way, and 90 degrees with the spin
       left d at 0.90: the right turn depends on the spin left, so the twist is fed back,
-      Omega = -k omega_debris after the close (k = 1 at 1 rad/s made the corners chase a
-      tumbling signal, 51-119 N s of fuel, and left 0.36 / 0.39; k = 0.2 too little, 0.31 /
-      0.51; k = 0.5 at 0.5 rad/s 0.12 / 0.48). Over 16 copies of d (twisting about all three
-      axes) the cap set d's median: 0.48 rad/s at a cap of 0.5 rad/s, 0.37 at 0.75, 0.21 at 1,
-      0.31 at 1.25 (2 not captured), 0.48 at 2; 32 copies at 1 rad/s: 0.28. About the bag's
-      axis only (``DespinAxes.AXIAL``, the default) against all three (``ALL``), 32 copies
-      each, captures and median residual spin [rad/s]:
+      Omega = -k omega_debris (about the bag's axis, from the end of the close: k = 1 at
+      1 rad/s made the corners chase a tumbling signal, 51-119 N s of fuel, and left 0.36 /
+      0.39; k = 0.2 too little, 0.31 / 0.51; k = 0.5 at 0.5 rad/s 0.12 / 0.48; k = 0.75 lost a
+      in 1 of 16). Over 16 copies of d (twisting about all three axes) the cap set d's median:
+      0.48 rad/s at a cap of 0.5 rad/s, 0.37 at 0.75, 0.21 at 1, 0.31 at 1.25 (2 not
+      captured), 0.48 at 2. The start (16 copies of a and d, the twist then turning the closing
+      formation's increments, not yet the whole formation): 1 s after contact lost d in 5 of 16,
+      2 s left a / d at 0.089 / 0.28 rad/s, 3 s 0.11 / 0.24 (1 lost), 4 s (the end of the
+      close) 0.12 / 0.31. Over 32-copy ensembles (``netcapture ensemble --copies 32 --smc
+      despin_gain=0.5,...``), captures and median residual spin [rad/s]:
 
-      =========================  ==========  ==========  ==========  ==========
-      SMC                         a           b           c           d
-      =========================  ==========  ==========  ==========  ==========
-      default (no twist)          32, 0.337   32, 0.125   32, 0.244   32, 0.563
-      despin_gain=0.5 (axial)     32, 0.126   32, 0.124   32, 0.239   31, 0.228
-      despin_gain=0.5, all axes   32, 0.136   32, 0.083   32, 0.172   32, 0.277
-      =========================  ==========  ==========  ==========  ==========
+      ===============================  ==========  ==========  ==========  ==========
+      SMC                               a           b           c           d
+      ===============================  ==========  ==========  ==========  ==========
+      default (no twist)                32, 0.337   32, 0.125   32, 0.244   32, 0.563
+      despin_gain=0.5 (axial, 2 s)      32, 0.081   32, 0.124   32, 0.230   30, 0.241
+      ... despin_start=4                32, 0.136   32, 0.124   32, 0.239   32, 0.240
+      ... despin_axes=all               32, 0.141   32, 0.148   30, 0.090   31, 0.210
+      ===============================  ==========  ==========  ==========  ==========
 
-      The axial twist brakes a and d, whose spin is about the bag's axis, 2.5-2.7 times; b and
-      c keep a tumble about x or y (|omega_z| 0.006 and 0.035 rad/s of their 0.12 and 0.24),
-      which only the tilt of ``ALL`` reaches (b: 29 of 32 copies at or below 0.1 rad/s), but
-      tilting the formation swung corners into the debris in 2 of the 64 random 12 s episodes
-      of ``netcapture evaluate --seed 2000`` (contact peaks of 13 and 21 kN), so the tilt is
-      not the default of the option. Why it is opt-in: it costs fuel (paper's single runs
-      26.3 / 15.0 / 15.8 / 55.2 N s against 14.2 / 14.5 / 14.2 / 17.7), and on the env's 12 s
-      episodes it starts 4 s after contact and has no time to act: on the 64 random episodes of
-      ``--seed 2000`` 52 captures against 51, mean residual spin 1.07 against 1.03 rad/s, 33.2
-      against 15.3 N s, and paper-a not enveloped at 12 s.
+      The axial twist brakes a and d, whose spin is about the bag's axis (a: 24 of 32 copies
+      at or below 0.1 rad/s); b and c keep a tumble about x or y (|omega_z| 0.006 and 0.035
+      rad/s of their 0.12 and 0.24), which only the tilt of ``ALL`` reaches, at the price of
+      captures, and tilting the formation swung corners into the debris in 2 of the 64 random
+      12 s episodes of ``netcapture evaluate --seed 2000`` (contact peaks of 13 and 21 kN,
+      with the twist then starting at the end of the close), so the tilt is not the option's
+      default. Why the option is opt-in: it costs fuel (the paper's single runs 23.8 / 15.0 /
+      15.2 / 70.0 N s against 14.2 / 14.5 / 14.2 / 17.7), d's captures may drop (30 of 32),
+      and the env's 12 s episodes end before it pays: on the 64 random episodes of
+      ``--seed 2000`` 49 captures against 51, the same mean residual spin (1.02 against
+      1.03 rad/s) for 36.7 against 15.3 N s, and paper-a not yet enveloped at 12 s.
     """
 
     alpha: float = 1.0
@@ -372,7 +377,7 @@ class SMCGains:
     the lead at ``bag_depth`` from both sides (lower spin in a and c, but a's envelopment dips
     below the threshold in mid-run; see the class docstring)."""
     despin_gain: float | None = None
-    """CLOSE_AND_DRAG: if set, k [-] of the despin twist (opt-in): from the end of the close
+    """CLOSE_AND_DRAG: if set, k [-] of the despin twist (opt-in): from ``despin_start`` on
     the desired positions of the four corners turn rigidly about their centroid at
     Omega = -k omega_debris (world frame; at most ``despin_max_rate``, ramped in over
     ``despin_ramp``), so the bag turns against the debris' spin and its friction brakes it (see
@@ -380,13 +385,17 @@ class SMCGains:
     despin_max_rate: float = 1.0
     """CLOSE_AND_DRAG with ``despin_gain``: the fastest the corners' formation turns [rad/s]
     (0.2 m/s at a corner 0.2 m from the centroid). It binds only in d, whose debris still spins
-    at 3-4 rad/s at the end of the close (see the class docstring for the measured choice)."""
+    at 4-5 rad/s when the twist starts (see the class docstring for the measured choice)."""
     despin_axes: DespinAxes = DespinAxes.AXIAL
     """CLOSE_AND_DRAG with ``despin_gain``: which components of the debris' spin the twist
     acts on (``DespinAxes``)."""
+    despin_start: float = 2.0
+    """CLOSE_AND_DRAG with ``despin_gain``: when the twist starts [s after first contact]:
+    halfway through the default 4 s close (measured against 0, 1, 3 and 4 s in the class
+    docstring)."""
     despin_ramp: float = 1.0
     """CLOSE_AND_DRAG with ``despin_gain``: the twist's rate rises linearly from zero over this
-    time [s] after the close, so the desired velocity stays continuous."""
+    time [s] from ``despin_start``, so the desired velocity stays continuous."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.despin_axes, DespinAxes):
@@ -452,6 +461,8 @@ class SMCGains:
             raise ValueError(
                 f"despin_max_rate: must be finite and > 0 rad/s, got {self.despin_max_rate!r}"
             )
+        if not (np.isfinite(self.despin_start) and self.despin_start >= 0):
+            raise ValueError(f"despin_start: must be finite and >= 0 s, got {self.despin_start!r}")
         if not (np.isfinite(self.despin_ramp) and self.despin_ramp >= 0):
             raise ValueError(f"despin_ramp: must be finite and >= 0 s, got {self.despin_ramp!r}")
         if not (np.isfinite(self.xi) and self.xi >= 0):
@@ -481,6 +492,12 @@ class _SMCMemory:
     """Integral of the reference velocities given to ``act`` [m], (B, 4, 3)."""
     last_dv: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 3)))
     """The reference velocity of the last ``act`` [m/s], (B, 4, 3)."""
+    rot: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 3)))
+    """The despin twist's rotation of the formation so far, (B, 3, 3)."""
+    rot_offset: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 3)))
+    """The despin twist's part of ``offset`` [m], (B, 4, 3)."""
+    last_rot_dv: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 3)))
+    """The despin twist's part of ``last_dv`` [m/s], (B, 4, 3)."""
 
     def resize(self, b: int) -> None:
         self.started = np.zeros(b, bool)
@@ -489,6 +506,9 @@ class _SMCMemory:
         self.last_t = np.full(b, -np.inf)
         self.offset = np.zeros((b, 4, 3))
         self.last_dv = np.zeros((b, 4, 3))
+        self.rot = np.tile(np.eye(3), (b, 1, 1))
+        self.rot_offset = np.zeros((b, 4, 3))
+        self.last_rot_dv = np.zeros((b, 4, 3))
 
 
 class SMCPolicy(Policy):
@@ -612,6 +632,7 @@ class SMCPolicy(Policy):
         # The reference moved at the last tick's velocity until this one.
         tick = np.where(mem.started, t - mem.last_t, 0.0)
         mem.offset += mem.last_dv * tick[:, None, None]
+        mem.rot_offset += mem.last_rot_dv * tick[:, None, None]
         mem.last_t = t.copy()
         start = ~mem.started & (tsc >= 0)
         if start.any():
@@ -619,12 +640,14 @@ class SMCPolicy(Policy):
             mem.p0[start] = pos[start]
             mem.t0[start] = t[start]
             mem.offset[start] = 0.0
+            mem.rot[start] = np.eye(3)
+            mem.rot_offset[start] = 0.0
         thrust = np.zeros((b, 4, 3))
         on = mem.started
         bag = self._bag_depth_dv(o, pos)
         if bag is not None:
             dv = bag if dv is None else dv + bag
-        despin = self._despin_dv(o, tick)
+        despin = self._despin_dv(o, tick, dv)
         if despin is not None:
             dv = despin if dv is None else dv + despin
         mem.last_dv = np.zeros((b, 4, 3)) if dv is None else np.where(on[:, None, None], dv, 0.0)
@@ -647,44 +670,58 @@ class SMCPolicy(Policy):
         a = self.action_map.action(thrust.reshape(b, ACTION_DIM))
         return a[0] if single else a
 
-    def _despin_dv(self, o: np.ndarray, tick: np.ndarray) -> np.ndarray | None:
+    def _despin_dv(
+        self, o: np.ndarray, tick: np.ndarray, dv: np.ndarray | None
+    ) -> np.ndarray | None:
         """The change of the desired velocity [m/s] (B, 4, 3) that ``gains.despin_gain`` asks
-        for, or None without it: the chord velocity that turns each env's four desired corner
-        positions (this tick's) rigidly about their centroid by Omega tau, with
-        Omega = -despin_gain omega_debris [rad/s] (at most
-        ``despin_max_rate``, ramped in over ``despin_ramp`` after the close), tau the last
-        tick [s]. A chord, not Omega x r: over a 0.05 s tick at 0.5 rad/s the tangent would
-        widen the formation by 3e-4 a tick (9 % over 15 s)."""
+        for, or None without it.
+
+        The twist turns each env's whole desired formation rigidly about its centroid: the
+        corners are asked to be at c + Q (x_u - c), x_u the desired positions without the twist
+        (the close, the drag and the other reference velocities ``dv``), c their centroid and Q
+        the rotation accumulated at Omega = -despin_gain omega_debris [rad/s] (at most
+        ``despin_max_rate``, ramped in over ``despin_ramp`` from ``despin_start``). Returned is
+        the velocity that brings the twist's offset, (Q - I)(x_u - c), to its value at the next
+        tick, taken as long as the last one (the control period), with x_u there known exactly
+        (it is a function of time); so a formation still closing turns as a whole, and a closed
+        one turns on a chord, not on Omega x r (whose tangent would widen it by (Omega tau)^2 / 2
+        a tick: 9 % over 15 s at 0.5 rad/s and 0.05 s ticks)."""
         g = self.gains
         if g.despin_gain is None or g.trajectory is not SMCTrajectory.CLOSE_AND_DRAG:
             return None
         mem = self._mem
         b = o.shape[0]
-        out = np.zeros((b, 4, 3))
+        mem.last_rot_dv = np.zeros((b, 4, 3))
         tau = np.where(mem.started, o[:, self._sl["time"]][:, 0] - mem.t0, -np.inf)
-        after = tau - g.close_time
-        if not (after > 0).any():
-            return out
+        step = np.where(mem.started, tick, 0.0)
+        on = (tau > g.despin_start) & (step > 0)
+        if not on.any():
+            return mem.last_rot_dv.copy()
+        after = tau - g.despin_start
         if g.despin_ramp > 0:
             gate = np.clip(after / g.despin_ramp, 0.0, 1.0)
         else:
-            gate = (after > 0).astype(float)
+            gate = np.ones(b)
         omega = -g.despin_gain * o[:, self._sl["debris_omega"]]
         if g.despin_axes is DespinAxes.AXIAL:
             omega[:, :2] = 0.0
         rate = np.sqrt(np.sum(omega * omega, axis=1))
         scale = np.minimum(1.0, g.despin_max_rate / np.maximum(rate, 1e-300)) * gate
-        omega = omega * scale[:, None]
-        xd, _, _ = self._desired(o)
-        xd = xd + mem.offset
-        r = xd - xd.mean(axis=1, keepdims=True)
-        # The chord over the coming tick, taken as long as the last one (the control period).
-        step = np.where(tick > 0, tick, 0.0)
-        rot = _rotation(omega * step[:, None])
-        chord = np.einsum("bij,bkj->bki", rot, r) - r
-        ok = (step > 0)[:, None, None]
-        out = np.divide(chord, step[:, None, None], out=np.zeros_like(chord), where=ok)
-        return np.where((after > 0)[:, None, None], out, 0.0)
+        omega = omega * np.where(on, scale, 0.0)[:, None]
+        rot = np.einsum("bij,bjk->bik", _rotation(omega * step[:, None]), mem.rot)
+        mem.rot = np.where(on[:, None, None], rot, mem.rot)
+        # The desired positions without the twist at the next tick.
+        target = o[:, self._sl["target"]].reshape(b, 4, 3)
+        x_next, _, _ = _close_and_drag(mem.p0, target, np.maximum(tau, 0.0) + step, g)
+        x_next = x_next + mem.offset - mem.rot_offset
+        if dv is not None:
+            x_next = x_next + dv * step[:, None, None]
+        r = x_next - x_next.mean(axis=1, keepdims=True)
+        want = np.einsum("bij,bkj->bki", mem.rot, r) - r
+        safe = np.where(on, step, 1.0)[:, None, None]
+        out = np.where(on[:, None, None], (want - mem.rot_offset) / safe, 0.0)
+        mem.last_rot_dv = out
+        return out.copy()
 
     def _bag_depth_dv(self, o: np.ndarray, pos: np.ndarray) -> np.ndarray | None:
         """The change of the desired velocity [m/s] (B, 4, 3) that ``gains.bag_depth`` asks for

@@ -396,61 +396,69 @@ def _despin_run(gains: SMCGains, omega, until: float) -> tuple[np.ndarray, np.nd
     return np.array(ts), np.array(xs)
 
 
+def _angle(xs: np.ndarray, plain: np.ndarray, axis: tuple[int, int]) -> np.ndarray:
+    """The angle [rad] (K,) that turns the plain SMC's corner 1 about the formation's centroid
+    onto the twisted one's, in the plane of the two coordinates ``axis``."""
+    a, b = axis
+    r = xs[:, 1] - xs.mean(axis=1)
+    rp = plain[:, 1] - plain.mean(axis=1)
+    return np.unwrap(np.arctan2(r[:, b], r[:, a]) - np.arctan2(rp[:, b], rp[:, a]))
+
+
 def test_smc_despin_turns_the_corners_rigidly_against_the_spin() -> None:
-    # With despin_gain k the desired formation of the four corners turns about its centroid at
-    # Omega = -k omega (at most despin_max_rate), ramped in over despin_ramp after the close.
-    # The drag-only SMC keeps the formation's z level, so about z the turn is one of (x, y).
+    # With despin_gain k the desired formation of the four corners is the plain SMC's turned
+    # about its centroid, at Omega = -k omega (at most despin_max_rate), ramped in over
+    # despin_ramp from despin_start (3 s here, halfway through the close: the closing
+    # formation turns as a whole). The drag-only SMC keeps the formation level.
     g = SMCGains(bag_depth=None, despin_gain=0.5)
-    end = 1.0 + g.close_time  # the end of the close
-    t, xs = _despin_run(g, [0.0, 0.0, 0.4], until=end + g.despin_ramp + 3.0)
-    _, plain = _despin_run(DRAG_ONLY, [0.0, 0.0, 0.4], until=end + g.despin_ramp + 3.0)
-    # Until the close ends it is the SMC without the twist, bit for bit.
-    before = t <= end + 1e-6
+    start = 1.0 + g.despin_start
+    until = start + g.despin_ramp + 5.0
+    t, xs = _despin_run(g, [0.0, 0.0, 0.4], until=until)
+    _, plain = _despin_run(DRAG_ONLY, [0.0, 0.0, 0.4], until=until)
+    # Until the twist starts it is the SMC without it, bit for bit.
+    before = t <= start + 1e-6
     assert np.array_equal(xs[before], plain[before])
-    # Rigid after the close: the corners' distances and the centroid are kept (to round-off:
-    # the chord is an exact rotation of each tick's formation).
-    dist = np.linalg.norm(xs[:, :, None] - xs[:, None], axis=-1)[~before]
-    np.testing.assert_allclose(dist, np.broadcast_to(dist[0], dist.shape), atol=1e-9)
-    c = xs.mean(axis=1)
-    np.testing.assert_allclose(
-        c[:, :2], np.broadcast_to(plain.mean(axis=1)[:, :2], c[:, :2].shape), atol=1e-9
-    )
+    # Rigid at every tick, closing or closed: the corners' distances and the centroid are the
+    # plain SMC's (to round-off: each tick's offset is the exact rotation of the next tick's
+    # plain formation, whose tick is the last one's to the float32 clock's 1e-7 s).
+    dist = np.linalg.norm(xs[:, :, None] - xs[:, None], axis=-1)
+    plain_dist = np.linalg.norm(plain[:, :, None] - plain[:, None], axis=-1)
+    np.testing.assert_allclose(dist, plain_dist, atol=1e-8)
+    np.testing.assert_allclose(xs.mean(axis=1), plain.mean(axis=1), atol=1e-8)
     np.testing.assert_allclose(xs[:, :, 2], plain[:, :, 2], atol=1e-12)
-    # The angle turned: -k omega_z = -0.2 rad/s once ramped in, so over the last 3 s -0.6 rad;
-    # since the close the integral of the linear ramp, 0.2 (despin_ramp / 2 + 3 s) = 0.7 rad,
-    # which the reference's 0.05 s zero-order hold of the ramp misses by at most one tick of
-    # the rate, 0.01 rad.
-    r0 = xs[:, 0, :2] - c[:, :2]
-    ang = np.unwrap(np.arctan2(r0[:, 1], r0[:, 0]))
-    ramped = t >= end + g.despin_ramp + 0.05 - 1e-6
-    rate = np.diff(ang[ramped]) / np.diff(t[ramped])
-    np.testing.assert_allclose(rate, -0.2, rtol=1e-5)
-    turned = ang[-1] - ang[before][-1]
-    assert abs(turned - (-0.2 * (g.despin_ramp / 2 + 3.0))) <= 0.2 * 0.05 + 1e-9
+    # The angle turned: -k omega_z = -0.2 rad/s once ramped in, and since the start the
+    # integral of the linear ramp, 0.2 (despin_ramp / 2 + 5 s) = 1.1 rad, which the
+    # reference's 0.05 s zero-order hold of the ramp misses by at most one tick of the rate,
+    # 0.01 rad.
+    ang = _angle(xs, plain, (0, 1))
+    ramped = t >= start + g.despin_ramp + 0.05 - 1e-6
+    # Each tick turns by the rate times the last tick, measured here over this one: both are
+    # differences of float32 times, each within an ulp at `until` of the true 0.05 s.
+    clock = float(2 * np.spacing(np.float32(until))) / 0.05
+    np.testing.assert_allclose(np.diff(ang[ramped]) / np.diff(t[ramped]), -0.2, rtol=2 * clock)
+    assert abs(ang[-1] - (-0.2 * (g.despin_ramp / 2 + 5.0))) <= 0.2 * 0.05 + 1e-9
     # The rate is capped: omega_z = 4 rad/s asks 2 rad/s, the corners turn at despin_max_rate.
     g = replace(g, despin_max_rate=0.5)
-    t, xs = _despin_run(g, [0.0, 0.0, 4.0], until=end + g.despin_ramp + 1.0)
-    r0 = xs[:, 0, :2] - xs[:, :, :2].mean(axis=1)
-    ang = np.unwrap(np.arctan2(r0[:, 1], r0[:, 0]))
-    ramped = t >= end + g.despin_ramp + 0.05 - 1e-6
-    np.testing.assert_allclose(np.diff(ang[ramped]) / np.diff(t[ramped]), -0.5, rtol=1e-5)
+    t, xs = _despin_run(g, [0.0, 0.0, 4.0], until=start + g.despin_ramp + 1.0)
+    _, plain = _despin_run(DRAG_ONLY, [0.0, 0.0, 4.0], until=start + g.despin_ramp + 1.0)
+    ang = _angle(xs, plain, (0, 1))
+    ramped = t >= start + g.despin_ramp + 0.05 - 1e-6
+    np.testing.assert_allclose(np.diff(ang[ramped]) / np.diff(t[ramped]), -0.5, rtol=2 * clock)
     # By default (DespinAxes.AXIAL) a tumble about x changes nothing: the formation stays level.
-    _, plain = _despin_run(DRAG_ONLY, [0.4, 0.0, 0.0], until=end + g.despin_ramp + 1.0)
-    _, xs = _despin_run(g, [0.4, 0.0, 0.0], until=end + g.despin_ramp + 1.0)
+    _, plain = _despin_run(DRAG_ONLY, [0.4, 0.0, 0.0], until=start + g.despin_ramp + 1.0)
+    _, xs = _despin_run(g, [0.4, 0.0, 0.0], until=start + g.despin_ramp + 1.0)
     assert np.array_equal(xs, plain)
     # With DespinAxes.ALL it tilts the formation about x: y and z of each corner turn, x stays.
     g = replace(g, despin_axes=DespinAxes.ALL)
-    t, xs = _despin_run(g, [0.4, 0.0, 0.0], until=end + g.despin_ramp + 1.0)
-    _, plain = _despin_run(DRAG_ONLY, [0.4, 0.0, 0.0], until=end + g.despin_ramp + 1.0)
+    t, xs = _despin_run(g, [0.4, 0.0, 0.0], until=start + g.despin_ramp + 1.0)
     np.testing.assert_allclose(xs[:, :, 0], plain[:, :, 0], atol=1e-12)
-    r = xs - xs.mean(axis=1, keepdims=True)
-    rp = plain - plain.mean(axis=1, keepdims=True)
-    ang = np.arctan2(r[:, 1, 2], r[:, 1, 1]) - np.arctan2(rp[:, 1, 2], rp[:, 1, 1])
+    ang = _angle(xs, plain, (1, 2))
     assert abs(ang[-1] - (-0.2 * (g.despin_ramp / 2 + 1.0))) <= 0.2 * 0.05 + 1e-9
     for bad in (
         {"despin_gain": 0.0},
         {"despin_gain": float("nan")},
         {"despin_max_rate": 0.0},
+        {"despin_start": -1.0},
         {"despin_ramp": -1.0},
         {"despin_axes": "diagonal"},
     ):

@@ -68,12 +68,12 @@ def test_the_smc_captures_an_ensemble_of_paper_d(tmp_path: Path) -> None:
 @pytest.mark.slow  # two ensembles of 8 captures of 20 s (about 50 s)
 def test_the_despin_twist_lowers_the_residual_spin_of_paper_a(tmp_path: Path) -> None:
     # SMCGains.despin_gain turns the corners' formation against the debris' spin about the
-    # bag's axis after the close. On paper-a (whose spin is left about that axis) it kept every
-    # capture and lowered the median residual spin from 0.337 to 0.119 rad/s over these 8
-    # copies (x 0.35), and x 0.36 and x 0.37 over 16 and 32 (0.126 against 0.337 rad/s). The
-    # bound x 0.6 is what is left of the measured drop after allowing the default's median to
-    # fall and the twist's to rise by a quarter each on another CPU, whose rounding changes the
-    # chaotic runs (README, "The despin twist").
+    # bag's axis. On paper-a (whose spin is left about that axis) it kept every capture and
+    # lowered the median residual spin from 0.337 to 0.060 rad/s over these 8 copies (x 0.18),
+    # and from 0.337 to 0.081 over 32 (x 0.24), the two ranges apart (8 copies: 0.30-0.37
+    # against 0.02-0.13 rad/s). The bound x 0.6, 2.5 times the ratio over 32 copies and 3.3
+    # times that over these 8, leaves room for another CPU's rounding, which changes the
+    # chaotic runs (README, "The despin twist"); without the twist the ratio is 1.
     from train.paper import ensemble_command
 
     medians = {}
