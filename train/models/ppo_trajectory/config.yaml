@@ -26,6 +26,11 @@ residual_smc:  # the SMC it was trained on (every agents.SMCGains field)
   bag_gain: 0.2
   bag_max_speed: 0.2
   bag_min_speed: null
+  despin_gain: null  # the despin twist came later (off: the SMC it was trained on)
+  despin_max_rate: 1.0
+  despin_axes: axial
+  despin_start: 2.0
+  despin_ramp: 1.0
 checkpoint_every: 20000
 env:
   w_drag: 0
