@@ -398,21 +398,15 @@ class SMCGains:
     time [s] from ``despin_start``, so the desired velocity stays continuous."""
 
     def __post_init__(self) -> None:
-        if not isinstance(self.despin_axes, DespinAxes):
-            try:
-                object.__setattr__(self, "despin_axes", DespinAxes(self.despin_axes))
+        for name, kind in (("trajectory", SMCTrajectory), ("despin_axes", DespinAxes)):
+            value = getattr(self, name)
+            if isinstance(value, kind):
+                continue
+            try:  # an enum field given by its value (a config, a command line)
+                object.__setattr__(self, name, kind(value))
             except ValueError:
                 raise ValueError(
-                    f"despin_axes: must be one of {[a.value for a in DespinAxes]}, "
-                    f"got {self.despin_axes!r}"
-                ) from None
-        if not isinstance(self.trajectory, SMCTrajectory):
-            try:
-                object.__setattr__(self, "trajectory", SMCTrajectory(self.trajectory))
-            except ValueError:
-                raise ValueError(
-                    f"trajectory: must be one of {[t.value for t in SMCTrajectory]}, "
-                    f"got {self.trajectory!r}"
+                    f"{name}: must be one of {[k.value for k in kind]}, got {value!r}"
                 ) from None
         for name in (
             "alpha",
