@@ -118,8 +118,8 @@ class DespinAxes(str, Enum):
     The default: it brakes the spin about the axis that a-d keep (paper-d's 6.28 rad/s)."""
     ALL = "all"
     """About all three: the formation also tilts against a tumble about x and y (b and c), and
-    may then swing a corner into the debris (13-21 kN contact peaks in 2 of 64 random
-    episodes, measured with the twist starting at the end of the close)."""
+    may then swing a corner into the debris (contact peaks above 1 kN, up to 54 kN, in 7 of
+    the 68 episodes of ``netcapture evaluate --episodes 64 --seed 2000``, measured)."""
 
 
 @dataclass(frozen=True)
@@ -310,11 +310,12 @@ class SMCGains:
       The axial twist brakes a and d, whose spin is about the bag's axis (a: 24 of 32 copies
       at or below 0.1 rad/s); b and c keep a tumble about x or y (|omega_z| 0.006 and 0.035
       rad/s of their 0.12 and 0.24), which only the tilt of ``ALL`` reaches, at the price of
-      captures, and tilting the formation swung corners into the debris in 2 of the 64 random
-      12 s episodes of ``netcapture evaluate --seed 2000`` (contact peaks of 13 and 21 kN,
-      with the twist then starting at the end of the close), so the tilt is not the option's
-      default. Why the option is opt-in: it costs fuel (the paper's single runs 23.8 / 15.0 /
-      15.2 / 70.0 N s against 14.2 / 14.5 / 14.2 / 17.7), d's captures may drop (30 of 32),
+      captures, and tilting the formation swings corners into the debris: contact peaks
+      above 1 kN (up to 54 kN) in 7 of the 68 12 s episodes of ``netcapture evaluate
+      --episodes 64 --seed 2000`` (in 2, 13 and 21 kN, with the twist starting at the end of
+      the close), so the tilt is not the option's default. Why the option is opt-in: it costs
+      fuel (the paper's single runs 23.8 / 15.0 / 15.2 / 70.0 N s against 14.2 / 14.5 / 14.2 /
+      17.7), d's captures may drop (30 of 32),
       and the env's 12 s episodes end before it pays: on the 64 random episodes of
       ``--seed 2000`` 49 captures against 51, the same mean residual spin (1.02 against
       1.03 rad/s) for 36.7 against 15.3 N s, and paper-a not yet enveloped at 12 s.
