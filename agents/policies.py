@@ -741,14 +741,14 @@ class SMCPolicy(Policy):
 
 
 def _rotation(phi: np.ndarray) -> np.ndarray:
-    """Rotation matrices (B, 3, 3) of rotation vectors phi [rad] (B, 3) (Rodrigues' formula)."""
-    angle = np.sqrt(np.sum(phi * phi, axis=1))
-    axis = np.divide(phi, angle[:, None], out=np.zeros_like(phi), where=angle[:, None] > 0)
-    k = np.zeros((phi.shape[0], 3, 3))
-    k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -axis[:, 2], axis[:, 1], -axis[:, 0]
-    k[:, 1, 0], k[:, 2, 0], k[:, 2, 1] = axis[:, 2], -axis[:, 1], axis[:, 0]
-    s, c = np.sin(angle)[:, None, None], np.cos(angle)[:, None, None]
-    return np.eye(3) + s * k + (1.0 - c) * (k @ k)
+    """Rotation matrices (B, 3, 3) of rotation vectors phi [rad] (B, 3): the exact rotation by
+    |phi| about phi, through its unit quaternion (cos(|phi| / 2), sin(|phi| / 2) phi / |phi|)."""
+    from physics.rigid import quat_to_matrix
+
+    angle = np.sqrt(np.sum(phi * phi, axis=1, keepdims=True))
+    # sin(a / 2) / a, with its limit 1 / 2 at a = 0.
+    half = np.divide(np.sin(0.5 * angle), angle, out=np.full_like(angle, 0.5), where=angle > 0)
+    return quat_to_matrix(np.concatenate([np.cos(0.5 * angle), half * phi], axis=1))
 
 
 def _close_and_drag(

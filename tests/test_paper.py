@@ -71,9 +71,10 @@ def test_the_despin_twist_lowers_the_residual_spin_of_paper_a(tmp_path: Path) ->
     # bag's axis. On paper-a (whose spin is left about that axis) it kept every capture and
     # lowered the median residual spin from 0.337 to 0.060 rad/s over these 8 copies (x 0.18),
     # and from 0.337 to 0.081 over 32 (x 0.24), the two ranges apart (8 copies: 0.30-0.37
-    # against 0.02-0.13 rad/s). The bound x 0.6, 2.5 times the ratio over 32 copies and 3.3
-    # times that over these 8, leaves room for another CPU's rounding, which changes the
-    # chaotic runs (README, "The despin twist"); without the twist the ratio is 1.
+    # against 0.02-0.13 rad/s). The bound x 0.6 lies midway between no effect (x 1, what the
+    # test would see without the twist) and the 32-copy figure (x 0.24), so another CPU's
+    # rounding, which changes the chaotic runs, may move either median by that much before it
+    # fails (README, "The despin twist").
     from train.paper import ensemble_command
 
     medians = {}
