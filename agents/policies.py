@@ -319,6 +319,29 @@ class SMCGains:
       and the env's 12 s episodes end before it pays: on the 64 random episodes of
       ``--seed 2000`` 49 captures against 51, the same mean residual spin (1.02 against
       1.03 rad/s) for 36.7 against 15.3 N s, and paper-a not yet enveloped at 12 s.
+
+      What no option here reaches: the tumble that b and c keep about x or y comes from the
+      take-up, not from the wrap. Measured on their single runs (with and without the twist
+      alike): the wrap brakes b's tumble from 0.82 rad/s at 6 s to 0.06 at 10.5 s, but while
+      the bag's bottom takes the debris up to the drag speed (its z speed 0.008 m/s at 8 s,
+      0.033 at 12.5 s; the corners at 0.04) the spin passes through zero and reverses, to
+      -0.13 rad/s by 13 s; then it stays (0.12 at 22 s), because the carried debris floats in
+      the bag with no contact force in most 50 ms windows. c's goes from +0.70 to -0.57 rad/s
+      over 11-13.3 s while its z speed rises from 0.014 to 0.030 m/s. Combining the options
+      (16 copies each, all 16 captured in every cell; median residual spin of a / b / c / d):
+      ``despin_gain=0.5,bag_gain=0.4`` 0.511 / 0.065 / 0.120 / 0.257 rad/s;
+      ``despin_gain=0.5,bag_min_speed=0`` (the corners hold the lead, so no take-up)
+      0.172 / 0.133 / 0.059 / 0.191; ``despin_gain=0.5,bag_min_speed=0.03`` 0.221 / 0.128 /
+      0.180 / 0.191; ``bag_min_speed=0.03`` 0.232 / 0.133 / 0.188 / 0.673. A push gated on
+      the spin (a scratch change, not kept: the floor of the following falls from
+      ``drag_speed`` to 0 as |omega| falls from 0.2 rad/s to 0, so the take-up stops once the
+      debris is despun; 8 copies each) left b at 0.074 rad/s (6 of 8 at or below 0.1; with the
+      twist 0.073, 8 of 8), but a, c and d where they were without the twist (0.337 / 0.269 /
+      0.598) and a at 0.148 with it (its axial spin, which the twist brakes only in the deep
+      bag): c's tumble had reversed past the gate before the corners slowed, and its debris
+      then rolls on the bag's bottom (omega_y -0.35 rad/s with a 6 mm/s drift along x, a
+      rolling radius of 1.7 cm), which friction does not brake. Each setting lowers one
+      scenario's spin and raises another's.
     """
 
     alpha: float = 1.0

@@ -185,6 +185,13 @@ def test_ensemble_members_are_the_scenario_and_its_offset_copies(tmp_path: Path)
     assert members[0]["offset_m"] == list(sc.offset)
     assert members[0]["residual_spin_rad_s"] == float(np.linalg.norm(alone["residual_spin_rad_s"]))
     assert members[0]["max_tension_N"] == alone["max_tension_N"]
+    # Each member's spin vector, and the split of the scenario's spins about the bag's axis (z).
+    assert members[0]["residual_omega_rad_s"] == list(alone["residual_spin_rad_s"])
+    omega = np.array([m["residual_omega_rad_s"] for m in members])
+    assert [m["residual_spin_rad_s"] for m in members] == [float(np.linalg.norm(o)) for o in omega]
+    assert data["spin_axial_median_rad_s"] == np.median(np.abs(omega[:, 2]))
+    assert data["spin_transverse_median_rad_s"] == np.median(np.hypot(omega[:, 0], omega[:, 1]))
+    assert data["spin_transverse_median_rad_s"] > 0 < data["spin_axial_median_rad_s"]
     for m, copy in zip(members[1:], offset_copies(sc, 3)[1:], strict=True):
         assert m["offset_m"] == list(copy.offset)
         assert np.hypot(*(np.subtract(copy.offset, sc.offset))) == pytest.approx(5e-4, rel=1e-12)

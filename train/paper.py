@@ -394,7 +394,9 @@ def ensemble_command(
     scenario and copies with the net's offset moved by 0.5 mm (``physics.offset_copies``), each for
     the paper's run length. Writes ensemble.md / .json into ``out``: per scenario the captures
     (enveloped at the end, no escape, collision or piercing, net intact), the residual spin's median
-    and range, the members at or below 0.1 rad/s, and the medians of the resolved peak tension and
+    and range, the members at or below 0.1 rad/s, the medians of its components about the bag's
+    axis (z) and across it (each member's final spin vector is in the JSON, world frame), and the
+    medians of the resolved peak tension and
     contact force. Why: single runs are chaotic (a 1e-7 change of the actions moved one run's
     median peak by 40 %), so a setting is compared on ensembles; a batch equals its single runs bit
     for bit, so member 0 is ``netcapture paper``'s run. ``smc`` and ``dt`` as in
@@ -421,7 +423,11 @@ def ensemble_command(
         oks = [success(s, scenario=n, allowable=allowable) for s in rec.summary]
         failed = [[_FAIL_CODE[k] for k in CAPTURE if not ok[k]] for ok in oks]
         captured = [not f for f in failed]
-        spin = np.array([float(np.linalg.norm(s["residual_spin_rad_s"])) for s in rec.summary])
+        omega = np.array([s["residual_spin_rad_s"] for s in rec.summary], dtype=float)  # (B, 3)
+        spin = np.array([float(np.linalg.norm(o)) for o in omega])  # as `netcapture paper`'s
+        # The bag's axis is world z (the approach and the drag): the despin twist acts on the
+        # spin about it, the take-up of the debris by the bag leaves a tumble about x or y.
+        axial, transverse = np.abs(omega[:, 2]), np.hypot(omega[:, 0], omega[:, 1])
         tension = np.array([s["max_tension_N"] for s in rec.summary])
         contact = np.array([s["max_contact_force_N"] for s in rec.summary])
         counts = Counter(code for f in failed for code in f)
@@ -435,6 +441,8 @@ def ensemble_command(
             "spin_min_rad_s": float(spin.min()),
             "spin_max_rad_s": float(spin.max()),
             "spin_at_most_0.1": int((spin <= 0.1).sum()),
+            "spin_axial_median_rad_s": float(np.median(axial)),
+            "spin_transverse_median_rad_s": float(np.median(transverse)),
             "max_tension_median_N": float(np.median(tension)),
             "max_contact_force_median_N": float(np.median(contact)),
             "members": [
@@ -443,11 +451,14 @@ def ensemble_command(
                     "captured": bool(c),
                     "failed": "".join(f),
                     "residual_spin_rad_s": float(w),
+                    "residual_omega_rad_s": [float(v) for v in o],
                     "envelopment_final": s["envelopment_final"],
                     "max_tension_N": s["max_tension_N"],
                     "max_contact_force_N": s["max_contact_force_N"],
                 }
-                for m, c, f, w, s in zip(members, captured, failed, spin, rec.summary, strict=True)
+                for m, c, f, w, o, s in zip(
+                    members, captured, failed, spin, omega, rec.summary, strict=True
+                )
             ],
         }
         r = results[n]
@@ -459,6 +470,7 @@ def ensemble_command(
                 f"{r['spin_median_rad_s']:.3f} "
                 f"[{r['spin_min_rad_s']:.3f}, {r['spin_max_rad_s']:.3f}]",
                 str(r["spin_at_most_0.1"]),
+                f"{r['spin_axial_median_rad_s']:.3f} / {r['spin_transverse_median_rad_s']:.3f}",
                 f"{spin[0]:.3f}",
                 f"{r['max_tension_median_N']:.1f}",
                 f"{r['max_contact_force_median_N']:.2f}",
@@ -470,6 +482,7 @@ def ensemble_command(
         "failed (members)",
         "residual spin, median [min, max] [rad/s]",
         "spin <= 0.1",
+        "about z / x-y, medians [rad/s]",
         "member 0's spin",
         "peak tension, median [N]",
         "peak contact force, median [N]",
@@ -485,7 +498,9 @@ def ensemble_command(
         + ". Captured: enveloped at the end (>= 0.7), no escape, collision or "
         "piercing, net intact; failed: how many members failed each (N not enveloped at the "
         "end, E escaped, C actuators collided, P pierced, B net broken; a member may fail "
-        "several). Member 0 is the scenario itself (`netcapture paper`'s run).",
+        "several). About z / x-y: the medians of the residual spin's component about the bag's "
+        "axis (z, the drag) and of the rest. Member 0 is the scenario itself (`netcapture "
+        "paper`'s run).",
         "",
         _table(head, rows),
         "",
