@@ -220,7 +220,7 @@ class SMCGains:
       from 0.36 and 0.34 to 0.14 and 0.16 rad/s (b: 0.18 either way; d, whose debris outruns
       the corners, 0.59 either way); 0.25 and 0.30 m captured fewer of a and b, 0.36 m left
       more spin, and limits at or past the taut depth (0.38-0.6 m, bag_gain 0.05-0.2) left
-      a / c at 0.14-0.38 rad/s or lost b (README, "A bag-depth limit"). It is off by default
+      a / c at 0.14-0.38 rad/s or lost b (docs/history.md, the bag-depth limit). It is off by default
       because the env's 12 s episodes end before it acts, and the trained residual policies
       use the default SMC.
 
