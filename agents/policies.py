@@ -220,9 +220,9 @@ class SMCGains:
       from 0.36 and 0.34 to 0.14 and 0.16 rad/s (b: 0.18 either way; d, whose debris outruns
       the corners, 0.59 either way); 0.25 and 0.30 m captured fewer of a and b, 0.36 m left
       more spin, and limits at or past the taut depth (0.38-0.6 m, bag_gain 0.05-0.2) left
-      a / c at 0.14-0.38 rad/s or lost b (docs/history.md, the bag-depth limit). It is off by default
-      because the env's 12 s episodes end before it acts, and the trained residual policies
-      use the default SMC.
+      a / c at 0.14-0.38 rad/s or lost b (docs/history.md, the bag-depth limit). It is off by
+      default because the env's 12 s episodes end before it acts, and the trained residual
+      policies use the default SMC.
 
       ``bag_max_speed`` (opt-in, with ``bag_depth``) lets the limit hold from both sides: the
       corners drag faster than ``drag_speed`` when the debris gains on them. Why: the ensembles of 8

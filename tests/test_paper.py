@@ -206,6 +206,7 @@ def test_ensemble_members_are_the_scenario_and_its_offset_copies(tmp_path: Path)
     for code in _FAIL_CODE.values():
         assert data["failed"].get(code, 0) == sum(code in m["failed"] for m in members)
     assert "| paper-a | " in (tmp_path / "ensemble.md").read_text()
+    assert (tmp_path / "ensemble.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(ValueError, match="copies: must be an integer >= 1"):
         ensemble_command(tmp_path, scenarios=["paper-a"], copies=0, progress=False)
     with pytest.raises(ValueError, match="members: must be an integer >= 1"):

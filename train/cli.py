@@ -740,6 +740,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="simulated time of each capture [s] (default: the paper's run length)",
     )
+    en.add_argument("--no-plots", action="store_true", help="skip ensemble.png")
     en.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     en.set_defaults(func=_ensemble)
 
@@ -864,6 +865,7 @@ def _ensemble(args: argparse.Namespace) -> int:
         dt=args.dt,
         smc=args.smc,
         duration=args.duration,
+        plots=not args.no_plots,
     )
 
 

@@ -389,6 +389,7 @@ def ensemble_command(
     dt: float | None = None,
     smc: str = "",
     duration: float | None = None,
+    plots: bool = True,
 ) -> int:
     """Each of ``scenarios`` as an ensemble of ``copies`` SMC captures, one batch each: the
     scenario and copies with the net's offset moved by 0.5 mm (``physics.offset_copies``), each for
@@ -396,11 +397,12 @@ def ensemble_command(
     (enveloped at the end, no escape, collision or piercing, net intact), the residual spin's median
     and range, the members at or below 0.1 rad/s, the medians of its components about the bag's
     axis (z) and across it (each member's final spin vector is in the JSON, world frame), and the
-    medians of the resolved peak tension and
-    contact force. Why: single runs are chaotic (a 1e-7 change of the actions moved one run's
-    median peak by 40 %), so a setting is compared on ensembles; a batch equals its single runs bit
-    for bit, so member 0 is ``netcapture paper``'s run. ``smc`` and ``dt`` as in
-    ``paper_command``; ``duration`` [s], if given, replaces the paper's run lengths."""
+    medians of the resolved peak tension and contact force; with ``plots``, ensemble.png: every
+    member's residual spin, about z and across it, per scenario, against the paper's 0.1 rad/s.
+    Why: single runs are chaotic (a 1e-7 change of the actions moved one run's median peak by
+    40 %), so a setting is compared on ensembles; a batch equals its single runs bit for bit, so
+    member 0 is ``netcapture paper``'s run. ``smc`` and ``dt`` as in ``paper_command``;
+    ``duration`` [s], if given, replaces the paper's run lengths."""
     from agents import SMCGains, smc_gains
     from physics import offset_copies, paper_scenario
 
@@ -510,9 +512,57 @@ def ensemble_command(
     (out / "ensemble.md").write_text("\n".join(md))
     payload = {**provenance, "dt_s": step, "scenarios": results}
     (out / "ensemble.json").write_text(json.dumps(payload, indent=2, default=float))
+    written = ["ensemble.md", "ensemble.json"]
+    if plots:
+        written.append(_ensemble_plot(out, results, policy))
     print("\n".join(md[4:5]))
-    print(f"ensemble: wrote ensemble.md, ensemble.json to {out}", file=sys.stderr)
+    print(f"ensemble: wrote {', '.join(written)} to {out}", file=sys.stderr)
     return 0
+
+
+def _ensemble_plot(out: Path, results: dict[str, Any], policy: str) -> str:
+    """ensemble.png: per scenario, each member's residual spin [rad/s] (its norm, its component
+    about the bag's axis z and the rest), filled where captured, open where not; log scale,
+    with the paper's 0.1 rad/s."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(results)
+    fig, ax = plt.subplots(figsize=(2.2 + 2.0 * len(names), 4))
+    kinds = (("|omega|", "C0", -0.25), ("about z", "C1", 0.0), ("across z", "C2", 0.25))
+    floor = 1e-3  # [rad/s]: a spin below it is drawn on the axis, the log scale's bottom
+    for i, n in enumerate(names):
+        members = results[n]["members"]
+        omega = np.array([m["residual_omega_rad_s"] for m in members], dtype=float)
+        captured = np.array([m["captured"] for m in members], dtype=bool)
+        parts = (
+            np.array([m["residual_spin_rad_s"] for m in members], dtype=float),
+            np.abs(omega[:, 2]),
+            np.hypot(omega[:, 0], omega[:, 1]),
+        )
+        # A fixed jitter (not random: the plot of a run is the same at every call).
+        jitter = 0.08 * (np.arange(len(members)) / max(len(members) - 1, 1) - 0.5)
+        for (label, color, dx), v in zip(kinds, parts, strict=True):
+            x = i + dx + jitter
+            y = np.maximum(v, floor)
+            ax.scatter(x[captured], y[captured], s=14, color=color,
+                       label=label if i == 0 else None)  # fmt: skip
+            ax.scatter(x[~captured], y[~captured], s=14, facecolors="none", edgecolors=color)
+            ax.plot([i + dx - 0.1, i + dx + 0.1], [np.median(v)] * 2, color=color, lw=2)
+    ax.axhline(0.1, color="k", ls="--", lw=1, label="paper: 0.1 rad/s")
+    ax.set_yscale("log")
+    ax.set_ylim(bottom=floor)
+    ax.set_xticks(range(len(names)), names)
+    ax.set(
+        ylabel="residual spin at the end [rad/s]",
+        title=f"{policy}: each member (open: not captured), bars the medians",
+    )
+    ax.legend(fontsize=8, loc="upper left", ncols=2)
+    fig.savefig(out / "ensemble.png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return "ensemble.png"
 
 
 def robustness_command(
