@@ -338,7 +338,8 @@ class SMCGains:
       debris is despun; 8 copies each) left b at 0.074 rad/s (6 of 8 at or below 0.1; with the
       twist 0.073, 8 of 8), but a, c and d where they were without the twist (0.337 / 0.269 /
       0.598) and a at 0.148 with it (its axial spin, which the twist brakes only in the deep
-      bag): c's tumble had reversed past the gate before the corners slowed, and its debris
+      bag; 0.168 when the gate acts only once the debris moves at half the drag speed): c's
+      tumble had reversed past the gate before the corners slowed, and its debris
       then rolls on the bag's bottom (omega_y -0.35 rad/s with a 6 mm/s drift along x, a
       rolling radius of 1.7 cm), which friction does not brake. Each setting lowers one
       scenario's spin and raises another's.
