@@ -427,9 +427,7 @@ def ensemble_command(
         captured = [not f for f in failed]
         omega = np.array([s["residual_spin_rad_s"] for s in rec.summary], dtype=float)  # (B, 3)
         spin = np.array([float(np.linalg.norm(o)) for o in omega])  # as `netcapture paper`'s
-        # The bag's axis is world z (the approach and the drag): the despin twist acts on the
-        # spin about it, the take-up of the debris by the bag leaves a tumble about x or y.
-        axial, transverse = np.abs(omega[:, 2]), np.hypot(omega[:, 0], omega[:, 1])
+        axial, transverse = _spin_split(omega)
         tension = np.array([s["max_tension_N"] for s in rec.summary])
         contact = np.array([s["max_contact_force_N"] for s in rec.summary])
         counts = Counter(code for f in failed for code in f)
@@ -520,6 +518,13 @@ def ensemble_command(
     return 0
 
 
+def _spin_split(omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Spins [rad/s] (B, 3), world frame, split into |omega_z| and the rest's norm, (B,) each.
+    The bag's axis is world z (the approach and the drag): the despin twist acts on the spin
+    about it, and the take-up of the debris by the bag leaves a tumble about x or y."""
+    return np.abs(omega[:, 2]), np.hypot(omega[:, 0], omega[:, 1])
+
+
 def _ensemble_plot(out: Path, results: dict[str, Any], policy: str) -> str:
     """ensemble.png: per scenario, each member's residual spin [rad/s] (its norm, its component
     about the bag's axis z and the rest), filled where captured, open where not; log scale,
@@ -537,18 +542,14 @@ def _ensemble_plot(out: Path, results: dict[str, Any], policy: str) -> str:
         members = results[n]["members"]
         omega = np.array([m["residual_omega_rad_s"] for m in members], dtype=float)
         captured = np.array([m["captured"] for m in members], dtype=bool)
-        parts = (
-            np.array([m["residual_spin_rad_s"] for m in members], dtype=float),
-            np.abs(omega[:, 2]),
-            np.hypot(omega[:, 0], omega[:, 1]),
-        )
+        spin = np.array([m["residual_spin_rad_s"] for m in members], dtype=float)
+        parts = (spin, *_spin_split(omega))
         # A fixed jitter (not random: the plot of a run is the same at every call).
         jitter = 0.08 * (np.arange(len(members)) / max(len(members) - 1, 1) - 0.5)
         for (label, color, dx), v in zip(kinds, parts, strict=True):
             x = i + dx + jitter
             y = np.maximum(v, floor)
-            ax.scatter(x[captured], y[captured], s=14, color=color,
-                       label=label if i == 0 else None)  # fmt: skip
+            ax.scatter(x[captured], y[captured], s=14, color=color, label=label if i == 0 else None)
             ax.scatter(x[~captured], y[~captured], s=14, facecolors="none", edgecolors=color)
             ax.plot([i + dx - 0.1, i + dx + 0.1], [np.median(v)] * 2, color=color, lw=2)
     ax.axhline(0.1, color="k", ls="--", lw=1, label="paper: 0.1 rad/s")
