@@ -119,7 +119,8 @@ class DespinAxes(str, Enum):
     ALL = "all"
     """About all three: the formation also tilts against a tumble about x and y (b and c), and
     may then swing a corner into the debris (contact peaks above 1 kN, up to 54 kN, in 7 of
-    the 68 episodes of ``netcapture evaluate --episodes 64 --seed 2000``, measured)."""
+    the 68 episodes of ``netcapture evaluate --episodes 64 --seed 2000``, measured), unless
+    ``SMCGains.despin_max_tilt`` caps the tilt (0.35 rad: 11.0 N at most there)."""
 
 
 @dataclass(frozen=True)
@@ -305,6 +306,8 @@ class SMCGains:
       despin_gain=0.5 (axial, 2 s)      32, 0.081   32, 0.124   32, 0.230   30, 0.241
       ... despin_start=4                32, 0.136   32, 0.124   32, 0.239   32, 0.240
       ... despin_axes=all               32, 0.141   32, 0.148   30, 0.090   31, 0.210
+      ... all, despin_max_tilt=0.35     32, 0.123   32, 0.094   32, 0.051   32, 0.213
+      ... all, despin_max_tilt=0.44     32, 0.123   32, 0.096   32, 0.061   30, 0.231
       ===============================  ==========  ==========  ==========  ==========
 
       The axial twist brakes a and d, whose spin is about the bag's axis (a: 24 of 32 copies
@@ -320,13 +323,33 @@ class SMCGains:
       ``--seed 2000`` 49 captures against 51, the same mean residual spin (1.02 against
       1.03 rad/s) for 36.7 against 15.3 N s, and paper-a not yet enveloped at 12 s.
 
-      What no option here reaches: the tumble that b and c keep about x or y comes from the
+      ``despin_max_tilt`` (with ``despin_axes=all``) keeps the tilt and not the swing: the part
+      of Omega that would tilt the formation further is scaled by 1 - tilt / cap. On 8-copy
+      ensembles a scratch form of it (the whole x-y part scaled while the tilt grows) left
+      a / b / c / d at 0.078 / 0.093 / 0.116 / 0.257 rad/s with a cap of 10 degrees, 0.075 /
+      0.100 / 0.069 / 0.273 (d 7 of 8) at 15, 0.110 / 0.095 / 0.057 / 0.199 at 20, 0.073 /
+      0.095 / 0.071 / 0.191 at 25 and 0.112 / 0.093 / 0.070 / 0.242 at 30, against 0.130 /
+      0.135 / 0.082 / 0.210 without the cap and 0.060 / 0.124 / 0.222 / 0.231 for the axial
+      twist. The option as built, over 32 copies (table above): 0.35 rad (20 degrees) captured
+      all 128, with b and c below the paper's 0.1 rad/s at the median (22 and 31 of 32 copies
+      at or below it) and a / d at 0.123 / 0.213; 0.44 rad lost 2 of d. On the 64 random 12 s
+      episodes of ``netcapture evaluate --seed 2000`` (0.35 rad): 55 captures against the
+      default's 51 (the axial twist 49, uncapped 53), mean residual spin 0.78 against
+      1.03 rad/s, and the largest contact force of the 68 episodes 11.0 N (the default's
+      11.6 N; uncapped 54 kN), for 40.7 against 15.3 N s of fuel. It stays opt-in for a's
+      sake: its 32 copies of a are enveloped in 32 at 14, 16 and 20 s (residual spin 0.085 /
+      0.225 / 0.123 rad/s) but in 1 of 32 at 12 s (the default 31; starting the twist at 3 or
+      4 s gave 0 and 20), and the paper's single runs cost 25.0 / 17.6 / 20.1 / 71.2 N s.
+
+      What the axial twist leaves (and the capped tilt above reaches at the median): the
+      tumble that b and c keep about x or y comes from the
       take-up, not from the wrap. Measured on their single runs (with and without the twist
       alike): the wrap brakes b's tumble from 0.82 rad/s at 6 s to 0.06 at 10.5 s, but while
       the bag's bottom takes the debris up to the drag speed (its z speed 0.008 m/s at 8 s,
       0.033 at 12.5 s; the corners at 0.04) the spin passes through zero and reverses, to
-      -0.13 rad/s by 13 s; then it stays (0.12 at 22 s), because the carried debris floats in
-      the bag with no contact force in most 50 ms windows. c's goes from +0.70 to -0.57 rad/s
+      -0.13 rad/s by 13 s; then it stays (0.12 at 22 s): the carried debris rests in the bag
+      on 7-8 contact points in every 50 ms window after 13 s, but with forces below 1 mN in
+      three quarters of them (median 0.05 mN). c's goes from +0.70 to -0.57 rad/s
       over 11-13.3 s while its z speed rises from 0.014 to 0.030 m/s. Combining the options
       (16 copies each, all 16 captured in every cell; median residual spin of a / b / c / d):
       ``despin_gain=0.5,bag_gain=0.4`` 0.511 / 0.065 / 0.120 / 0.257 rad/s;
@@ -341,8 +364,13 @@ class SMCGains:
       bag; 0.168 when the gate acts only once the debris moves at half the drag speed): c's
       tumble had reversed past the gate before the corners slowed, and its debris
       then rolls on the bag's bottom (omega_y -0.35 rad/s with a 6 mm/s drift along x, a
-      rolling radius of 1.7 cm), which friction does not brake. Each setting lowers one
-      scenario's spin and raises another's.
+      rolling radius of 1.7 cm), which friction does not brake. Pressing the debris harder
+      does not help either (a scratch change, with the twist: the floor of the following rising
+      at 1, 2 or 5 mm/s^2 from the end of the close, 8 copies each): b's median went from 0.124
+      to 0.146-0.226 rad/s, a's from 0.060 to 0.135-0.276, d's from 0.231 to 0.212-0.409, and
+      only c's fell (0.222 to 0.097-0.159); on b's single run the pressed debris' tumble grew
+      from 0.13 to 0.44 rad/s, driven by the push off its centre of mass. Each setting lowers
+      one scenario's spin and raises another's.
     """
 
     alpha: float = 1.0
@@ -414,6 +442,13 @@ class SMCGains:
     despin_axes: DespinAxes = DespinAxes.AXIAL
     """CLOSE_AND_DRAG with ``despin_gain``: which components of the debris' spin the twist
     acts on (``DespinAxes``)."""
+    despin_max_tilt: float | None = None
+    """CLOSE_AND_DRAG with ``despin_axes=all``: the largest tilt [rad] of the formation (the angle
+    between world z and z turned by the twist so far) that the twist builds up. The part of Omega
+    that would tilt it further is scaled by 1 - tilt / despin_max_tilt (none of it beyond), the
+    rest is kept, so the formation tilts against a tumble across the bag's axis but cannot swing
+    a corner over into the debris. None: no limit (see the class docstring for the measured
+    choice)."""
     despin_start: float = 2.0
     """CLOSE_AND_DRAG with ``despin_gain``: when the twist starts [s after first contact]:
     halfway through the default 4 s close (measured against 0, 1, 3 and 4 s in the class
@@ -479,6 +514,17 @@ class SMCGains:
         if not (np.isfinite(self.despin_max_rate) and self.despin_max_rate > 0):
             raise ValueError(
                 f"despin_max_rate: must be finite and > 0 rad/s, got {self.despin_max_rate!r}"
+            )
+        if self.despin_max_tilt is not None and not (
+            np.isfinite(self.despin_max_tilt) and 0.0 < self.despin_max_tilt <= np.pi
+        ):
+            raise ValueError(
+                f"despin_max_tilt: must be in (0, pi] rad (or None), got {self.despin_max_tilt!r}"
+            )
+        if self.despin_max_tilt is not None and self.despin_axes is not DespinAxes.ALL:
+            raise ValueError(
+                "despin_max_tilt: limits the tilt of despin_axes=all; the axial twist does not "
+                f"tilt (despin_axes={self.despin_axes.value!r})"
             )
         if not (np.isfinite(self.despin_start) and self.despin_start >= 0):
             raise ValueError(f"despin_start: must be finite and >= 0 s, got {self.despin_start!r}")
@@ -724,6 +770,8 @@ class SMCPolicy(Policy):
         omega = -g.despin_gain * o[:, self._sl["debris_omega"]]
         if g.despin_axes is DespinAxes.AXIAL:
             omega[:, :2] = 0.0
+        elif g.despin_max_tilt is not None:
+            omega = self._limit_tilt(omega, g.despin_max_tilt)
         rate = np.sqrt(np.sum(omega * omega, axis=1))
         scale = np.minimum(1.0, g.despin_max_rate / np.maximum(rate, 1e-300)) * gate
         omega = omega * np.where(on, scale, 0.0)[:, None]
@@ -741,6 +789,24 @@ class SMCPolicy(Policy):
         out = np.where(on[:, None, None], (want - mem.rot_offset) / safe, 0.0)
         mem.last_rot_dv = out
         return out.copy()
+
+    def _limit_tilt(self, omega: np.ndarray, max_tilt: float) -> np.ndarray:
+        """The twist's rate Omega [rad/s] (B, 3) with the part that would tilt the formation
+        further scaled by 1 - tilt / max_tilt (clipped to [0, 1]).
+
+        The formation's axis is zr = Q z, Q the rotation accumulated so far, and Omega turns it
+        at Omega x zr; its tilt, arccos(zr_z), grows at Omega . a with a = (z x zr) / |z x zr|,
+        so only the component along a is limited (turning the tilt's direction about z, or
+        spinning about zr, leaves the tilt as it is). A level formation (zr = z) has no a: the
+        first tick's tilt is free, |Omega| dt."""
+        zr = self._mem.rot[:, :, 2]
+        tilt = np.arccos(np.clip(zr[:, 2], -1.0, 1.0))
+        a = np.stack([-zr[:, 1], zr[:, 0], np.zeros(zr.shape[0])], axis=1)  # z x zr
+        norm = np.sqrt(np.sum(a * a, axis=1, keepdims=True))
+        a = np.divide(a, norm, out=np.zeros_like(a), where=norm > 0.0)
+        grow = np.sum(omega * a, axis=1)
+        keep = np.clip(1.0 - tilt / max_tilt, 0.0, 1.0)
+        return omega - (np.where(grow > 0.0, (1.0 - keep) * grow, 0.0))[:, None] * a
 
     def _bag_depth_dv(self, o: np.ndarray, pos: np.ndarray) -> np.ndarray | None:
         """The change of the desired velocity [m/s] (B, 4, 3) that ``gains.bag_depth`` asks for

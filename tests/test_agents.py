@@ -469,6 +469,63 @@ def test_smc_despin_turns_the_corners_rigidly_against_the_spin() -> None:
     assert SMCGains().despin_gain is None
 
 
+def _tilts(gains: SMCGains, omegas: list[tuple[float, list[float]]]) -> np.ndarray:
+    """The tilt [rad] of the twisted formation (the angle between world z and z turned by the
+    twist so far) at each 0.05 s tick of an SMC from contact at t = 1 s, the debris spinning at
+    each (until [s], omega [rad/s]) of ``omegas`` in turn."""
+    pol = SMCPolicy(gains)
+    tilts, t = [], 1.0
+    for until, omega in omegas:
+        while t <= until + 1e-9:
+            o = make_obs(1, t=t, tsc=t - 1.0, pos=CORNERS)
+            o[:, SL["debris_omega"]] = omega
+            pol.act(o)
+            tilts.append(float(np.arccos(np.clip(pol._mem.rot[0, 2, 2], -1.0, 1.0))))
+            t += 0.05
+    return np.array(tilts)
+
+
+def test_smc_despin_tilt_is_capped() -> None:
+    # DespinAxes.ALL tilts the formation against a tumble across the bag's axis; with
+    # despin_max_tilt the part of Omega that tilts it further is scaled by 1 - tilt / cap, so
+    # under a steady tumble the tilt rises as cap (1 - exp(-k omega t / cap)) towards the cap
+    # and never past it. Here k omega = 0.2 rad/s and cap = 0.1 rad: a time constant of 0.5 s.
+    g = SMCGains(bag_depth=None, despin_gain=0.5, despin_axes=DespinAxes.ALL)
+    start = 1.0 + g.despin_start + g.despin_ramp
+    free = _tilts(g, [(start + 10.0, [0.4, 0.0, 0.0])])
+    assert free[-1] == pytest.approx(0.2 * (g.despin_ramp / 2 + 10.0), abs=0.2 * 0.05 + 1e-9)
+    capped = replace(g, despin_max_tilt=0.1)
+    tilt = _tilts(capped, [(start + 10.0, [0.4, 0.0, 0.0])])
+    assert tilt.max() <= 0.1
+    assert tilt[-1] >= 0.1 * (1.0 - 1e-6)  # 20 time constants in
+    # The component about z is not limited: the formation still turns about the bag's axis at
+    # k omega_z (here 0.2 rad/s) while its tilt stays at the cap.
+    pol = SMCPolicy(capped)
+    for k in range(round((start + 10.0 - 1.0) / 0.05) + 1):
+        o = make_obs(1, t=1.0 + 0.05 * k, tsc=0.05 * k, pos=CORNERS)
+        o[:, SL["debris_omega"]] = [0.4, 0.0, 0.4]
+        pol.act(o)
+        if k == round((start + 5.0 - 1.0) / 0.05):
+            mid = pol._mem.rot[0].copy()
+    rot = pol._mem.rot[0]
+    assert np.arccos(np.clip(rot[2, 2], -1, 1)) <= 0.1
+    # 5 s at -0.2 rad/s about z turns the formation's x axis by 1 rad about z.
+    turn = np.arctan2(rot[1, 0], rot[0, 0]) - np.arctan2(mid[1, 0], mid[0, 0])
+    assert turn == pytest.approx(-1.0, abs=0.02)
+    # A tumble the other way tilts it back at the full rate: nothing limits a falling tilt.
+    # (Each tick is a difference of float32 times, within an ulp at that time of 0.05 s.)
+    back = _tilts(capped, [(start + 10.0, [0.4, 0.0, 0.0]), (start + 10.25, [-0.4, 0.0, 0.0])])
+    clock = float(2 * np.spacing(np.float32(start + 10.25))) / 0.05
+    np.testing.assert_allclose(np.diff(back[-5:]), -0.2 * 0.05, rtol=2 * clock)
+    for bad in (0.0, -0.1, 4.0, float("nan")):
+        with pytest.raises(ValueError, match=r"despin_max_tilt: must be in \(0, pi\]"):
+            replace(g, despin_max_tilt=bad)
+    with pytest.raises(ValueError, match="despin_max_tilt: limits the tilt of despin_axes=all"):
+        SMCGains(despin_gain=0.5, despin_max_tilt=0.35)
+    parsed = make_policy("smc:despin_gain=0.5,despin_axes=all,despin_max_tilt=0.35").gains
+    assert parsed == replace(g, bag_depth=SMCGains().bag_depth, despin_max_tilt=0.35)
+
+
 def test_smc_memory_reset_and_new_episode() -> None:
     pol = SMCPolicy()
     pol.act(make_obs(2, t=1.0, tsc=0.0, pos=CORNERS))

@@ -29,7 +29,7 @@ OPEN = {"spin", "tension", "contact"}
 6.28 rad/s debris."""
 
 SMC = SMCGains()
-"""The default SMC, which follows a debris that gains on the corners (README, "Following the
+"""The default SMC, which follows a debris that gains on the corners (docs/smc.md, "Following the
 debris"): it captured 32 of 32 copies of d with the net's offset moved by 0.5 mm. The drag-only
 SMC that was the default before it captured 14 of 32, so whether its single run of d was
 captured depended on the CPU (the BLAS kernels) the test ran on."""
@@ -74,7 +74,7 @@ def test_the_despin_twist_lowers_the_residual_spin_of_paper_a(tmp_path: Path) ->
     # against 0.02-0.13 rad/s). The bound x 0.6 lies midway between no effect (x 1, what the
     # test would see without the twist) and the 32-copy figure (x 0.24), so another CPU's
     # rounding, which changes the chaotic runs, may move either median by that much before it
-    # fails (README, "The despin twist").
+    # fails (docs/smc.md, "The despin twist").
     from train.paper import ensemble_command
 
     medians = {}
@@ -85,6 +85,27 @@ def test_the_despin_twist_lowers_the_residual_spin_of_paper_a(tmp_path: Path) ->
         assert data["captured"] == 8, (smc, data["failed"])
         medians[smc] = data["spin_median_rad_s"]
     assert medians["despin_gain=0.5"] <= 0.6 * medians[""], medians
+
+
+@pytest.mark.slow  # two ensembles of 8 captures of 22.5 s (about 60 s)
+def test_the_capped_tilt_lowers_the_tumble_of_paper_c(tmp_path: Path) -> None:
+    # c keeps a tumble across the bag's axis, which the axial twist does not reach; the twist
+    # about all axes with its tilt capped at 0.35 rad (SMCGains.despin_max_tilt) reaches it
+    # without swinging a corner into the debris. Over these 8 copies the median residual spin
+    # went from 0.222 rad/s (axial twist) to 0.041 (x 0.18), over 32 from 0.230 to 0.051
+    # (x 0.22), every copy captured. The bound x 0.6, as in the test above, lies between no
+    # effect (x 1) and the 32-copy figure (README, "The paper's scenarios").
+    from train.paper import ensemble_command
+
+    medians = {}
+    for smc in ("despin_gain=0.5", "despin_gain=0.5,despin_axes=all,despin_max_tilt=0.35"):
+        out = tmp_path / smc.replace(",", "_").replace("=", "")
+        assert ensemble_command(out, scenarios=["paper-c"], copies=8, progress=False, smc=smc) == 0
+        data = json.loads((out / "ensemble.json").read_text())["scenarios"]["paper-c"]
+        assert data["captured"] == 8, (smc, data["failed"])
+        medians[smc] = data["spin_median_rad_s"]
+    axial, capped = medians.values()
+    assert capped <= 0.6 * axial, medians
 
 
 _cli = run_cli
