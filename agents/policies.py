@@ -339,7 +339,8 @@ class SMCGains:
       11.6 N; uncapped 54 kN), for 40.7 against 15.3 N s of fuel. It stays opt-in for a's
       sake: its 32 copies of a are enveloped in 32 at 14, 16 and 20 s (residual spin 0.085 /
       0.225 / 0.123 rad/s) but in 1 of 32 at 12 s (the default 31; starting the twist at 3 or
-      4 s gave 0 and 20), and the paper's single runs cost 25.0 / 17.6 / 20.1 / 71.2 N s.
+      4 s gave 0 and 20, a 3 s ramp 0, k = 0.3 13; the axial twist 0: the dip is the twist's),
+      and the paper's single runs cost 25.0 / 17.6 / 20.1 / 71.2 N s.
 
       What the axial twist leaves (and the capped tilt above reaches at the median): the
       tumble that b and c keep about x or y comes from the
