@@ -340,7 +340,11 @@ class SMCGains:
       sake: its 32 copies of a are enveloped in 32 at 14, 16 and 20 s (residual spin 0.085 /
       0.225 / 0.123 rad/s) but in 1 of 32 at 12 s (the default 31; starting the twist at 3 or
       4 s gave 0 and 20, a 3 s ramp 0, k = 0.3 13; the axial twist 0: the dip is the twist's),
-      and the paper's single runs cost 25.0 / 17.6 / 20.1 / 71.2 N s.
+      and the paper's single runs cost 25.0 / 17.6 / 20.1 / 71.2 N s. In d what it leaves
+      grows back while the following speeds the corners up (the single run's tumble about x
+      from 0.03 to 0.46 rad/s over 14-18 s, the corners from 0.072 to 0.085 m/s); capping the
+      following at 0.06 / 0.08 m/s (8 copies) left d at 0.167 (7 of 8) / 0.211 rad/s, against
+      0.164 at the default 0.2.
 
       What the axial twist leaves (and the capped tilt above reaches at the median): the
       tumble that b and c keep about x or y comes from the
