@@ -344,7 +344,8 @@ class SMCGains:
       grows back while the following speeds the corners up (the single run's tumble about x
       from 0.03 to 0.46 rad/s over 14-18 s, the corners from 0.072 to 0.085 m/s); capping the
       following at 0.06 / 0.08 m/s (8 copies) left d at 0.167 (7 of 8) / 0.211 rad/s, against
-      0.164 at the default 0.2.
+      0.164 at the default 0.2, and a shallower bag (``bag_depth`` 0.27 / 0.24 m, which d's
+      bag, at a lead of 0.29 m by 20 s, would reach sooner) 0.317 / 0.199 (7 of 8).
 
       What the axial twist leaves (and the capped tilt above reaches at the median): the
       tumble that b and c keep about x or y comes from the
