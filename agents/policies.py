@@ -811,8 +811,9 @@ class SMCPolicy(Policy):
         norm = np.sqrt(np.sum(a * a, axis=1, keepdims=True))
         a = np.divide(a, norm, out=np.zeros_like(a), where=norm > 0.0)
         grow = np.sum(omega * a, axis=1)
-        keep = np.clip(1.0 - tilt / max_tilt, 0.0, 1.0)
-        return omega - (np.where(grow > 0.0, (1.0 - keep) * grow, 0.0))[:, None] * a
+        # 1 - (1 - tilt / max_tilt), as measured: not always tilt / max_tilt to the last bit.
+        cut = (1.0 - np.clip(1.0 - tilt / max_tilt, 0.0, 1.0)) * np.maximum(grow, 0.0)
+        return omega - cut[:, None] * a
 
     def _bag_depth_dv(self, o: np.ndarray, pos: np.ndarray) -> np.ndarray | None:
         """The change of the desired velocity [m/s] (B, 4, 3) that ``gains.bag_depth`` asks for

@@ -469,20 +469,23 @@ def test_smc_despin_turns_the_corners_rigidly_against_the_spin() -> None:
     assert SMCGains().despin_gain is None
 
 
-def _tilts(gains: SMCGains, omegas: list[tuple[float, list[float]]]) -> np.ndarray:
-    """The tilt [rad] of the twisted formation (the angle between world z and z turned by the
-    twist so far) at each 0.05 s tick of an SMC from contact at t = 1 s, the debris spinning at
-    each (until [s], omega [rad/s]) of ``omegas`` in turn."""
+def _twist(gains: SMCGains, omegas: list[tuple[float, list[float]]]) -> tuple[np.ndarray, ...]:
+    """Times [s] (K,), the twist's accumulated rotations (K, 3, 3) and their tilts [rad] (K,)
+    (the angle between world z and z turned by the twist so far) at each 0.05 s tick of an SMC
+    from contact at t = 1 s, the debris spinning at each (until [s], omega [rad/s]) of
+    ``omegas`` in turn."""
     pol = SMCPolicy(gains)
-    tilts, t = [], 1.0
+    times, rots, t = [], [], 1.0
     for until, omega in omegas:
         while t <= until + 1e-9:
             o = make_obs(1, t=t, tsc=t - 1.0, pos=CORNERS)
             o[:, SL["debris_omega"]] = omega
             pol.act(o)
-            tilts.append(float(np.arccos(np.clip(pol._mem.rot[0, 2, 2], -1.0, 1.0))))
+            times.append(float(o[0, SL["time"]][0]))
+            rots.append(pol._mem.rot[0].copy())
             t += 0.05
-    return np.array(tilts)
+    rot = np.array(rots)
+    return np.array(times), rot, np.arccos(np.clip(rot[:, 2, 2], -1.0, 1.0))
 
 
 def test_smc_despin_tilt_is_capped() -> None:
@@ -492,29 +495,31 @@ def test_smc_despin_tilt_is_capped() -> None:
     # and never past it. Here k omega = 0.2 rad/s and cap = 0.1 rad: a time constant of 0.5 s.
     g = SMCGains(bag_depth=None, despin_gain=0.5, despin_axes=DespinAxes.ALL)
     start = 1.0 + g.despin_start + g.despin_ramp
-    free = _tilts(g, [(start + 10.0, [0.4, 0.0, 0.0])])
+    free = _twist(g, [(start + 10.0, [0.4, 0.0, 0.0])])[2]
     assert free[-1] == pytest.approx(0.2 * (g.despin_ramp / 2 + 10.0), abs=0.2 * 0.05 + 1e-9)
     capped = replace(g, despin_max_tilt=0.1)
-    tilt = _tilts(capped, [(start + 10.0, [0.4, 0.0, 0.0])])
+    tilt = _twist(capped, [(start + 10.0, [0.4, 0.0, 0.0])])[2]
     assert tilt.max() <= 0.1
-    assert tilt[-1] >= 0.1 * (1.0 - 1e-6)  # 20 time constants in
-    # The component about z is not limited: the formation still turns about the bag's axis at
-    # k omega_z (here 0.2 rad/s) while its tilt stays at the cap.
-    pol = SMCPolicy(capped)
-    for k in range(round((start + 10.0 - 1.0) / 0.05) + 1):
-        o = make_obs(1, t=1.0 + 0.05 * k, tsc=0.05 * k, pos=CORNERS)
-        o[:, SL["debris_omega"]] = [0.4, 0.0, 0.4]
-        pol.act(o)
-        if k == round((start + 5.0 - 1.0) / 0.05):
-            mid = pol._mem.rot[0].copy()
-    rot = pol._mem.rot[0]
-    assert np.arccos(np.clip(rot[2, 2], -1, 1)) <= 0.1
-    # 5 s at -0.2 rad/s about z turns the formation's x axis by 1 rad about z.
-    turn = np.arctan2(rot[1, 0], rot[0, 0]) - np.arctan2(mid[1, 0], mid[0, 0])
-    assert turn == pytest.approx(-1.0, abs=0.02)
+    # Each tick closes k omega tick / cap = a tenth of the gap to the cap: after the 200 ticks
+    # of these 10 s, 0.9^200 ~ 1e-9 of it is left.
+    assert tilt[-1] >= 0.1 * (1.0 - 1e-6)
+    # The component about z is not limited (the tilting direction a = z x zr has none): each
+    # tick turns the formation by R(Omega tick) (its rotation is composed so), and Omega_z stays
+    # -k omega_z = -0.2 rad/s while the tilt sits at the cap. Read back from consecutive
+    # rotations, exactly up to round-off (arccos loses ~eps / sin(0.01 rad) ~ 2e-14 rad there).
+    times, rots, tilt = _twist(capped, [(start + 10.0, [0.4, 0.0, 0.4])])
+    late = np.flatnonzero(times >= start + 5.0)
+    rel = np.einsum("kij,klj->kil", rots[late], rots[late - 1])  # R_k R_{k-1}^T
+    sin_z = 0.5 * (rel[:, 1, 0] - rel[:, 0, 1])
+    angle = np.arccos(np.clip(0.5 * (np.trace(rel, axis1=1, axis2=2) - 1.0), -1.0, 1.0))
+    phi_z = angle / np.sin(angle) * sin_z
+    # (-k times the observation's omega_z, which is float32: 0.4 is 0.4 + 6e-9 there.)
+    omega_z = -g.despin_gain * float(np.float32(0.4))
+    np.testing.assert_allclose(phi_z, omega_z * np.diff(times)[late - 1], rtol=0, atol=1e-12)
+    assert tilt.max() <= 0.1
     # A tumble the other way tilts it back at the full rate: nothing limits a falling tilt.
     # (Each tick is a difference of float32 times, within an ulp at that time of 0.05 s.)
-    back = _tilts(capped, [(start + 10.0, [0.4, 0.0, 0.0]), (start + 10.25, [-0.4, 0.0, 0.0])])
+    back = _twist(capped, [(start + 10.0, [0.4, 0.0, 0.0]), (start + 10.25, [-0.4, 0.0, 0.0])])[2]
     clock = float(2 * np.spacing(np.float32(start + 10.25))) / 0.05
     np.testing.assert_allclose(np.diff(back[-5:]), -0.2 * 0.05, rtol=2 * clock)
     for bad in (0.0, -0.1, 4.0, float("nan")):
