@@ -308,6 +308,7 @@ class SMCGains:
       ... despin_axes=all               32, 0.141   32, 0.148   30, 0.090   31, 0.210
       ... all, despin_max_tilt=0.35     32, 0.123   32, 0.094   32, 0.051   32, 0.213
       ... all, despin_max_tilt=0.44     32, 0.123   32, 0.096   32, 0.061   30, 0.231
+      ... cap 0.35, despin_yield=3000   32, 0.061   32, 0.087   32, 0.048   32, 0.220
       ===============================  ==========  ==========  ==========  ==========
 
       The axial twist brakes a and d, whose spin is about the bag's axis (a: 24 of 32 copies
@@ -346,6 +347,28 @@ class SMCGains:
       following at 0.06 / 0.08 m/s (8 copies) left d at 0.167 (7 of 8) / 0.211 rad/s, against
       0.164 at the default 0.2, and a shallower bag (``bag_depth`` 0.27 / 0.24 m, which d's
       bag, at a lead of 0.29 m by 20 s, would reach sooner) 0.317 / 0.199 (7 of 8).
+
+      ``despin_yield`` (with the twist) turns the formation about z at c tau_z besides, tau the
+      torque that the net exerts on the corners (from their tether forces). Why: the twist winds the
+      bag up, and the wound-up bag gives the spin back once the debris is braked. On paper-a with
+      the capped tilt (four copies) the formation had turned by -1.8 to -1.9 rad by 12 s, the spin
+      fell to 0.05-0.14 rad/s at 13 s and rose again to 0.20-0.27 at 16 s. Yielding to the net's
+      torque is a rotary damper on that torsion: the net does work c tau_z^2 >= 0 on the corners,
+      which the SMC absorbs. On 8-copy ensembles with the capped tilt (a / b / c / d, median
+      residual spin [rad/s], against 0.134 / 0.092 / 0.041 / 0.164 without the yield): c = 300
+      rad/(s N m) 0.072 / 0.087 / 0.030 / 0.200, 1000 0.074 / 0.087 / 0.041 / 0.231, 3000 0.058 /
+      0.092 / 0.037 / 0.202, 10000 0.065 / 0.078 / 0.047 / 0.395; yielding about all three axes at
+      1000 0.066 / 0.107 / 0.034 / 0.171 and at 3000 0.075 / 0.132 / 0.053 / 0.340; the opposite
+      sign (c = -3000), an anti-damper, left 1.666 / 0.599 / 0.826 / 1.433 rad/s and lost one b, one
+      c and half of d; with the axial twist 3000 gave 0.065 (a 7 of 8) / 0.135 / 0.221 / 0.254. Over
+      32 copies (table above) 3000 brought all three of a, b and c below the paper's 0.1 rad/s at
+      the median (a in 32 of 32 copies, b 23, c 25) and d to 0.220 (2), all 128 captured; 300 left
+      0.094 / 0.090 / 0.062 / 0.200. Opt-in, as the capped tilt it acts with: a's envelopment still
+      dips at 12 s (32 copies run for 12 s: 1 of 32 enveloped, as without the yield, and its spin
+      there 0.193 against 0.069 rad/s: the yield lets the spin fall later and end lower). On the 64
+      random 12 s episodes of ``netcapture evaluate --seed 2000``: 57 captures (the capped tilt 55,
+      the default 51), mean residual spin 0.71 rad/s (0.78, 1.03), the largest contact force of the
+      68 episodes 14.2 N (11.0, 11.6) and 49.4 N s of fuel (40.7, 15.3).
 
       What the axial twist leaves (and the capped tilt above reaches at the median): the
       tumble that b and c keep about x or y comes from the
@@ -455,6 +478,15 @@ class SMCGains:
     rest is kept, so the formation tilts against a tumble across the bag's axis but cannot swing
     a corner over into the debris. None: no limit (see the class docstring for the measured
     choice)."""
+    despin_yield: float | None = None
+    """CLOSE_AND_DRAG with ``despin_gain``: if set, c [rad/(s N m)] of the twist's yield
+    (opt-in): the formation also turns about z at c tau_z, tau the torque that the net exerts on
+    the four corners about their centroid, read from their tether forces (the load cells of
+    the observation), so the formation gives way to the bag's torsion as a rotary damper
+    would. Why: the twist winds the bag up (paper-a: the formation turned by -1.8 to -1.9 rad by
+    12 s), and the wound-up bag gives the spin back once the debris is braked (a's spin from
+    0.05-0.14 rad/s at 13 s back to 0.20-0.27 at 16 s); yielding lets it unwind through the
+    corners. None: no yield (see the class docstring for the measured choice)."""
     despin_start: float = 2.0
     """CLOSE_AND_DRAG with ``despin_gain``: when the twist starts [s after first contact]:
     halfway through the default 4 s close (measured against 0, 1, 3 and 4 s in the class
@@ -531,6 +563,17 @@ class SMCGains:
             raise ValueError(
                 "despin_max_tilt: limits the tilt of despin_axes=all; the axial twist does not "
                 f"tilt (despin_axes={self.despin_axes.value!r})"
+            )
+        if self.despin_yield is not None and not (
+            np.isfinite(self.despin_yield) and self.despin_yield > 0
+        ):
+            raise ValueError(
+                f"despin_yield: must be finite and > 0 rad/(s N m) (or None), got "
+                f"{self.despin_yield!r}"
+            )
+        if self.despin_yield is not None and self.despin_gain is None:
+            raise ValueError(
+                "despin_yield: acts on the despin twist, which is off (set despin_gain too)"
             )
         if not (np.isfinite(self.despin_start) and self.despin_start >= 0):
             raise ValueError(f"despin_start: must be finite and >= 0 s, got {self.despin_start!r}")
@@ -778,6 +821,8 @@ class SMCPolicy(Policy):
             omega[:, :2] = 0.0
         elif g.despin_max_tilt is not None:
             omega = self._limit_tilt(omega, g.despin_max_tilt)
+        if g.despin_yield is not None:
+            omega[:, 2] += g.despin_yield * self._net_torque(o)[:, 2]
         rate = np.sqrt(np.sum(omega * omega, axis=1))
         scale = np.minimum(1.0, g.despin_max_rate / np.maximum(rate, 1e-300)) * gate
         omega = omega * np.where(on, scale, 0.0)[:, None]
@@ -795,6 +840,16 @@ class SMCPolicy(Policy):
         out = np.where(on[:, None, None], (want - mem.rot_offset) / safe, 0.0)
         mem.last_rot_dv = out
         return out.copy()
+
+    def _net_torque(self, o: np.ndarray) -> np.ndarray:
+        """The torque [N m] (B, 3) that the net exerts on the four corners about their centroid:
+        sum of (x_i - c) x W_i, W_i the tether force on corner i (observed) and c the corners'
+        mean position."""
+        b = o.shape[0]
+        pos = o[:, self._sl["actuator_pos"]].reshape(b, 4, 3)
+        force = o[:, self._sl["tether_force"]].reshape(b, 4, 3)
+        r = pos - pos.mean(axis=1, keepdims=True)
+        return np.cross(r, force).sum(axis=1)
 
     def _limit_tilt(self, omega: np.ndarray, max_tilt: float) -> np.ndarray:
         """The twist's rate Omega [rad/s] (B, 3) with the part that would tilt the formation

@@ -469,16 +469,19 @@ def test_smc_despin_turns_the_corners_rigidly_against_the_spin() -> None:
     assert SMCGains().despin_gain is None
 
 
-def _twist(gains: SMCGains, omegas: list[tuple[float, list[float]]]) -> tuple[np.ndarray, ...]:
+def _twist(
+    gains: SMCGains, omegas: list[tuple[float, list[float]]], tether: np.ndarray | None = None
+) -> tuple[np.ndarray, ...]:
     """Times [s] (K,), the twist's accumulated rotations (K, 3, 3) and their tilts [rad] (K,)
     (the angle between world z and z turned by the twist so far) at each 0.05 s tick of an SMC
-    from contact at t = 1 s, the debris spinning at each (until [s], omega [rad/s]) of
+    from contact at t = 1 s, the corners at ``CORNERS`` with the tether forces ``tether`` [N]
+    (4, 3) (none by default), the debris spinning at each (until [s], omega [rad/s]) of
     ``omegas`` in turn."""
     pol = SMCPolicy(gains)
     times, rots, t = [], [], 1.0
     for until, omega in omegas:
         while t <= until + 1e-9:
-            o = make_obs(1, t=t, tsc=t - 1.0, pos=CORNERS)
+            o = make_obs(1, t=t, tsc=t - 1.0, pos=CORNERS, tether=tether)
             o[:, SL["debris_omega"]] = omega
             pol.act(o)
             times.append(float(o[0, SL["time"]][0]))
@@ -486,6 +489,15 @@ def _twist(gains: SMCGains, omegas: list[tuple[float, list[float]]]) -> tuple[np
             t += 0.05
     rot = np.array(rots)
     return np.array(times), rot, np.arccos(np.clip(rot[:, 2, 2], -1.0, 1.0))
+
+
+def _turn_about_z(times: np.ndarray, rots: np.ndarray, late: np.ndarray) -> np.ndarray:
+    """Each tick's turn about z [rad], read back from consecutive accumulated rotations (the
+    rotation vector of R_k R_{k-1}^T, its z component) at the ticks ``late``."""
+    rel = np.einsum("kij,klj->kil", rots[late], rots[late - 1])
+    sin_z = 0.5 * (rel[:, 1, 0] - rel[:, 0, 1])
+    angle = np.arccos(np.clip(0.5 * (np.trace(rel, axis1=1, axis2=2) - 1.0), -1.0, 1.0))
+    return np.asarray(angle / np.sin(angle) * sin_z)
 
 
 def test_smc_despin_tilt_is_capped() -> None:
@@ -509,10 +521,7 @@ def test_smc_despin_tilt_is_capped() -> None:
     # rotations, exactly up to round-off (arccos loses ~eps / sin(0.01 rad) ~ 2e-14 rad there).
     times, rots, tilt = _twist(capped, [(start + 10.0, [0.4, 0.0, 0.4])])
     late = np.flatnonzero(times >= start + 5.0)
-    rel = np.einsum("kij,klj->kil", rots[late], rots[late - 1])  # R_k R_{k-1}^T
-    sin_z = 0.5 * (rel[:, 1, 0] - rel[:, 0, 1])
-    angle = np.arccos(np.clip(0.5 * (np.trace(rel, axis1=1, axis2=2) - 1.0), -1.0, 1.0))
-    phi_z = angle / np.sin(angle) * sin_z
+    phi_z = _turn_about_z(times, rots, late)
     # (-k times the observation's omega_z, which is float32: 0.4 is 0.4 + 6e-9 there.)
     omega_z = -g.despin_gain * float(np.float32(0.4))
     np.testing.assert_allclose(phi_z, omega_z * np.diff(times)[late - 1], rtol=0, atol=1e-12)
@@ -529,6 +538,47 @@ def test_smc_despin_tilt_is_capped() -> None:
         SMCGains(despin_gain=0.5, despin_max_tilt=0.35)
     parsed = make_policy("smc:despin_gain=0.5,despin_axes=all,despin_max_tilt=0.35").gains
     assert parsed == replace(g, bag_depth=SMCGains().bag_depth, despin_max_tilt=0.35)
+
+
+def test_smc_despin_yields_to_the_net_torque() -> None:
+    # With despin_yield = c the formation also turns about z at c tau_z, tau the torque that
+    # the tether forces W_i exert on the corners about their centroid, sum (x_i - c) x W_i.
+    # Here each corner is pulled along the formation's turning direction, W_i = s z x (x_i - c):
+    # tau_z = s sum |x_i - c|^2 = 4 s 0.18 m^2.
+    g = SMCGains(bag_depth=None, despin_gain=0.5, despin_yield=200.0)
+    start = 1.0 + g.despin_start + g.despin_ramp
+    s = 1e-3  # [N/m]
+    tether = s * np.stack([-CORNERS[:, 1], CORNERS[:, 0], np.zeros(4)], axis=1)
+    tau_z = 4 * s * 0.18
+    times, rots, _ = _twist(g, [(start + 2.0, [0.0, 0.0, 0.0])], tether)
+    late = np.flatnonzero(times >= start + 0.05)
+    # The observation is float32: each of the positions and forces in tau_z carries 2^-24 of
+    # relative rounding, so tau_z as observed is within 4 x 2^-24 of tau_z.
+    rate = _turn_about_z(times, rots, late) / np.diff(times)[late - 1]
+    np.testing.assert_allclose(rate, g.despin_yield * tau_z, rtol=4 * 2.0**-24 + 1e-12)
+    # It turns the way the net pulls (the opposite forces turn it the other way), it adds to
+    # the twist's -k omega_z, and despin_max_rate caps the sum.
+    times, rots, _ = _twist(g, [(start + 2.0, [0.0, 0.0, 0.0])], -tether)
+    rate = _turn_about_z(times, rots, late) / np.diff(times)[late - 1]
+    np.testing.assert_allclose(rate, -g.despin_yield * tau_z, rtol=4 * 2.0**-24 + 1e-12)
+    times, rots, _ = _twist(g, [(start + 2.0, [0.0, 0.0, 0.4])], tether)
+    rate = _turn_about_z(times, rots, late) / np.diff(times)[late - 1]
+    both = -g.despin_gain * float(np.float32(0.4)) + g.despin_yield * tau_z
+    np.testing.assert_allclose(rate, both, rtol=1e-6)
+    fast = replace(g, despin_yield=2000.0)  # asks 1.44 rad/s, above despin_max_rate = 1
+    times, rots, _ = _twist(fast, [(start + 2.0, [0.0, 0.0, 0.0])], tether)
+    rate = _turn_about_z(times, rots, late) / np.diff(times)[late - 1]
+    np.testing.assert_allclose(rate, g.despin_max_rate, rtol=1e-9)
+    # Without it the same forces turn nothing.
+    rots = _twist(replace(g, despin_yield=None), [(start + 2.0, [0.0, 0.0, 0.0])], tether)[1]
+    assert np.array_equal(rots[-1], np.eye(3))
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match=r"despin_yield: must be finite and > 0"):
+            replace(g, despin_yield=bad)
+    with pytest.raises(ValueError, match="despin_yield: acts on the despin twist"):
+        SMCGains(despin_yield=3000.0)
+    parsed = make_policy("smc:despin_gain=0.5,despin_yield=3000").gains
+    assert parsed == SMCGains(despin_gain=0.5, despin_yield=3000.0)
 
 
 def test_smc_memory_reset_and_new_episode() -> None:

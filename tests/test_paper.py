@@ -108,6 +108,28 @@ def test_the_capped_tilt_lowers_the_tumble_of_paper_c(tmp_path: Path) -> None:
     assert capped <= 0.6 * axial, medians
 
 
+@pytest.mark.slow  # two ensembles of 8 captures of 20 s (about 60 s)
+def test_the_yield_lowers_the_spin_of_paper_a(tmp_path: Path) -> None:
+    # The twist winds a's bag up, and the wound-up bag gives the spin back once the debris is
+    # braked; with the formation yielding to the net's torque (SMCGains.despin_yield) it unwinds
+    # through the corners instead. Over these 8 copies the median residual spin went from
+    # 0.134 rad/s (the capped tilt) to 0.058 (x 0.43), over 32 from 0.123 to 0.061 (x 0.50),
+    # every copy captured; the opposite sign (-3000) left 1.67 rad/s. The bound x 0.6, as in
+    # the tests above, lies between no effect (x 1) and the measured figures.
+    from train.paper import ensemble_command
+
+    capped = "despin_gain=0.5,despin_axes=all,despin_max_tilt=0.35"
+    medians = {}
+    for smc in (capped, capped + ",despin_yield=3000"):
+        out = tmp_path / smc.replace(",", "_").replace("=", "")
+        assert ensemble_command(out, scenarios=["paper-a"], copies=8, progress=False, smc=smc) == 0
+        data = json.loads((out / "ensemble.json").read_text())["scenarios"]["paper-a"]
+        assert data["captured"] == 8, (smc, data["failed"])
+        medians[smc] = data["spin_median_rad_s"]
+    without, with_yield = medians.values()
+    assert with_yield <= 0.6 * without, medians
+
+
 _cli = run_cli
 
 

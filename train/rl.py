@@ -135,7 +135,7 @@ SMC_BEFORE_RESIDUAL_SMC: dict[str, Any] = {
     "cancel_tether": True, "trajectory": "close_and_drag", "close_time": 4.0,
     "drag_speed": 0.04, "bag_depth": None, "bag_gain": 0.2, "bag_max_speed": None,
     "bag_min_speed": None, "despin_gain": None, "despin_max_rate": 1.0, "despin_axes": "axial",
-    "despin_max_tilt": None, "despin_start": 2.0, "despin_ramp": 1.0,
+    "despin_max_tilt": None, "despin_yield": None, "despin_start": 2.0, "despin_ramp": 1.0,
 }  # fmt: skip
 """The SMC gains (every ``agents.SMCGains`` field) of the runs trained before their config
 recorded ``residual_smc``: the defaults of that time, written out so that a later change of the

@@ -30,6 +30,7 @@ residual_smc:  # the SMC it was trained on (every agents.SMCGains field)
   despin_max_rate: 1.0
   despin_axes: axial
   despin_max_tilt: null  # the capped tilt came later (off: the SMC it was trained on)
+  despin_yield: null  # the yield came later (off: the SMC it was trained on)
   despin_start: 2.0
   despin_ramp: 1.0
 checkpoint_every: 20000
