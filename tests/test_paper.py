@@ -65,6 +65,21 @@ def test_the_smc_captures_an_ensemble_of_paper_d(tmp_path: Path) -> None:
     assert data["captured"] >= 7, data["failed"]
 
 
+def _captured_medians(tmp_path: Path, scenario: str, smcs: list[str]) -> list[float]:
+    """The median residual spin [rad/s] of an 8-copy ensemble of ``scenario`` under each SMC of
+    ``smcs`` (``--smc`` strings, "" the default), each asserted captured in all 8."""
+    from train.paper import ensemble_command
+
+    medians = []
+    for smc in smcs:
+        out = tmp_path / (smc.replace(",", "_").replace("=", "") or "default")
+        assert ensemble_command(out, scenarios=[scenario], copies=8, progress=False, smc=smc) == 0
+        data = json.loads((out / "ensemble.json").read_text())["scenarios"][scenario]
+        assert data["captured"] == 8, (smc, data["failed"])
+        medians.append(data["spin_median_rad_s"])
+    return medians
+
+
 @pytest.mark.slow  # two ensembles of 8 captures of 20 s (about 50 s)
 def test_the_despin_twist_lowers_the_residual_spin_of_paper_a(tmp_path: Path) -> None:
     # SMCGains.despin_gain turns the corners' formation against the debris' spin about the
@@ -75,16 +90,8 @@ def test_the_despin_twist_lowers_the_residual_spin_of_paper_a(tmp_path: Path) ->
     # test would see without the twist) and the 32-copy figure (x 0.24), so another CPU's
     # rounding, which changes the chaotic runs, may move either median by that much before it
     # fails (docs/smc.md, "The despin twist").
-    from train.paper import ensemble_command
-
-    medians = {}
-    for smc in ("", "despin_gain=0.5"):
-        out = tmp_path / (smc or "default")
-        assert ensemble_command(out, scenarios=["paper-a"], copies=8, progress=False, smc=smc) == 0
-        data = json.loads((out / "ensemble.json").read_text())["scenarios"]["paper-a"]
-        assert data["captured"] == 8, (smc, data["failed"])
-        medians[smc] = data["spin_median_rad_s"]
-    assert medians["despin_gain=0.5"] <= 0.6 * medians[""], medians
+    default, twist = _captured_medians(tmp_path, "paper-a", ["", "despin_gain=0.5"])
+    assert twist <= 0.6 * default, (default, twist)
 
 
 @pytest.mark.slow  # two ensembles of 8 captures of 22.5 s (about 60 s)
@@ -95,17 +102,12 @@ def test_the_capped_tilt_lowers_the_tumble_of_paper_c(tmp_path: Path) -> None:
     # went from 0.222 rad/s (axial twist) to 0.041 (x 0.18), over 32 from 0.230 to 0.051
     # (x 0.22), every copy captured. The bound x 0.6, as in the test above, lies between no
     # effect (x 1) and the 32-copy figure (README, "The paper's scenarios").
-    from train.paper import ensemble_command
-
-    medians = {}
-    for smc in ("despin_gain=0.5", "despin_gain=0.5,despin_axes=all,despin_max_tilt=0.35"):
-        out = tmp_path / smc.replace(",", "_").replace("=", "")
-        assert ensemble_command(out, scenarios=["paper-c"], copies=8, progress=False, smc=smc) == 0
-        data = json.loads((out / "ensemble.json").read_text())["scenarios"]["paper-c"]
-        assert data["captured"] == 8, (smc, data["failed"])
-        medians[smc] = data["spin_median_rad_s"]
-    axial, capped = medians.values()
-    assert capped <= 0.6 * axial, medians
+    axial, capped = _captured_medians(
+        tmp_path,
+        "paper-c",
+        ["despin_gain=0.5", "despin_gain=0.5,despin_axes=all,despin_max_tilt=0.35"],
+    )
+    assert capped <= 0.6 * axial, (axial, capped)
 
 
 @pytest.mark.slow  # two ensembles of 8 captures of 20 s (about 60 s)
@@ -116,18 +118,11 @@ def test_the_yield_lowers_the_spin_of_paper_a(tmp_path: Path) -> None:
     # 0.134 rad/s (the capped tilt) to 0.058 (x 0.43), over 32 from 0.123 to 0.061 (x 0.50),
     # every copy captured; the opposite sign (-3000) left 1.67 rad/s. The bound x 0.6, as in
     # the tests above, lies between no effect (x 1) and the measured figures.
-    from train.paper import ensemble_command
-
     capped = "despin_gain=0.5,despin_axes=all,despin_max_tilt=0.35"
-    medians = {}
-    for smc in (capped, capped + ",despin_yield=3000"):
-        out = tmp_path / smc.replace(",", "_").replace("=", "")
-        assert ensemble_command(out, scenarios=["paper-a"], copies=8, progress=False, smc=smc) == 0
-        data = json.loads((out / "ensemble.json").read_text())["scenarios"]["paper-a"]
-        assert data["captured"] == 8, (smc, data["failed"])
-        medians[smc] = data["spin_median_rad_s"]
-    without, with_yield = medians.values()
-    assert with_yield <= 0.6 * without, medians
+    without, with_yield = _captured_medians(
+        tmp_path, "paper-a", [capped, capped + ",despin_yield=3000"]
+    )
+    assert with_yield <= 0.6 * without, (without, with_yield)
 
 
 _cli = run_cli
