@@ -564,7 +564,10 @@ def test_smc_despin_yields_to_the_net_torque() -> None:
     times, rots, _ = _twist(g, [(start + 2.0, [0.0, 0.0, 0.4])], tether)
     rate = _turn_about_z(times, rots, late) / np.diff(times)[late - 1]
     both = -g.despin_gain * float(np.float32(0.4)) + g.despin_yield * tau_z
-    np.testing.assert_allclose(rate, both, rtol=1e-6)
+    # (The yield's part carries the rounding above; -k omega_z is exact for the float32 omega.)
+    np.testing.assert_allclose(
+        rate, both, rtol=0, atol=4 * 2.0**-24 * g.despin_yield * tau_z + 1e-12
+    )
     fast = replace(g, despin_yield=2000.0)  # asks 1.44 rad/s, above despin_max_rate = 1
     times, rots, _ = _twist(fast, [(start + 2.0, [0.0, 0.0, 0.0])], tether)
     rate = _turn_about_z(times, rots, late) / np.diff(times)[late - 1]
