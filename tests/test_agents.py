@@ -552,26 +552,33 @@ def test_smc_despin_yields_to_the_net_torque() -> None:
     tau_z = 4 * s * 0.18
     times, rots, _ = _twist(g, [(start + 2.0, [0.0, 0.0, 0.0])], tether)
     late = np.flatnonzero(times >= start + 0.05)
+
+    def rate_of(times: np.ndarray, rots: np.ndarray) -> np.ndarray:
+        return _turn_about_z(times, rots, late) / np.diff(times)[late - 1]
+
+    def readback(rate: float) -> float:
+        # What reading the turn back costs [rad/s]: arccos near 1 loses about eps / phi of a
+        # tick's angle phi = rate x 0.05 s, divided by the tick.
+        return float(np.finfo(float).eps / (abs(rate) * 0.05) / 0.05)
+
     # The observation is float32: each of the positions and forces in tau_z carries 2^-24 of
     # relative rounding, so tau_z as observed is within 4 x 2^-24 of tau_z.
-    rate = _turn_about_z(times, rots, late) / np.diff(times)[late - 1]
-    np.testing.assert_allclose(rate, g.despin_yield * tau_z, rtol=4 * 2.0**-24 + 1e-12)
+    want = g.despin_yield * tau_z
+    tol = 4 * 2.0**-24 * want + readback(want)
+    np.testing.assert_allclose(rate_of(times, rots), want, rtol=0, atol=tol)
     # It turns the way the net pulls (the opposite forces turn it the other way), it adds to
-    # the twist's -k omega_z, and despin_max_rate caps the sum.
+    # the twist's -k omega_z (exact for the float32 omega), and despin_max_rate caps the sum.
     times, rots, _ = _twist(g, [(start + 2.0, [0.0, 0.0, 0.0])], -tether)
-    rate = _turn_about_z(times, rots, late) / np.diff(times)[late - 1]
-    np.testing.assert_allclose(rate, -g.despin_yield * tau_z, rtol=4 * 2.0**-24 + 1e-12)
+    np.testing.assert_allclose(rate_of(times, rots), -want, rtol=0, atol=tol)
     times, rots, _ = _twist(g, [(start + 2.0, [0.0, 0.0, 0.4])], tether)
-    rate = _turn_about_z(times, rots, late) / np.diff(times)[late - 1]
-    both = -g.despin_gain * float(np.float32(0.4)) + g.despin_yield * tau_z
-    # (The yield's part carries the rounding above; -k omega_z is exact for the float32 omega.)
+    both = -g.despin_gain * float(np.float32(0.4)) + want
     np.testing.assert_allclose(
-        rate, both, rtol=0, atol=4 * 2.0**-24 * g.despin_yield * tau_z + 1e-12
+        rate_of(times, rots), both, rtol=0, atol=4 * 2.0**-24 * want + readback(both)
     )
     fast = replace(g, despin_yield=2000.0)  # asks 1.44 rad/s, above despin_max_rate = 1
     times, rots, _ = _twist(fast, [(start + 2.0, [0.0, 0.0, 0.0])], tether)
-    rate = _turn_about_z(times, rots, late) / np.diff(times)[late - 1]
-    np.testing.assert_allclose(rate, g.despin_max_rate, rtol=1e-9)
+    top = g.despin_max_rate
+    np.testing.assert_allclose(rate_of(times, rots), top, rtol=0, atol=readback(top))
     # Without it the same forces turn nothing.
     rots = _twist(replace(g, despin_yield=None), [(start + 2.0, [0.0, 0.0, 0.0])], tether)[1]
     assert np.array_equal(rots[-1], np.eye(3))
