@@ -162,8 +162,10 @@ class SMCGains:
       the bag while the debris keeps the momentum it took from the net, so it drifts to the mouth:
       final envelopment 0.77 / 0.36 / 0.73 in a / b / c, and in d the debris, thrown out of the
       wide-open bag when the net winds round it (at 4 s, area still 2700 cm^2), escapes.
-    * ``CLOSE_AND_DRAG`` (default; in what follows, up to the last two paragraphs, "the
-      default" is the drag-only SMC, ``bag_depth=None``, the default of the time): the corners
+    * ``CLOSE_AND_DRAG`` (default; in what follows, up to the paragraph on following with a
+      floor, "the default" is the drag-only SMC, ``bag_depth=None, despin_gain=None``, the
+      default of the time, and from there up to the last paragraph it is the SMC that follows
+      without the twist, ``despin_gain=None``): the corners
       close in (x, y) to the targets over
       ``close_time`` while z keeps the approach speed as the drag speed, so the bag's bottom keeps
       pushing the debris and the mouth is small (1500 cm^2 at 4 s, 798 cm^2 from 5 s) before the
@@ -280,35 +282,35 @@ class SMCGains:
       ``smc:bag_depth=none``; residual policies trained on it record it in their run config
       (``train.rl.residual_gains``).
 
-      ``despin_gain`` (opt-in): the despin twist. Why: what the SMC leaves is spin inside a
-      closed bag (paper-d: 0.2 rad/s at 10 s, then back to 1.3 rad/s by 14 s about the bag's
-      axis while the bag drags it), and the paper's friction can only brake it if the bag does
-      not turn with the debris. First an open-loop turn of the post-capture targets about their
-      centroid after the close (8 copies each of a and d): 90 degrees over 4 s against the spin
-      left a / d at 0.26 / 0.42 rad/s (default 0.34 / 0.60), 180 degrees 0.21 / 0.23, but 180
-      over 8 s and 270 over 6 s spun a to 0.83-0.91 the other way, and 90 degrees with the spin
-      left d at 0.90: the right turn depends on the spin left, so the twist is fed back,
-      Omega = -k omega_debris (about the bag's axis, from the end of the close: k = 1 at
-      1 rad/s made the corners chase a tumbling signal, 51-119 N s of fuel, and left 0.36 /
-      0.39; k = 0.2 too little, 0.31 / 0.51; k = 0.5 at 0.5 rad/s 0.12 / 0.48; k = 0.75 lost a
-      in 1 of 16). Over 16 copies of d (twisting about all three axes) the cap set d's median:
-      0.48 rad/s at a cap of 0.5 rad/s, 0.37 at 0.75, 0.21 at 1, 0.31 at 1.25 (2 not
-      captured), 0.48 at 2. The start (16 copies of a and d, the twist then turning the closing
-      formation's increments, not yet the whole formation): 1 s after contact lost d in 5 of 16,
-      2 s left a / d at 0.089 / 0.28 rad/s, 3 s 0.11 / 0.24 (1 lost), 4 s (the end of the
-      close) 0.12 / 0.31. Over 32-copy ensembles (``netcapture ensemble --copies 32 --smc
-      despin_gain=0.5,...``), captures and median residual spin [rad/s]:
+      ``despin_gain`` (opt-in then; the default now, last paragraph): the despin twist. Why: what
+      the SMC leaves is spin inside a closed bag (paper-d: 0.2 rad/s at 10 s, then back to 1.3
+      rad/s by 14 s about the bag's axis while the bag drags it), and the paper's friction can only
+      brake it if the bag does not turn with the debris. First an open-loop turn of the
+      post-capture targets about their centroid after the close (8 copies each of a and d): 90
+      degrees over 4 s against the spin left a / d at 0.26 / 0.42 rad/s (default 0.34 / 0.60), 180
+      degrees 0.21 / 0.23, but 180 over 8 s and 270 over 6 s spun a to 0.83-0.91 the other way, and
+      90 degrees with the spin left d at 0.90: the right turn depends on the spin left, so the
+      twist is fed back, Omega = -k omega_debris (about the bag's axis, from the end of the close:
+      k = 1 at 1 rad/s made the corners chase a tumbling signal, 51-119 N s of fuel, and left 0.36
+      / 0.39; k = 0.2 too little, 0.31 / 0.51; k = 0.5 at 0.5 rad/s 0.12 / 0.48; k = 0.75 lost a in
+      1 of 16). Over 16 copies of d (twisting about all three axes) the cap set d's median: 0.48
+      rad/s at a cap of 0.5 rad/s, 0.37 at 0.75, 0.21 at 1, 0.31 at 1.25 (2 not captured), 0.48 at
+      2. The start (16 copies of a and d, the twist then turning the closing formation's
+      increments, not yet the whole formation): 1 s after contact lost d in 5 of 16, 2 s left a / d
+      at 0.089 / 0.28 rad/s, 3 s 0.11 / 0.24 (1 lost), 4 s (the end of the close) 0.12 / 0.31. Over
+      32-copy ensembles (``netcapture ensemble --copies 32 --smc despin_gain=0.5,...``), captures
+      and median residual spin [rad/s]:
 
       ===============================  ==========  ==========  ==========  ==========
       SMC                               a           b           c           d
       ===============================  ==========  ==========  ==========  ==========
-      default (no twist)                32, 0.337   32, 0.125   32, 0.244   32, 0.563
+      no twist (the default then)       32, 0.337   32, 0.125   32, 0.244   32, 0.563
       despin_gain=0.5 (axial, 2 s)      32, 0.081   32, 0.124   32, 0.230   30, 0.241
       ... despin_start=4                32, 0.136   32, 0.124   32, 0.239   32, 0.240
       ... despin_axes=all               32, 0.141   32, 0.148   30, 0.090   31, 0.210
       ... all, despin_max_tilt=0.35     32, 0.123   32, 0.094   32, 0.051   32, 0.213
       ... all, despin_max_tilt=0.44     32, 0.123   32, 0.096   32, 0.061   30, 0.231
-      ... cap 0.35, despin_yield=3000   32, 0.061   32, 0.087   32, 0.048   32, 0.220
+      ... yield 3000 (the default now)  32, 0.061   32, 0.087   32, 0.048   32, 0.220
       ===============================  ==========  ==========  ==========  ==========
 
       The axial twist brakes a and d, whose spin is about the bag's axis (a: 24 of 32 copies
@@ -400,6 +402,28 @@ class SMCGains:
       only c's fell (0.222 to 0.097-0.159); on b's single run the pressed debris' tumble grew
       from 0.13 to 0.44 rad/s, driven by the push off its centre of mass. Each setting lowers
       one scenario's spin and raises another's.
+
+      **The default: the capped tilt with the yield** (``despin_gain=0.5``,
+      ``despin_axes=all``, ``despin_max_tilt=0.35``, ``despin_yield=3000``; the SMC without
+      the twist, the default before it, is ``despin_gain=None``). Why it is no longer opt-in:
+      it is ahead of the SMC without the twist on every measure of capture and spin, and what
+      kept it opt-in does not hold up. Over 32 copies (table above) it captured all 128 and left
+      a / b / c / d at 0.061 / 0.087 / 0.048 / 0.220 rad/s (median) against 0.337 / 0.125 /
+      0.244 / 0.563; on the 64 random 12 s episodes of ``netcapture evaluate --seed 2000`` 57
+      captures against 51; ``netcapture robustness`` 28 of 42 cells against 27. a's dip at
+      12 s is a dip below the 0.7 threshold, not a loss: on four copies of a its envelopment
+      went from 0.97 at 9 s to 0.64-0.66 at 12 s and back to 0.98-1.00 by 17 s, where the SMC
+      without the twist (two copies) dips to 0.70-0.73 at 13-14 s. Where an episode ends at
+      12 s, though, a is not captured: the env's registered time limit (240 steps) holds for the
+      paper's scenarios too, so ``netcapture evaluate``'s paper suite counts paper-a as failed
+      (3 of 4 against 4; its 16 random episodes of ``--seed 0``: 15 against 12). What it costs:
+      fuel (the paper's single runs 39.9 / 29.1 / 35.1 / 111.6 N s against 14.2 / 14.5 / 14.2 /
+      17.7; the random suite 49.4 against 15.3 N s), at thrusts far below the 100 N limit (at
+      most 2.7 / 1.5 / 2.5 / 6.9 N in a (14 s) / b / c / d), and the corners end on the
+      targets' formation turned about its centroid rather than on the targets (a at 14 s: their
+      distances within 2.4 mm of the targets', the mouth's area 807 cm^2), the reading of the
+      targets as the mouth's shape and size, which is what the paper reports of them (its
+      839 cm^2), not as points.
     """
 
     alpha: float = 1.0
@@ -458,35 +482,38 @@ class SMCGains:
     leaves at rest gets the deep bag of the drag-only SMC. 0: they may stop for it, which holds
     the lead at ``bag_depth`` from both sides (lower spin in a and c, but a's envelopment dips
     below the threshold in mid-run; see the class docstring)."""
-    despin_gain: float | None = None
-    """CLOSE_AND_DRAG: if set, k [-] of the despin twist (opt-in): from ``despin_start`` on
-    the desired positions of the four corners turn rigidly about their centroid at
-    Omega = -k omega_debris (world frame; at most ``despin_max_rate``, ramped in over
-    ``despin_ramp``), so the bag turns against the debris' spin and its friction brakes it (see
-    the class docstring). None: no twist (the default)."""
+    despin_gain: float | None = 0.5
+    """CLOSE_AND_DRAG: if set, k [-] of the despin twist: from ``despin_start`` on the desired
+    positions of the four corners turn rigidly about their centroid at Omega = -k omega_debris
+    (world frame; at most ``despin_max_rate``, ramped in over ``despin_ramp``), so the bag turns
+    against the debris' spin and its friction brakes it (see the class docstring). None: no
+    twist, and none of the other ``despin_*`` fields acts (the SMC that only follows the debris,
+    the default before the twist)."""
     despin_max_rate: float = 1.0
     """CLOSE_AND_DRAG with ``despin_gain``: the fastest the corners' formation turns [rad/s]
     (0.2 m/s at a corner 0.2 m from the centroid). It binds only in d, whose debris still spins
     at 4-5 rad/s when the twist starts (see the class docstring for the measured choice)."""
-    despin_axes: DespinAxes = DespinAxes.AXIAL
+    despin_axes: DespinAxes = DespinAxes.ALL
     """CLOSE_AND_DRAG with ``despin_gain``: which components of the debris' spin the twist
-    acts on (``DespinAxes``)."""
-    despin_max_tilt: float | None = None
-    """CLOSE_AND_DRAG with ``despin_axes=all``: the largest tilt [rad] of the formation (the angle
-    between world z and z turned by the twist so far) that the twist builds up. The part of Omega
-    that would tilt it further is scaled by 1 - tilt / despin_max_tilt (none of it beyond), the
-    rest is kept, so the formation tilts against a tumble across the bag's axis but cannot swing
-    a corner over into the debris. None: no limit (see the class docstring for the measured
+    acts on (``DespinAxes``): all three by default (the formation also tilts against a tumble
+    across the bag's axis, within ``despin_max_tilt``)."""
+    despin_max_tilt: float | None = 0.35
+    """CLOSE_AND_DRAG with ``despin_gain`` and ``despin_axes=all`` (it acts only with both): the
+    largest tilt [rad] of the formation (the angle between world z and z turned by the twist so
+    far) that the twist builds up, 20 degrees by default. The part of Omega that would tilt it
+    further is scaled by 1 - tilt / despin_max_tilt (none of it beyond), the rest is kept, so
+    the formation tilts against a tumble across the bag's axis but cannot swing a corner over
+    into the debris. None: no limit (see the class docstring for the measured choice)."""
+    despin_yield: float | None = 3000.0
+    """CLOSE_AND_DRAG with ``despin_gain`` (it acts only with the twist): if set, c
+    [rad/(s N m)] of the twist's yield: the formation also turns about z at c tau_z, tau the
+    torque that the net exerts on the four corners about their centroid, read from their tether
+    forces (the load cells of the observation), so the formation gives way to the bag's torsion
+    as a rotary damper would. Why: the twist winds the bag up (paper-a: the formation turned by
+    -1.8 to -1.9 rad by 12 s), and the wound-up bag gives the spin back once the debris is
+    braked (a's spin from 0.05-0.14 rad/s at 13 s back to 0.20-0.27 at 16 s); yielding lets it
+    unwind through the corners. None: no yield (see the class docstring for the measured
     choice)."""
-    despin_yield: float | None = None
-    """CLOSE_AND_DRAG with ``despin_gain``: if set, c [rad/(s N m)] of the twist's yield
-    (opt-in): the formation also turns about z at c tau_z, tau the torque that the net exerts on
-    the four corners about their centroid, read from their tether forces (the load cells of
-    the observation), so the formation gives way to the bag's torsion as a rotary damper
-    would. Why: the twist winds the bag up (paper-a: the formation turned by -1.8 to -1.9 rad by
-    12 s), and the wound-up bag gives the spin back once the debris is braked (a's spin from
-    0.05-0.14 rad/s at 13 s back to 0.20-0.27 at 16 s); yielding lets it unwind through the
-    corners. None: no yield (see the class docstring for the measured choice)."""
     despin_start: float = 2.0
     """CLOSE_AND_DRAG with ``despin_gain``: when the twist starts [s after first contact]:
     halfway through the default 4 s close (measured against 0, 1, 3 and 4 s in the class
@@ -559,21 +586,12 @@ class SMCGains:
             raise ValueError(
                 f"despin_max_tilt: must be in (0, pi] rad (or None), got {self.despin_max_tilt!r}"
             )
-        if self.despin_max_tilt is not None and self.despin_axes is not DespinAxes.ALL:
-            raise ValueError(
-                "despin_max_tilt: limits the tilt of despin_axes=all; the axial twist does not "
-                f"tilt (despin_axes={self.despin_axes.value!r})"
-            )
         if self.despin_yield is not None and not (
             np.isfinite(self.despin_yield) and self.despin_yield > 0
         ):
             raise ValueError(
                 f"despin_yield: must be finite and > 0 rad/(s N m) (or None), got "
                 f"{self.despin_yield!r}"
-            )
-        if self.despin_yield is not None and self.despin_gain is None:
-            raise ValueError(
-                "despin_yield: acts on the despin twist, which is off (set despin_gain too)"
             )
         if not (np.isfinite(self.despin_start) and self.despin_start >= 0):
             raise ValueError(f"despin_start: must be finite and >= 0 s, got {self.despin_start!r}")
@@ -633,7 +651,8 @@ class SMCPolicy(Policy):
     there (``gains.trajectory``): by default it closes (x, y) onto the actuator's target (obs
     "target") over ``gains.close_time`` while dragging along +z at ``gains.drag_speed`` or
     faster, to keep ``gains.bag_depth`` of lead on a debris that gains on the corners; with
-    ``gains.despin_gain`` the corners' formation then turns against the debris' spin.
+    ``gains.despin_gain`` (by default) the corners' formation then turns against the debris'
+    spin, its tilt capped and yielding to the net's torque.
 
     ``act(obs, reference_velocity=dv)`` moves the desired trajectory: dv [m/s], (B, 4, 3) or
     (B, 12), is added to the desired velocity and its integral over the control ticks (dv held

@@ -36,7 +36,7 @@ def _env_slices() -> dict[str, slice] | None:
     return dict(OBS_SLICES)
 
 
-DRAG_ONLY = SMCGains(bag_depth=None)
+DRAG_ONLY = SMCGains(bag_depth=None, despin_gain=None)
 """The drag-only SMC (``smc:bag_depth=none``): close, then drag on at ``drag_speed``."""
 
 # The env's layout when it is importable, else the contract's local copy.
@@ -322,7 +322,7 @@ def test_smc_bag_depth_stops_the_corners_gaining_on_the_debris() -> None:
         with pytest.raises(ValueError, match=next(iter(bad))):
             SMCGains(**bad)
     assert make_policy("smc:bag_depth=0.33").gains == SMCGains(bag_depth=0.33)
-    assert make_policy("smc:bag_depth=none").gains == DRAG_ONLY
+    assert make_policy("smc:bag_depth=none,despin_gain=none").gains == DRAG_ONLY
 
 
 def test_smc_bag_max_speed_keeps_the_lead_from_both_sides() -> None:
@@ -409,8 +409,9 @@ def test_smc_despin_turns_the_corners_rigidly_against_the_spin() -> None:
     # With despin_gain k the desired formation of the four corners is the plain SMC's turned
     # about its centroid, at Omega = -k omega (at most despin_max_rate), ramped in over
     # despin_ramp from despin_start (3 s here, halfway through the close: the closing
-    # formation turns as a whole). The drag-only SMC keeps the formation level.
-    g = SMCGains(bag_depth=None, despin_gain=0.5)
+    # formation turns as a whole). The drag-only SMC keeps the formation level. Here the
+    # twist about the bag's axis alone (no tilt, no yield).
+    g = SMCGains(bag_depth=None, despin_gain=0.5, despin_axes=DespinAxes.AXIAL, despin_yield=None)
     start = 1.0 + g.despin_start
     until = start + g.despin_ramp + 5.0
     t, xs = _despin_run(g, [0.0, 0.0, 0.4], until=until)
@@ -444,12 +445,14 @@ def test_smc_despin_turns_the_corners_rigidly_against_the_spin() -> None:
     ang = _angle(xs, plain, (0, 1))
     ramped = t >= start + g.despin_ramp + 0.05 - 1e-6
     np.testing.assert_allclose(np.diff(ang[ramped]) / np.diff(t[ramped]), -0.5, rtol=2 * clock)
-    # By default (DespinAxes.AXIAL) a tumble about x changes nothing: the formation stays level.
+    # With DespinAxes.AXIAL a tumble about x changes nothing: the formation stays level (and
+    # despin_max_tilt, which acts only with DespinAxes.ALL, is ignored).
     _, plain = _despin_run(DRAG_ONLY, [0.4, 0.0, 0.0], until=start + g.despin_ramp + 1.0)
     _, xs = _despin_run(g, [0.4, 0.0, 0.0], until=start + g.despin_ramp + 1.0)
     assert np.array_equal(xs, plain)
+    assert g.despin_max_tilt is not None
     # With DespinAxes.ALL it tilts the formation about x: y and z of each corner turn, x stays.
-    g = replace(g, despin_axes=DespinAxes.ALL)
+    g = replace(g, despin_axes=DespinAxes.ALL, despin_max_tilt=None)
     t, xs = _despin_run(g, [0.4, 0.0, 0.0], until=start + g.despin_ramp + 1.0)
     np.testing.assert_allclose(xs[:, :, 0], plain[:, :, 0], atol=1e-12)
     ang = _angle(xs, plain, (1, 2))
@@ -465,8 +468,21 @@ def test_smc_despin_turns_the_corners_rigidly_against_the_spin() -> None:
         with pytest.raises(ValueError, match=next(iter(bad))):
             SMCGains(**bad)
     assert make_policy("smc:despin_gain=0.5").gains == SMCGains(despin_gain=0.5)
-    assert make_policy("smc:despin_gain=0.5,despin_axes=all").gains.despin_axes is DespinAxes.ALL
-    assert SMCGains().despin_gain is None
+    assert make_policy("smc:despin_axes=axial").gains.despin_axes is DespinAxes.AXIAL
+    # The default SMC twists (docs/smc.md, "The default: the capped tilt with the yield").
+    d = SMCGains()
+    assert (d.despin_gain, d.despin_axes, d.despin_max_tilt, d.despin_yield) == (
+        0.5,
+        DespinAxes.ALL,
+        0.35,
+        3000.0,
+    )
+    # Without the twist (despin_gain None) no other despin_* field acts: the corners of the
+    # plain SMC's formation, bit for bit, whatever they are set to.
+    plain = _despin_run(DRAG_ONLY, [0.4, 0.0, 4.0], until=6.0)[1]
+    for other in ({}, {"despin_axes": DespinAxes.AXIAL}, {"despin_yield": 10.0}):
+        off = replace(DRAG_ONLY, despin_max_tilt=0.1, **other)
+        assert np.array_equal(_despin_run(off, [0.4, 0.0, 4.0], until=6.0)[1], plain)
 
 
 def _twist(
@@ -505,7 +521,13 @@ def test_smc_despin_tilt_is_capped() -> None:
     # despin_max_tilt the part of Omega that tilts it further is scaled by 1 - tilt / cap, so
     # under a steady tumble the tilt rises as cap (1 - exp(-k omega t / cap)) towards the cap
     # and never past it. Here k omega = 0.2 rad/s and cap = 0.1 rad: a time constant of 0.5 s.
-    g = SMCGains(bag_depth=None, despin_gain=0.5, despin_axes=DespinAxes.ALL)
+    g = SMCGains(
+        bag_depth=None,
+        despin_gain=0.5,
+        despin_axes=DespinAxes.ALL,
+        despin_max_tilt=None,
+        despin_yield=None,
+    )
     start = 1.0 + g.despin_start + g.despin_ramp
     free = _twist(g, [(start + 10.0, [0.4, 0.0, 0.0])])[2]
     assert free[-1] == pytest.approx(0.2 * (g.despin_ramp / 2 + 10.0), abs=0.2 * 0.05 + 1e-9)
@@ -534,10 +556,8 @@ def test_smc_despin_tilt_is_capped() -> None:
     for bad in (0.0, -0.1, 4.0, float("nan")):
         with pytest.raises(ValueError, match=r"despin_max_tilt: must be in \(0, pi\]"):
             replace(g, despin_max_tilt=bad)
-    with pytest.raises(ValueError, match="despin_max_tilt: limits the tilt of despin_axes=all"):
-        SMCGains(despin_gain=0.5, despin_max_tilt=0.35)
-    parsed = make_policy("smc:despin_gain=0.5,despin_axes=all,despin_max_tilt=0.35").gains
-    assert parsed == replace(g, bag_depth=SMCGains().bag_depth, despin_max_tilt=0.35)
+    parsed = make_policy("smc:despin_max_tilt=0.2,despin_yield=none").gains
+    assert parsed == replace(g, bag_depth=SMCGains().bag_depth, despin_max_tilt=0.2)
 
 
 def test_smc_despin_yields_to_the_net_torque() -> None:
@@ -545,7 +565,7 @@ def test_smc_despin_yields_to_the_net_torque() -> None:
     # the tether forces W_i exert on the corners about their centroid, sum (x_i - c) x W_i.
     # Here each corner is pulled along the formation's turning direction, W_i = s z x (x_i - c):
     # tau_z = s sum |x_i - c|^2 = 4 s 0.18 m^2.
-    g = SMCGains(bag_depth=None, despin_gain=0.5, despin_yield=200.0)
+    g = SMCGains(bag_depth=None, despin_gain=0.5, despin_axes=DespinAxes.AXIAL, despin_yield=200.0)
     start = 1.0 + g.despin_start + g.despin_ramp
     s = 1e-3  # [N/m]
     tether = s * np.stack([-CORNERS[:, 1], CORNERS[:, 0], np.zeros(4)], axis=1)
@@ -585,10 +605,11 @@ def test_smc_despin_yields_to_the_net_torque() -> None:
     for bad in (0.0, -1.0, float("nan"), float("inf")):
         with pytest.raises(ValueError, match=r"despin_yield: must be finite and > 0"):
             replace(g, despin_yield=bad)
-    with pytest.raises(ValueError, match="despin_yield: acts on the despin twist"):
-        SMCGains(despin_yield=3000.0)
-    parsed = make_policy("smc:despin_gain=0.5,despin_yield=3000").gains
-    assert parsed == SMCGains(despin_gain=0.5, despin_yield=3000.0)
+    # Nor without the twist (despin_gain None): the yield acts only with it.
+    rots = _twist(replace(g, despin_gain=None), [(start + 2.0, [0.0, 0.0, 0.0])], tether)[1]
+    assert np.array_equal(rots[-1], np.eye(3))
+    parsed = make_policy("smc:despin_axes=axial,despin_yield=300").gains
+    assert parsed == SMCGains(despin_axes=DespinAxes.AXIAL, despin_yield=300.0)
 
 
 def test_smc_memory_reset_and_new_episode() -> None:
@@ -815,11 +836,21 @@ def test_smc_envelops_paper_a_without_actuator_collision() -> None:
     assert not s["actuator_collision"]
     assert not s["escaped"]
     assert s["fuel_Ns"] > 0
-    # Closed onto the targets in (x, y), dragged along z at the approach speed.
+    # Closed onto the targets' formation, dragged along z at the approach speed. The default
+    # SMC's twist turns the formation rigidly about its centroid (and tilts it by at most
+    # despin_max_tilt), so the corners' distances to one another and their centroid in (x, y)
+    # are the targets' (a level formation, the close being in x and y), and their mean z speed
+    # is the drag's.
     act = rec.series["actuator_pos_m"][0, -1]
-    assert np.abs(act[:, :2] - PAPER_TARGETS[:, :2]).max() < 0.01
+    level = PAPER_TARGETS * np.array([1.0, 1.0, 0.0])
+
+    def distances(p: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(p[:, None] - p[None], axis=-1)
+
+    assert np.abs(distances(act) - distances(level)).max() < 0.01
+    assert np.abs(act.mean(axis=0)[:2] - PAPER_TARGETS.mean(axis=0)[:2]).max() < 0.01
     vz = rec.series["actuator_vel_m_s"][0, -1, :, 2]
-    np.testing.assert_allclose(vz, SMCGains().drag_speed, atol=5e-3)
+    assert abs(vz.mean() - SMCGains().drag_speed) < 5e-3
     assert np.abs(rec.series["thrust_N"]).max() < 10.0
     assert s["max_tension_N"] < model.net.allowable_tension
     assert 700.0 < s["final_open_area_cm2"] < 900.0

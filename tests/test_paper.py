@@ -25,14 +25,16 @@ from train.paper import CRITERIA, PAPER, captured_spins, success
 
 OPEN = {"spin", "tension", "contact"}
 """Targets not reached in paper-d (20 s, default physics) with the default SMC: residual spin
-0.61 rad/s, peak thread tension 28 N and peak contact force 7.6 N when the net winds round the
+0.18 rad/s, peak thread tension 26 N and peak contact force 8.4 N when the net winds round the
 6.28 rad/s debris."""
 
 SMC = SMCGains()
 """The default SMC, which follows a debris that gains on the corners (docs/smc.md, "Following the
-debris"): it captured 32 of 32 copies of d with the net's offset moved by 0.5 mm. The drag-only
-SMC that was the default before it captured 14 of 32, so whether its single run of d was
-captured depended on the CPU (the BLAS kernels) the test ran on."""
+debris") and twists its formation against the spin, its tilt capped and yielding to the net's
+torque (docs/smc.md, "The default: the capped tilt with the yield"): it captured 32 of 32 copies
+of d with the net's offset moved by 0.5 mm. The drag-only SMC that was the default before the
+following captured 14 of 32, so whether its single run of d was captured depended on the CPU
+(the BLAS kernels) the test ran on."""
 
 
 def test_smc_captures_paper_d_at_the_default_physics() -> None:
@@ -82,15 +84,18 @@ def _captured_medians(tmp_path: Path, scenario: str, smcs: list[str]) -> list[fl
 
 @pytest.mark.slow  # two ensembles of 8 captures of 20 s (about 50 s)
 def test_the_despin_twist_lowers_the_residual_spin_of_paper_a(tmp_path: Path) -> None:
-    # SMCGains.despin_gain turns the corners' formation against the debris' spin about the
-    # bag's axis. On paper-a (whose spin is left about that axis) it kept every capture and
-    # lowered the median residual spin from 0.337 to 0.060 rad/s over these 8 copies (x 0.18),
-    # and from 0.337 to 0.081 over 32 (x 0.24), the two ranges apart (8 copies: 0.30-0.37
-    # against 0.02-0.13 rad/s). The bound x 0.6 lies midway between no effect (x 1, what the
-    # test would see without the twist) and the 32-copy figure (x 0.24), so another CPU's
-    # rounding, which changes the chaotic runs, may move either median by that much before it
-    # fails (docs/smc.md, "The despin twist").
-    default, twist = _captured_medians(tmp_path, "paper-a", ["", "despin_gain=0.5"])
+    # SMCGains.despin_gain turns the corners' formation against the debris' spin, here about the
+    # bag's axis alone (the twist of the default SMC without its tilt and its yield), against the
+    # SMC without the twist. On paper-a (whose spin is left about that axis) it kept every capture
+    # and lowered the median residual spin from 0.337 to 0.060 rad/s over these 8 copies (x 0.18),
+    # and from 0.337 to 0.081 over 32 (x 0.24), the two ranges apart (8 copies: 0.30-0.37 against
+    # 0.02-0.13 rad/s). The bound x 0.6 lies midway between no effect (x 1, what the test would see
+    # without the twist) and the 32-copy figure (x 0.24), so another CPU's rounding, which changes
+    # the chaotic runs, may move either median by that much before it fails (docs/smc.md, "The
+    # despin twist").
+    default, twist = _captured_medians(
+        tmp_path, "paper-a", ["despin_gain=none", "despin_axes=axial,despin_yield=none"]
+    )
     assert twist <= 0.6 * default, (default, twist)
 
 
@@ -105,7 +110,7 @@ def test_the_capped_tilt_lowers_the_tumble_of_paper_c(tmp_path: Path) -> None:
     axial, capped = _captured_medians(
         tmp_path,
         "paper-c",
-        ["despin_gain=0.5", "despin_gain=0.5,despin_axes=all,despin_max_tilt=0.35"],
+        ["despin_axes=axial,despin_yield=none", "despin_yield=none"],
     )
     assert capped <= 0.6 * axial, (axial, capped)
 
@@ -113,15 +118,12 @@ def test_the_capped_tilt_lowers_the_tumble_of_paper_c(tmp_path: Path) -> None:
 @pytest.mark.slow  # two ensembles of 8 captures of 20 s (about 60 s)
 def test_the_yield_lowers_the_spin_of_paper_a(tmp_path: Path) -> None:
     # The twist winds a's bag up, and the wound-up bag gives the spin back once the debris is
-    # braked; with the formation yielding to the net's torque (SMCGains.despin_yield) it unwinds
-    # through the corners instead. Over these 8 copies the median residual spin went from
-    # 0.134 rad/s (the capped tilt) to 0.058 (x 0.43), over 32 from 0.123 to 0.061 (x 0.50),
-    # every copy captured; the opposite sign (-3000) left 1.67 rad/s. The bound x 0.6, as in
-    # the tests above, lies between no effect (x 1) and the measured figures.
-    capped = "despin_gain=0.5,despin_axes=all,despin_max_tilt=0.35"
-    without, with_yield = _captured_medians(
-        tmp_path, "paper-a", [capped, capped + ",despin_yield=3000"]
-    )
+    # braked; with the formation yielding to the net's torque (SMCGains.despin_yield, 3000 in the
+    # default SMC) it unwinds through the corners instead. Over these 8 copies the median residual
+    # spin went from 0.134 rad/s (the capped tilt) to 0.058 (x 0.43), over 32 from 0.123 to 0.061
+    # (x 0.50), every copy captured; the opposite sign (-3000) left 1.67 rad/s. The bound x 0.6, as
+    # in the tests above, lies between no effect (x 1) and the measured figures.
+    without, with_yield = _captured_medians(tmp_path, "paper-a", ["despin_yield=none", ""])
     assert with_yield <= 0.6 * without, (without, with_yield)
 
 

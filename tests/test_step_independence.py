@@ -49,15 +49,16 @@ estimate's error: paper-d's contact force did so only once a strike's pulse was 
 points touching before its peak rather than all the points a 25 ms step ends with
 (``physics.peaks._share_at_touch``; x 0.63 before, x 0.80 after).
 
-Which SMC: the drag-only one (``smc:bag_depth=none``, the default SMC until the following
-default of ``agents.SMCGains``), on which the bounds above were derived and hold. Under the
-default SMC, whose corners start the drag faster (6.5 cm/s at contact against 4) and follow
-the debris, the other figures agree as well, and so do the peaks (slow tests): paper-d's since
-``physics.solvers.SPLIT_DEPTH`` (a step whose threads pull the net more than 2 mm into the
-debris is redone in halves): the 25 ms step's medians are x 0.84 (tension) and x 0.83 (contact
-force) of the 1 ms step's, where the tension's was x 0.74 before; paper-a's x 1.08 (tension)
-and x 0.89 (contact force over the strikes; x 0.68 over all the windows in contact, which held
-it as a strict xfail until the strikes were told apart, above).
+Which SMC: the drag-only one (``smc:bag_depth=none,despin_gain=none``, the default SMC until the
+following default of ``agents.SMCGains``), on which the bounds above were derived and hold. Under
+the default SMC, whose corners start the drag faster (6.5 cm/s at contact against 4) and follow the
+debris (its despin twist starts 2 s after first contact, after these 2.5 s, so these runs are the
+same with it or without), the other figures agree as well, and so do the peaks (slow tests):
+paper-d's since ``physics.solvers.SPLIT_DEPTH`` (a step whose threads pull the net more than 2 mm
+into the debris is redone in halves): the 25 ms step's medians are x 0.84 (tension) and x 0.83
+(contact force) of the 1 ms step's, where the tension's was x 0.74 before; paper-a's x 1.08
+(tension) and x 0.89 (contact force over the strikes; x 0.68 over all the windows in contact, which
+held it as a strict xfail until the strikes were told apart, above).
 
 What agreement between the two steps cannot show: that both are right. Paper-d's spin at 2.5 s
 agrees within 10 % (5.55 against 5.75 rad/s), but both steps miss most of the despin of the first
@@ -89,7 +90,7 @@ MEMBERS = 8
 OFFSET = 5e-4  # [m], the perturbation of the ensemble's members 1..7
 
 
-SMC = "smc:bag_depth=none"
+SMC = "smc:bag_depth=none,despin_gain=none"
 """The drag-only SMC (see the module docstring for why, and for the default SMC's figures)."""
 
 

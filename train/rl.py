@@ -26,11 +26,11 @@ Residual policies (``ResidualSMCVecEnv``; ``evaluate`` applies the same to a res
   a faster drag is what captures more random debris (``smc:drag_speed=0.06``). Before contact the
   SMC is off and such an action does nothing.
 * ``residual_smc``: the SMC's gains, ``agents.SMCGains`` fields changed from the defaults (e.g.
-  ``--set residual_smc.bag_depth=0.30 --set residual_smc.bag_max_speed=0.2`` for the SMC that
-  follows the debris); the run's ``config.yaml`` records all of them, resolved, and
-  ``evaluate`` and ``--resume`` rebuild the residual's SMC from them, so that a change of the
-  defaults cannot change what a trained policy acts through (a config without the key is a run
-  trained before it: ``SMC_BEFORE_RESIDUAL_SMC``).
+  ``--set residual_smc.despin_gain=null`` for the SMC that follows the debris without the despin
+  twist, which the shipped policy acts through); the run's ``config.yaml`` records all of them,
+  resolved, and ``evaluate`` and ``--resume`` rebuild the residual's SMC from them, so that a
+  change of the defaults cannot change what a trained policy acts through (a config without the key
+  is a run trained before it: ``SMC_BEFORE_RESIDUAL_SMC``).
 
 Evaluation. The suite is the paper's four scenarios plus ``--episodes`` random ones (seeded:
 random episode i is ``reset(seed=seed + i)`` of the registered env), the same episodes for every
