@@ -414,9 +414,10 @@ class SMCGains:
       12 s is a dip below the 0.7 threshold, not a loss: on four copies of a its envelopment
       went from 0.97 at 9 s to 0.64-0.66 at 12 s and back to 0.98-1.00 by 17 s, where the SMC
       without the twist (two copies) dips to 0.70-0.73 at 13-14 s. Where an episode ends at
-      12 s, though, a is not captured: the env's registered time limit (240 steps) holds for the
-      paper's scenarios too, so ``netcapture evaluate``'s paper suite counts paper-a as failed
-      (3 of 4 against 4; its 16 random episodes of ``--seed 0``: 15 against 12). What it costs:
+      12 s (the env's registered limit), though, a is not captured, so ``netcapture evaluate``
+      runs the paper's four for the paper's run lengths (``train.rl._paper_suite_kwargs``): 4 of
+      4 captured (at 12 s 3 of 4), and 15 of its 16 random 12 s episodes of ``--seed 0`` against
+      12. What it costs:
       fuel (the paper's single runs 39.9 / 29.1 / 35.1 / 111.6 N s against 14.2 / 14.5 / 14.2 /
       17.7; the random suite 49.4 against 15.3 N s), at thrusts far below the 100 N limit (at
       most 2.7 / 1.5 / 2.5 / 6.9 N in a (14 s) / b / c / d), and the corners end on the

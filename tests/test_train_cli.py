@@ -439,3 +439,21 @@ def test_evaluate_names_the_training_env_fields_the_suite_sets_otherwise() -> No
     assert training_env_mismatch({"drag_target_offset": [0, 0, -0.3]}, suite) == [
         "drag_target_offset=[0, 0, -0.3] (the suite: (0.0, 0.0, -0.32))"
     ]
+
+
+def test_evaluate_runs_the_papers_scenarios_for_the_papers_run_lengths() -> None:
+    # As `netcapture paper` runs them (20 / 22.5 / 22.5 / 20 s, 50 ms a step), not the env's
+    # registered 12 s; a length given with --env holds for every suite, and another control
+    # period keeps the run length.
+    from train.paper import PAPER
+    from train.rl import _paper_suite_kwargs, batched_env
+
+    for name, steps in (("paper-a", 400), ("paper-b", 450), ("paper-c", 450), ("paper-d", 400)):
+        assert _paper_suite_kwargs(name, {}) == {"scenario": name, "max_episode_steps": steps}
+        assert steps * 0.05 == pytest.approx(PAPER[name]["duration_s"])
+    assert _paper_suite_kwargs("paper-b", {"control_period": 0.1})["max_episode_steps"] == 225
+    for own in ({"max_episode_steps": 40}, {"max_time": 5.0}):
+        assert _paper_suite_kwargs("paper-a", own) == {"scenario": "paper-a"}
+    vec = batched_env("NetCapture-v0", 1, 1, _paper_suite_kwargs("paper-c", {}))
+    assert vec.config.episode_steps == 450
+    vec.close()

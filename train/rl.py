@@ -32,13 +32,14 @@ Residual policies (``ResidualSMCVecEnv``; ``evaluate`` applies the same to a res
   change of the defaults cannot change what a trained policy acts through (a config without the key
   is a run trained before it: ``SMC_BEFORE_RESIDUAL_SMC``).
 
-Evaluation. The suite is the paper's four scenarios plus ``--episodes`` random ones (seeded:
-random episode i is ``reset(seed=seed + i)`` of the registered env), the same episodes for every
-policy. Per episode: success (``info["is_success"]`` at its end), time to envelop (first
-envelopment >= 0.7), max tension, max contact force, final opening area, residual spin, fuel
-(sum of |thrust| dt [N s]), the debris' initial spin and how it ended. Per policy and suite:
-each figure's mean and spread, the largest initial spin among the successes ("largest spin
-captured") and the failures by reason.
+Evaluation. The suite is the paper's four scenarios, each for the paper's run length (20 / 22.5 /
+22.5 / 20 s, as ``netcapture paper`` runs them, unless ``--env`` sets a length), plus
+``--episodes`` random ones of the registered 12 s (seeded: random episode i is ``reset(seed=seed +
+i)`` of the registered env), the same episodes for every policy. Per episode: success
+(``info["is_success"]`` at its end), time to envelop (first envelopment >= 0.7), max tension, max
+contact force, final opening area, residual spin, fuel (sum of |thrust| dt [N s]), the debris'
+initial spin and how it ended. Per policy and suite: each figure's mean and spread, the largest
+initial spin among the successes ("largest spin captured") and the failures by reason.
 """
 
 from __future__ import annotations
@@ -653,6 +654,26 @@ def _merged(info: dict[str, Any], done: np.ndarray, key: str) -> np.ndarray:
     return np.where(done.reshape(shape), fin, v)
 
 
+def _paper_suite_kwargs(scenario: str, env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """The env keyword arguments of a paper scenario's suite: the scenario, run for the paper's
+    run length (20 s for a and d, 22.5 s for b and c, as ``netcapture paper`` runs them), not the
+    registered 12 s of the env's episodes, unless ``env_kwargs`` sets a length of its own
+    (``max_episode_steps`` or ``max_time``). Why: the SMC's despin twist dips a's envelopment below
+    the threshold at 12 s, before its bag closes again (``agents.SMCGains``), and the paper
+    measures its captures at the end of these run lengths."""
+    import math
+
+    from netcapture_env import NetCaptureConfig
+    from train.paper import PAPER
+
+    kw: dict[str, Any] = {"scenario": scenario}
+    if not {"max_episode_steps", "max_time"} & set(env_kwargs):
+        period = float(env_kwargs.get("control_period", NetCaptureConfig().control_period))
+        # As NetCaptureConfig.episode_steps rounds a length into steps.
+        kw["max_episode_steps"] = max(1, math.ceil(PAPER[scenario]["duration_s"] / period - 1e-9))
+    return kw
+
+
 def _run_suite(
     spec: str, *, episodes: int, seed: int, env_kwargs: dict[str, Any], workers: int = 1
 ) -> EvalResult:
@@ -665,7 +686,8 @@ def _run_suite(
     name, act, reset, residual, own_map, trained_env = _actor(spec, seed)
     result = EvalResult(name)
     suites: list[tuple[str, dict[str, Any], int]] = [
-        (p, {"scenario": p}, 1) for p in ("paper-a", "paper-b", "paper-c", "paper-d")
+        (p, _paper_suite_kwargs(p, env_kwargs), 1)
+        for p in ("paper-a", "paper-b", "paper-c", "paper-d")
     ]
     if episodes:
         suites.append(("random", {}, episodes))
