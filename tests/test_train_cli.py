@@ -226,8 +226,8 @@ def test_residual_smc_is_recorded_in_the_run_config_and_rebuilt_from_it() -> Non
     assert set(SMC_BEFORE_RESIDUAL_SMC) == names
     before = SMCGains(**SMC_BEFORE_RESIDUAL_SMC)
     assert residual_gains({"residual": "trajectory"}) == before
-    # The shipped policy acts through the SMC its config records (every field): the one that
-    # follows the debris, today's default, on which it was trained.
+    # The shipped policy acts through the SMC its config records (every field): the default SMC
+    # of its training, which follows the debris and twists against its spin.
     shipped = yaml.safe_load((SHIPPED / "config.yaml").read_text())
     assert set(shipped["residual_smc"]) == names
     recorded = SMCGains(**shipped["residual_smc"])

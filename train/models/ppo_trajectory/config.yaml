@@ -1,13 +1,14 @@
 algo: ppo
 env_id: NetCapture-v0
 n_envs: 16
+workers: 2
 total_timesteps: 250000
 residual: trajectory
 residual_speed:
 - 0.005
 - 0.005
 - 0.05
-residual_smc:  # the SMC it was trained on (every agents.SMCGains field)
+residual_smc:  # the SMC it was trained on (every agents.SMCGains field): the default, with the twist
   alpha: 1.0
   rho1: 0.05
   rho2: 1.0
@@ -26,16 +27,17 @@ residual_smc:  # the SMC it was trained on (every agents.SMCGains field)
   bag_gain: 0.2
   bag_max_speed: 0.2
   bag_min_speed: null
-  despin_gain: null  # the despin twist came later (off: the SMC it was trained on)
+  despin_gain: 0.5
   despin_max_rate: 1.0
-  despin_axes: axial
-  despin_max_tilt: null  # the capped tilt came later (off: the SMC it was trained on)
-  despin_yield: null  # the yield came later (off: the SMC it was trained on)
+  despin_axes: all
+  despin_max_tilt: 0.35
+  despin_yield: 3000.0
   despin_start: 2.0
   despin_ramp: 1.0
 checkpoint_every: 20000
 env:
   w_drag: 0
+  max_episode_steps: 450  # 22.5 s episodes: the paper's longest run, which evaluate's paper suite runs
 hyperparams:
   policy: MlpPolicy
   n_steps: 256
@@ -54,4 +56,4 @@ hyperparams:
   use_sde: true
   sde_sample_freq: -1
 seed: 0
-run: NetCapture-v0__trajF__0__1797510252  # the run folder it was trained in (a scratch folder), shipped as train/models/ppo_trajectory
+run: NetCapture-v0__traj_twist_long__0__1798116882
