@@ -403,28 +403,26 @@ class SMCGains:
       from 0.13 to 0.44 rad/s, driven by the push off its centre of mass. Each setting lowers
       one scenario's spin and raises another's.
 
-      **The default: the capped tilt with the yield** (``despin_gain=0.5``,
-      ``despin_axes=all``, ``despin_max_tilt=0.35``, ``despin_yield=3000``; the SMC without
-      the twist, the default before it, is ``despin_gain=None``). Why it is no longer opt-in:
-      it is ahead of the SMC without the twist on every measure of capture and spin, and what
-      kept it opt-in does not hold up. Over 32 copies (table above) it captured all 128 and left
-      a / b / c / d at 0.061 / 0.087 / 0.048 / 0.220 rad/s (median) against 0.337 / 0.125 /
-      0.244 / 0.563; on the 64 random 12 s episodes of ``netcapture evaluate --seed 2000`` 57
-      captures against 51; ``netcapture robustness`` 28 of 42 cells against 27. a's dip at
-      12 s is a dip below the 0.7 threshold, not a loss: on four copies of a its envelopment
-      went from 0.97 at 9 s to 0.64-0.66 at 12 s and back to 0.98-1.00 by 17 s, where the SMC
-      without the twist (two copies) dips to 0.70-0.73 at 13-14 s. Where an episode ends at
-      12 s (the env's registered limit), though, a is not captured, so ``netcapture evaluate``
-      runs the paper's four for the paper's run lengths (``train.rl._paper_suite_kwargs``): 4 of
-      4 captured (at 12 s 3 of 4), and 15 of its 16 random 12 s episodes of ``--seed 0`` against
-      12. What it costs:
-      fuel (the paper's single runs 39.9 / 29.1 / 35.1 / 111.6 N s against 14.2 / 14.5 / 14.2 /
-      17.7; the random suite 49.4 against 15.3 N s), at thrusts far below the 100 N limit (at
-      most 2.7 / 1.5 / 2.5 / 6.9 N in a (14 s) / b / c / d), and the corners end on the
-      targets' formation turned about its centroid rather than on the targets (a at 14 s: their
-      distances within 2.4 mm of the targets', the mouth's area 807 cm^2), the reading of the
-      targets as the mouth's shape and size, which is what the paper reports of them (its
-      839 cm^2), not as points.
+      **The default: the capped tilt with the yield** (``despin_gain=0.5``, ``despin_axes=all``,
+      ``despin_max_tilt=0.35``, ``despin_yield=3000``; the SMC without the twist, the default
+      before it, is ``despin_gain=None``). Why it is no longer opt-in: it is ahead of the SMC
+      without the twist on every measure of capture and spin, and what kept it opt-in does not hold
+      up. Over 32 copies (table above) it captured all 128 and left a / b / c / d at 0.061 / 0.087
+      / 0.048 / 0.220 rad/s (median) against 0.337 / 0.125 / 0.244 / 0.563; on the 64 random 12 s
+      episodes of ``netcapture evaluate --seed 2000`` 57 captures against 51; ``netcapture
+      robustness`` 28 of 42 cells against 27. a's dip at 12 s is a dip below the 0.7 threshold, not
+      a loss: on four copies of a its envelopment went from 0.97 at 9 s to 0.64-0.66 at 12 s and
+      back to 0.98-1.00 by 17 s, where the SMC without the twist (two copies) dips to 0.70-0.73 at
+      13-14 s. Where an episode ends at 12 s (the env's registered limit), though, a is not
+      captured, so ``netcapture evaluate`` runs the paper's four for the paper's run lengths
+      (``train.rl._paper_suite_kwargs``): 4 of 4 captured (at 12 s 3 of 4), and 15 of its 16 random
+      12 s episodes of ``--seed 0`` against 12. What it costs: fuel (the paper's single runs 39.9 /
+      29.1 / 35.1 / 111.6 N s against 14.2 / 14.5 / 14.2 / 17.7; the random suite 49.4 against 15.3
+      N s), at thrusts far below the 100 N limit (at most 2.7 / 1.5 / 2.5 / 6.9 N in a (14 s) / b /
+      c / d), and the corners end on the targets' formation turned about its centroid rather than
+      on the targets (a at 14 s: their distances within 2.4 mm of the targets', the mouth's area
+      807 cm^2), the reading of the targets as the mouth's shape and size, which is what the paper
+      reports of them (its 839 cm^2), not as points.
     """
 
     alpha: float = 1.0

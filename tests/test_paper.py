@@ -25,7 +25,7 @@ from train.paper import CRITERIA, PAPER, captured_spins, success
 
 OPEN = {"spin", "tension", "contact"}
 """Targets not reached in paper-d (20 s, default physics) with the default SMC: residual spin
-0.18 rad/s, peak thread tension 26 N and peak contact force 8.4 N when the net winds round the
+0.18 rad/s, peak thread tension 26 N and peak contact force 7.6 N when the net winds round the
 6.28 rad/s debris."""
 
 SMC = SMCGains()

@@ -27,8 +27,8 @@ Residual policies (``ResidualSMCVecEnv``; ``evaluate`` applies the same to a res
   SMC is off and such an action does nothing.
 * ``residual_smc``: the SMC's gains, ``agents.SMCGains`` fields changed from the defaults (e.g.
   ``--set residual_smc.despin_gain=null`` for the SMC that follows the debris without the despin
-  twist, which the shipped policy acts through); the run's ``config.yaml`` records all of them,
-  resolved, and ``evaluate`` and ``--resume`` rebuild the residual's SMC from them, so that a
+  twist, which the policy shipped before acts through); the run's ``config.yaml`` records all of
+  them, resolved, and ``evaluate`` and ``--resume`` rebuild the residual's SMC from them, so that a
   change of the defaults cannot change what a trained policy acts through (a config without the key
   is a run trained before it: ``SMC_BEFORE_RESIDUAL_SMC``).
 
@@ -661,16 +661,14 @@ def _paper_suite_kwargs(scenario: str, env_kwargs: dict[str, Any]) -> dict[str, 
     (``max_episode_steps`` or ``max_time``). Why: the SMC's despin twist dips a's envelopment below
     the threshold at 12 s, before its bag closes again (``agents.SMCGains``), and the paper
     measures its captures at the end of these run lengths."""
-    import math
-
     from netcapture_env import NetCaptureConfig
     from train.paper import PAPER
 
     kw: dict[str, Any] = {"scenario": scenario}
     if not {"max_episode_steps", "max_time"} & set(env_kwargs):
-        period = float(env_kwargs.get("control_period", NetCaptureConfig().control_period))
-        # As NetCaptureConfig.episode_steps rounds a length into steps.
-        kw["max_episode_steps"] = max(1, math.ceil(PAPER[scenario]["duration_s"] / period - 1e-9))
+        timing = {k: env_kwargs[k] for k in ("control_period",) if k in env_kwargs}
+        length = NetCaptureConfig(max_time=PAPER[scenario]["duration_s"], **timing)
+        kw["max_episode_steps"] = length.episode_steps
     return kw
 
 

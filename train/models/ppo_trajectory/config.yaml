@@ -56,4 +56,4 @@ hyperparams:
   use_sde: true
   sde_sample_freq: -1
 seed: 0
-run: NetCapture-v0__traj_twist_long__0__1798116882
+run: NetCapture-v0__traj_twist_long__0__1798116882  # the run folder it was trained in (a scratch folder), shipped as train/models/ppo_trajectory
