@@ -69,7 +69,10 @@ class NetCaptureConfig:
     max_episode_steps: int | None = None
     """Truncation after this many env steps; ``None``: ``ceil(max_time / control_period)``
     (240 by default). ``gymnasium.make`` also wraps the env in ``TimeLimit(240)`` (the registered
-    value); pass ``max_episode_steps=`` to ``make`` as well when you change the timing."""
+    value) and takes ``max_episode_steps=`` for itself (the env does not see it): the shorter of
+    the two ends the episode, so pass ``max_episode_steps=`` to ``make`` as well when you lengthen
+    the episode, e.g. ``make("NetCapture-v0", scenario="paper-a", max_episode_steps=400)`` for
+    the paper's 20 s (the preset's ``max_time``), or ``max_time=20, max_episode_steps=400``."""
     integrator: str = "xpbd"
     """Physics integrator (``physics.Integrator`` value); ``"xpbd"`` is the only practical one at
     millisecond steps."""
@@ -309,7 +312,12 @@ class NetCaptureConfig:
     @classmethod
     def paper(cls, name: str, **overrides: Any) -> NetCaptureConfig:
         """Preset for a paper scenario (``"paper-a"`` ... ``"paper-d"``): that scenario every
-        episode, a one-shape library (the paper's shape is ``random_debris(0)``), its duration."""
+        episode, a one-shape library (the paper's shape is ``random_debris(0)``), and as
+        ``max_time`` the paper's run length (``physics.Scenario.duration``: 20 s for a and d,
+        22.5 s for b and c; 400 and 450 steps at the 0.05 s control period). Under
+        ``gymnasium.make`` the registered ``TimeLimit`` (240 steps) still ends the episode first
+        unless ``make`` is given ``max_episode_steps`` too (and ``make_vec`` passes the registered
+        240 as ``max_episode_steps``, which wins over ``max_time``)."""
         if name not in PAPER_SCENARIOS:
             raise ValueError(f"scenario: must be one of {sorted(PAPER_SCENARIOS)}, got {name!r}")
         base: dict[str, Any] = {

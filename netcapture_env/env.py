@@ -137,10 +137,12 @@ class NetCaptureEnv(Env):
     ``"actuator_collision"`` (two actuators closer than ``actuator_collision``), ``"escaped"``
     (the debris centre farther than its bounding radius + ``escape_margin`` from every node),
     and ``"success"`` only with ``terminate_on_success``. Truncation after ``max_episode_steps``
-    steps (240 = 12 s by default). ``info["is_success"]``: the capture, enveloped (E >= 0.7)
-    with the mouth closed (open area <= ``area_max``) and no failure (not escaped, no
-    collision, the net intact); with ``success_radius`` set, also the debris within it of the
-    drag target.
+    steps (240 = 12 s by default; a paper scenario's preset runs the paper's 20 or 22.5 s, which
+    ``gymnasium.make`` needs ``max_episode_steps=400`` or ``450`` for: its registered
+    ``TimeLimit`` of 240 steps ends the episode first otherwise). ``info["is_success"]``: the
+    capture, enveloped (E >= 0.7) with the mouth closed (open area <= ``area_max``) and no
+    failure (not escaped, no collision, the net intact); with ``success_radius`` set, also the
+    debris within it of the drag target.
 
     Other step info: ``envelopment``, ``open_area`` [m^2], ``max_tension`` and
     ``max_contact_force`` [N] (the largest estimated resolved peaks of the step,

@@ -70,7 +70,9 @@ class Scenario:
     shape_seed: int = 0
     """Seed of the random debris shape (``physics.debris.random_debris``)."""
     duration: float = 12.0
-    """Simulated time [s]."""
+    """Simulated time [s]: the run length of ``netcapture simulate`` and of the env's episodes
+    (``NetCaptureConfig.paper``, ``max_time``). The paper's scenarios carry the paper's own run
+    lengths (20 s for a and d, 22.5 s for b and c); random ones 12 s."""
     targets: tuple[tuple[float, float, float], ...] = tuple(map(tuple, PAPER_TARGETS))
     """Post-capture actuator targets [m], one per actuator."""
     paper: dict[str, float | None] = field(default_factory=dict)
@@ -84,24 +86,28 @@ class Scenario:
 PAPER_SCENARIOS: dict[str, Scenario] = {
     "paper-a": Scenario(
         "paper-a",
+        duration=20.0,
         spin=(0.0, 0.0, 1.0),
         gap=0.04,
         paper={"first_contact_s": 13.7, "enveloped_s": 17.2},
     ),
     "paper-b": Scenario(
         "paper-b",
+        duration=22.5,
         spin=(1.0, 0.0, 0.0),
         gap=0.10,
         paper={"first_contact_s": 16.5, "enveloped_s": 22.5},
     ),
     "paper-c": Scenario(
         "paper-c",
+        duration=22.5,
         spin=(0.0, 1.0, 0.0),
         gap=0.10,
         paper={"first_contact_s": 15.7, "enveloped_s": 22.5},
     ),
     "paper-d": Scenario(
         "paper-d",
+        duration=20.0,
         spin=(0.0, 0.0, 6.28),
         gap=0.04,
         paper={"first_contact_s": None, "enveloped_s": 20.0},

@@ -111,7 +111,7 @@ def test_config_validation_and_kwargs():
     with pytest.raises(TypeError, match="unknown argument"):
         NetCaptureEnv(not_a_field=1)
     cfg = NetCaptureConfig.paper("paper-d", control_period=0.1)
-    assert cfg.scenario == "paper-d" and cfg.num_substeps == 4 and cfg.episode_steps == 120
+    assert cfg.scenario == "paper-d" and cfg.num_substeps == 4 and cfg.episode_steps == 200
     default = NetCaptureConfig()
     assert default.episode_steps == 240 and default.dt == pytest.approx(DEFAULT_DT)
     assert default.thread_solver == "direct"
@@ -402,6 +402,35 @@ def test_truncation_at_time_limit():
     env.reset(seed=0)
     flags = [env.step(np.zeros(12, np.float32))[2:4] for _ in range(4)]
     assert flags[-1] == (False, True) and all(f == (False, False) for f in flags[:-1])
+
+
+def _steps_to_truncation(env) -> tuple[int, float]:
+    env.reset(seed=0)
+    for n in range(1, 1000):
+        _, _, term, trunc, info = env.step(np.zeros(12, np.float32))
+        assert not term, info["termination_reason"]
+        if trunc:
+            return n, info["time"]
+    raise AssertionError("no truncation in 1000 steps")
+
+
+def test_paper_scenarios_run_for_the_papers_run_length():
+    # The preset's own length is the paper's run length (physics.Scenario.duration), which a
+    # longer TimeLimit no longer cuts at 12 s. A 6 x 6 net at 0.5 s control periods keeps it
+    # cheap (45 steps for 22.5 s); the escape margin keeps the passive net's episode from ending
+    # by an escape before the limit.
+    cheap = {"net_nodes": 6, "control_period": 0.5, "escape_margin": 5.0}
+    assert _steps_to_truncation(NetCaptureEnv(scenario="paper-b", **cheap)) == (
+        45,
+        pytest.approx(22.5),
+    )
+    # Through gymnasium.make, make's max_episode_steps (it takes it for its TimeLimit, the env
+    # never sees it) sets the length up to the preset's: 35 steps = 17.5 s, past the 12 s that
+    # the preset had before, where the env cut it whatever make asked.
+    made = gym.make("NetCapture-v0", scenario="paper-a", max_episode_steps=35, **cheap)
+    assert _steps_to_truncation(made) == (35, pytest.approx(17.5))
+    assert NetCaptureConfig.paper("paper-c").episode_steps == 450
+    assert NetCaptureConfig.paper("paper-d").episode_steps == 400
 
 
 def test_dict_observation_mode():

@@ -634,7 +634,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--duration",
         type=_positive("duration"),
         default=None,
-        help="simulated time [s] (default: the scenario's)",
+        help="simulated time [s] (default: the scenario's: the paper's run lengths, 20 s for "
+        "paper-a and paper-d, 22.5 s for paper-b and paper-c; 12 s for random ones)",
     )
     s.add_argument("--no-control", action="store_true", help="passive run: no controller at all")
     s.add_argument(

@@ -29,6 +29,8 @@ from typing import Any
 
 import numpy as np
 
+from physics import PAPER_SCENARIOS
+
 __all__ = [
     "CRITERIA",
     "ENSEMBLE_COPIES",
@@ -42,7 +44,7 @@ __all__ = [
 
 PAPER: dict[str, dict[str, Any]] = {
     "paper-a": {
-        "duration_s": 20.0,
+        "duration_s": PAPER_SCENARIOS["paper-a"].duration,
         "first_contact_s": 13.7,
         "enveloped_s": 17.2,
         "residual_spin_rad_s": "~0",
@@ -51,19 +53,19 @@ PAPER: dict[str, dict[str, Any]] = {
         "final_open_area_cm2": 839.2552,
     },
     "paper-b": {
-        "duration_s": 22.5,
+        "duration_s": PAPER_SCENARIOS["paper-b"].duration,
         "first_contact_s": 16.5,
         "enveloped_s": 22.5,
         "residual_spin_rad_s": "~0",
     },
     "paper-c": {
-        "duration_s": 22.5,
+        "duration_s": PAPER_SCENARIOS["paper-c"].duration,
         "first_contact_s": 15.7,
         "enveloped_s": 22.5,
         "residual_spin_rad_s": "~0",
     },
     "paper-d": {
-        "duration_s": 20.0,
+        "duration_s": PAPER_SCENARIOS["paper-d"].duration,
         "first_contact_s": None,
         "enveloped_s": 20.0,
         "residual_spin_rad_s": float(np.linalg.norm([0.014, 0.037, 0.086])),
