@@ -660,15 +660,15 @@ def _paper_suite_kwargs(scenario: str, env_kwargs: dict[str, Any]) -> dict[str, 
     registered 12 s of the env's episodes, unless ``env_kwargs`` sets a length of its own
     (``max_episode_steps`` or ``max_time``). Why: the SMC's despin twist dips a's envelopment below
     the threshold at 12 s, before its bag closes again (``agents.SMCGains``), and the paper
-    measures its captures at the end of these run lengths."""
+    measures its captures at the end of these run lengths. The length is the env preset's own
+    (``NetCaptureConfig.paper``, whose ``max_time`` is ``physics.Scenario.duration``), given as
+    ``max_episode_steps`` because ``make_vec`` would otherwise pass the registered 240."""
     from netcapture_env import NetCaptureConfig
-    from train.paper import PAPER
 
     kw: dict[str, Any] = {"scenario": scenario}
     if not {"max_episode_steps", "max_time"} & set(env_kwargs):
         timing = {k: env_kwargs[k] for k in ("control_period",) if k in env_kwargs}
-        length = NetCaptureConfig(max_time=PAPER[scenario]["duration_s"], **timing)
-        kw["max_episode_steps"] = length.episode_steps
+        kw["max_episode_steps"] = NetCaptureConfig.paper(scenario, **timing).episode_steps
     return kw
 
 
