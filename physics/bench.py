@@ -698,6 +698,36 @@ def report(
     return "\n".join(lines)
 
 
+def add_run_arguments(parser: argparse.ArgumentParser, *, quick: str, repeat: int) -> None:
+    """The timing options the benchmarks share: ``--quick``, ``--repeat``, ``--seconds``,
+    ``--json`` (``run_repeat`` checks them after parsing)."""
+    parser.add_argument("--quick", action="store_true", help=quick)
+    parser.add_argument(
+        "--repeat",
+        type=int,
+        default=None,
+        help=f"timed runs per case, median reported ({repeat}; 1 quick)",
+    )
+    parser.add_argument(
+        "--seconds",
+        type=float,
+        default=0.5,
+        help="target wall time of one timed run [s] (0.5; ignored with --quick)",
+    )
+    parser.add_argument("--json", action="store_true", help="print JSON instead of tables")
+
+
+def run_repeat(parser: argparse.ArgumentParser, args: argparse.Namespace, repeat: int) -> int:
+    """The runs per case that ``add_run_arguments``' options ask for (``repeat`` by default, 1
+    with ``--quick``); a usage error for a count below 1 or a window that is not positive."""
+    out = args.repeat if args.repeat is not None else (1 if args.quick else repeat)
+    if out < 1:
+        parser.error("--repeat: must be at least 1")
+    if args.seconds <= 0:
+        parser.error("--seconds: must be positive")
+    return int(out)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m physics.bench",
@@ -705,19 +735,10 @@ def main(argv: list[str] | None = None) -> int:
         "step cost against the net size, with the debris in contact (see the module docstring "
         "for how to read them).",
     )
-    parser.add_argument(
-        "--quick",
-        action="store_true",
-        help="a smoke test: nets 8x8 and 16x16, B = 1 and 4, a few steps, one run per row",
-    )
-    parser.add_argument(
-        "--repeat", type=int, default=None, help="timed runs per case, median reported (7; 1 quick)"
-    )
-    parser.add_argument(
-        "--seconds",
-        type=float,
-        default=0.5,
-        help="target wall time of one timed run [s] (0.5; ignored with --quick)",
+    add_run_arguments(
+        parser,
+        quick="a smoke test: nets 8x8 and 16x16, B = 1 and 4, a few steps, one run per row",
+        repeat=7,
     )
     parser.add_argument(
         "--sides",
@@ -727,15 +748,10 @@ def main(argv: list[str] | None = None) -> int:
         help=f"nodes per side of the nets to time ({' '.join(map(str, SIDES))}; "
         f"{' '.join(map(str, QUICK_SIDES))} quick); {DEFAULT_SIDE} is the default net",
     )
-    parser.add_argument("--json", action="store_true", help="print JSON instead of tables")
     args = parser.parse_args(argv)
     if args.sides is not None and min(args.sides) < 2:
         parser.error("--sides: at least 2 nodes per side")
-    repeat = args.repeat if args.repeat is not None else (1 if args.quick else 7)
-    if repeat < 1:
-        parser.error("--repeat: must be at least 1")
-    if args.seconds <= 0:
-        parser.error("--seconds: must be positive")
+    repeat = run_repeat(parser, args, 7)
     sides = tuple(args.sides) if args.sides else (QUICK_SIDES if args.quick else SIDES)
     batches = QUICK_BATCHES if args.quick else BATCHES
 

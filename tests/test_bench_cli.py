@@ -142,3 +142,49 @@ def test_bench_despin_rejects_a_window_out_of_range():
             check=False,
         )
         assert out.returncode == 2 and message in out.stderr, (duration, out.stderr)
+
+
+def test_bench_bound_timers_leave_the_physics_bit_for_bit_and_count_the_solve():
+    # The bound is only a bound on *these* steps if timing them changes nothing: the same steps
+    # from the same contact state (a 6 x 6 net, both configurations) with and without the timers.
+    import numpy as np
+
+    from physics import NetParams, State, bench, build_model, random_debris, solvers, step
+    from physics.bench_bound import instrumented
+
+    model = build_model(random_debris(0), net=NetParams(side=5 * 0.04))
+    start = State.concatenate([bench.contact_state(model, bench.BASELINE)] * 2)
+    originals = (solvers._solve_threads, solvers._dpbsv, solvers._dpbtrs)
+
+    def run(cfg: bench.Config, n: int) -> State:
+        s = start
+        for _ in range(n):
+            s, _ = step(model, s, None, cfg.step_of(model), integrator=cfg.integrator)
+        return s
+
+    for cfg, n in ((bench.BASELINE, 20), (bench.DEFAULT, 4)):
+        plain = run(cfg, n)
+        with instrumented() as timers:
+            timed = run(cfg, n)
+        assert (solvers._solve_threads, solvers._dpbsv, solvers._dpbtrs) == originals
+        for f in ("x", "v", "debris_pos", "debris_vel", "debris_quat", "debris_omega", "t"):
+            np.testing.assert_array_equal(getattr(timed, f), getattr(plain, f), f)
+        assert timers.solves >= n and timers.factorisations >= n
+        assert 0.0 < timers.lapack_s < timers.solve_s
+
+
+def test_bench_bound_quick_json_has_rows_and_bounds(capsys):
+    from physics import bench_bound
+
+    assert bench_bound.main(["--quick", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert {"machine", "command", "settings", "rows", "bounds"} <= out.keys()
+    assert {(r["config"], r["B"]) for r in out["rows"]} == {
+        (c, b) for c in ("baseline", "default") for b in (1, 2)
+    }
+    for r in out["rows"]:
+        assert 0.0 < r["lapack_s"] < r["solve_s"] < r["step_s"]
+        assert r["rest_s"] == pytest.approx(r["step_s"] - r["solve_s"])
+        assert r["factorisations"] >= 1.0
+    for b in out["bounds"]:
+        assert b["speedup"] > 0 and b["lapack_free"] > 0 and b["solve_free"] > 0
