@@ -15,20 +15,24 @@ and prints the speed-up that would follow if a part cost nothing in both configu
 ``(baseline step - part) / (default step - part)`` times the ratio of their steps (25). The "thread
 solve free" column bounds every change of the thread solve that speeds up both configurations
 alike or the default's less: no such change can take the speed-up past it. It also prints the
-factorisations and the kept-factor solves per simulation and step.
+factorisations and the kept-factor solves per simulation and step. With ``--sides 16 32`` it
+also times the default configuration on the larger net and prints its cost per node against
+the 16 x 16 net's (the project's target is 1.5x at B = 64), measured and with each part free.
 
 How. Timers wrap those three functions of ``physics.solvers`` for the duration of the run and
 call the originals with the same arguments (``instrumented``), so the steps are those of
 ``physics.bench`` bit for bit (``tests/test_bench_cli.py`` checks it); their overhead is a
-``time.perf_counter`` pair per call. The contact state, the configurations and the steps per run
-are ``physics.bench``'s (``contact_state``, ``BASELINE``, ``DEFAULT``, ``plan``) at the default
-16 x 16 net; the runs of the two configurations are taken in turns and each figure is the median
-over ``--repeat`` runs. Compare figures within one run only.
+``time.perf_counter`` pair per call. The contact states, the configurations and the steps per
+run are ``physics.bench``'s (``contact_state``, ``BASELINE``, ``DEFAULT``, ``plan``), one
+contact state per net; the runs of the configurations at one net and B are taken in turns and
+each figure is the median over ``--repeat`` runs. Compare figures within one run only.
 
-``--json`` prints ``{"machine", "command", "settings", "rows", "bounds"}``: one row per
-configuration and B (``config``, ``B``, ``dt``, ``steps``, ``step_s``, ``solve_s``, ``lapack_s``,
-``rest_s``, ``factorisations``, ``kept_factor_solves``) and one bound per B (``B``,
-``speedup``, ``lapack_free``, ``solve_free``).
+``--json`` prints ``{"machine", "command", "settings", "rows", "bounds", "per_node"}``: one row
+per configuration, net and B (``config``, ``B``, ``nodes``, ``dt``, ``steps``, ``runs``,
+``step_s``, ``solve_s``, ``lapack_s``, ``rest_s``, ``factorisations``, ``kept_factor_solves``),
+one bound per B at the default net (``B``, ``speedup``, ``lapack_free``, ``solve_free``) and one
+cost-per-node ratio per other net and B (``B``, ``nodes``, ``measured``, ``lapack_free``,
+``solve_free``).
 """
 
 from __future__ import annotations
@@ -59,12 +63,13 @@ from physics.bench import (
     machine_info,
     machine_summary,
     plan,
+    preroll_config,
     run_repeat,
     time_steps,
 )
 from physics.model import Model
 
-__all__ = ["Bound", "PartRow", "Timers", "instrumented", "main", "measure"]
+__all__ = ["Bound", "PartRow", "PerNode", "Timers", "instrumented", "main", "measure"]
 
 BATCHES = (1, 64)
 QUICK_BATCHES = (1, 2)
@@ -122,6 +127,7 @@ class PartRow:
 
     config: str
     B: int
+    nodes: int
     dt: float
     steps: int
     runs: int
@@ -144,6 +150,18 @@ class Bound:
 
     B: int
     speedup: float
+    lapack_free: float
+    solve_free: float
+
+
+@dataclass
+class PerNode:
+    """The default's cost per node on a larger net against the 16 x 16 net's, at one B,
+    measured and with a part of both steps free (the project's target is 1.5x at B = 64)."""
+
+    B: int
+    nodes: int
+    measured: float
     lapack_free: float
     solve_free: float
 
@@ -192,6 +210,7 @@ def measure(
             PartRow(
                 config=p.cfg.name,
                 B=bsz,
+                nodes=model.num_nodes,
                 dt=p.cfg.step_of(model),
                 steps=p.steps,
                 runs=len(samples[p.cfg.name]),
@@ -206,10 +225,12 @@ def measure(
 
 
 def bounds(rows: list[PartRow]) -> list[Bound]:
+    """The speed-ups at the default net, one per B."""
     out = []
-    for b in sorted({r.B for r in rows}):
-        (base,) = [r for r in rows if r.B == b and r.config == BASELINE.name]
-        (default,) = [r for r in rows if r.B == b and r.config == DEFAULT.name]
+    home = [r for r in rows if r.nodes == DEFAULT_SIDE**2]
+    for b in sorted({r.B for r in home}):
+        (base,) = [r for r in home if r.B == b and r.config == BASELINE.name]
+        (default,) = [r for r in home if r.B == b and r.config == DEFAULT.name]
         out.append(
             Bound(
                 B=b,
@@ -221,21 +242,47 @@ def bounds(rows: list[PartRow]) -> list[Bound]:
     return out
 
 
-def report(rows: list[PartRow], found: list[Bound], command: str, wall_s: float) -> str:
+def per_node(rows: list[PartRow]) -> list[PerNode]:
+    """The default's cost per node on each other net against the default net's, per B."""
+    ref = {r.B: r for r in rows if r.config == DEFAULT.name and r.nodes == DEFAULT_SIDE**2}
+    out = []
+    for r in rows:
+        home = ref.get(r.B)
+        if r.config != DEFAULT.name or home is None or r.nodes == home.nodes:
+            continue
+        scale = home.nodes / r.nodes
+
+        def ratio(
+            part: str | None, r: PartRow = r, home: PartRow = home, scale: float = scale
+        ) -> float:
+            cost = r.step_s - (getattr(r, part) if part else 0.0)
+            return cost / (home.step_s - (getattr(home, part) if part else 0.0)) * scale
+
+        out.append(PerNode(r.B, r.nodes, ratio(None), ratio("lapack_s"), ratio("solve_s")))
+    return out
+
+
+def report(
+    rows: list[PartRow],
+    found: list[Bound],
+    nodes: list[PerNode],
+    command: str,
+    wall_s: float,
+) -> str:
     lines = [
         "physics.bench_bound: the step split into the thread solve, its LAPACK calls and the rest",
         f"machine:  {machine_summary()}",
         f"command:  {command}  ({wall_s:.0f} s)",
-        f"net {DEFAULT_SIDE}x{DEFAULT_SIDE}, physics.bench's contact state; medians of the runs, "
-        "taken in turns",
+        "physics.bench's contact state of each net; medians of the runs, taken in turns",
         "",
-        "| config | dt | B | steps x runs | step [ms] | thread solve [ms] | its LAPACK [ms] | "
-        "rest [ms] | factorisations / sim / step | kept-factor solves / sim / step |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| config | net | dt | B | steps x runs | step [ms] | thread solve [ms] | "
+        "its LAPACK [ms] | rest [ms] | factorisations / sim / step | "
+        "kept-factor solves / sim / step |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
-            f"| {r.config} | {r.dt * 1e3:g} ms | {r.B} | {r.steps} x {r.runs} | "
+            f"| {r.config} | {_net(r.nodes)} | {r.dt * 1e3:g} ms | {r.B} | {r.steps} x {r.runs} | "
             f"{r.step_s * 1e3:.2f} | {r.solve_s * 1e3:.2f} | {r.lapack_s * 1e3:.2f} | "
             f"{r.rest_s * 1e3:.2f} | {r.factorisations:.2f} | {r.kept_factor_solves:.2f} |"
         )
@@ -247,6 +294,18 @@ def report(rows: list[PartRow], found: list[Bound], command: str, wall_s: float)
     ]
     for b in found:
         lines.append(f"| {b.B} | {b.speedup:.2f}x | {b.lapack_free:.2f}x | {b.solve_free:.2f}x |")
+    if nodes:
+        lines += [
+            "",
+            f"| B | net | default's cost per node against {_net(DEFAULT_SIDE**2)}'s "
+            "(target 1.5x at B = 64) | with LAPACK free | with the thread solve free |",
+            "|---|---|---|---|---|",
+        ]
+        for n in nodes:
+            lines.append(
+                f"| {n.B} | {_net(n.nodes)} | {n.measured:.2f}x | {n.lapack_free:.2f}x | "
+                f"{n.solve_free:.2f}x |"
+            )
     lines += [
         "",
         "A part 'free' costs nothing in both configurations. No change that speeds the thread",
@@ -254,6 +313,11 @@ def report(rows: list[PartRow], found: list[Bound], command: str, wall_s: float)
         "column: the rest of the default's step would have to get cheaper too.",
     ]
     return "\n".join(lines)
+
+
+def _net(nodes: int) -> str:
+    side = round(nodes**0.5)
+    return f"{side}x{side}"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -274,33 +338,47 @@ def main(argv: list[str] | None = None) -> int:
         help=f"batch sizes B ({' '.join(map(str, BATCHES))}; "
         f"{' '.join(map(str, QUICK_BATCHES))} quick)",
     )
+    parser.add_argument(
+        "--sides",
+        type=int,
+        nargs="+",
+        default=[DEFAULT_SIDE],
+        help=f"nodes per side of the nets ({DEFAULT_SIDE}, the default net, which is always "
+        "timed; the others time the default configuration only, for its cost per node)",
+    )
     args = parser.parse_args(argv)
     repeat = run_repeat(parser, args, 5)
+    if min(args.sides) < 2:
+        parser.error("--sides: at least 2 nodes per side")
+    sides = sorted({DEFAULT_SIDE, *args.sides})
     sizes = tuple(args.sizes) if args.sizes else (QUICK_BATCHES if args.quick else BATCHES)
     if min(sizes) < 1:
         parser.error("--sizes: each batch size must be at least 1")
 
     command = command_line()
     wall0 = time.perf_counter()
-    model = build_model(random_debris(0), net=NetParams(side=(DEFAULT_SIDE - 1) * 0.04))
     rows: list[PartRow] = []
-    with tqdm(total=1 + len(sizes), desc="bench_bound", disable=args.json) as bar:
-        base = contact_state(model, BASELINE)
-        bar.update()
-        for b in sizes:
-            bar.set_postfix_str(f"B={b}")
-            state = State.concatenate([base] * b)
-            rows += measure(
-                model,
-                state,
-                (BASELINE, DEFAULT),
-                seconds=args.seconds,
-                repeat=repeat,
-                quick=args.quick,
-            )
+    with tqdm(total=len(sides) * (1 + len(sizes)), desc="bench_bound", disable=args.json) as bar:
+        for side in sides:
+            model = build_model(random_debris(0), net=NetParams(side=(side - 1) * 0.04))
+            bar.set_postfix_str(f"{side}x{side} pre-roll")
+            base = contact_state(model, preroll_config(model))
             bar.update()
+            configs = (BASELINE, DEFAULT) if side == DEFAULT_SIDE else (DEFAULT,)
+            for b in sizes:
+                bar.set_postfix_str(f"{side}x{side} B={b}")
+                state = State.concatenate([base] * b)
+                rows += measure(
+                    model,
+                    state,
+                    configs,
+                    seconds=args.seconds,
+                    repeat=repeat,
+                    quick=args.quick,
+                )
+                bar.update()
     wall = time.perf_counter() - wall0
-    found = bounds(rows)
+    found, nodes = bounds(rows), per_node(rows)
     if args.json:
         out = {
             "machine": machine_info(),
@@ -310,14 +388,15 @@ def main(argv: list[str] | None = None) -> int:
                 "seconds": args.seconds,
                 "quick": args.quick,
                 "sizes": list(sizes),
-                "net": f"{DEFAULT_SIDE}x{DEFAULT_SIDE}",
+                "sides": sides,
             },
             "rows": [{**asdict(r), "rest_s": r.rest_s} for r in rows],
             "bounds": [asdict(b) for b in found],
+            "per_node": [asdict(n) for n in nodes],
         }
         print(json.dumps(out, indent=2))
     else:
-        print(report(rows, found, command, wall))
+        print(report(rows, found, nodes, command, wall))
     return 0
 
 

@@ -173,15 +173,19 @@ def test_bench_bound_timers_leave_the_physics_bit_for_bit_and_count_the_solve():
         assert 0.0 < timers.lapack_s < timers.solve_s
 
 
-def test_bench_bound_quick_json_has_rows_and_bounds(capsys):
+def test_bench_bound_quick_json_has_rows_bounds_and_costs_per_node(capsys):
     from physics import bench_bound
 
-    assert bench_bound.main(["--quick", "--json"]) == 0
+    assert bench_bound.main(["--quick", "--json", "--sides", "8"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert {"machine", "command", "settings", "rows", "bounds"} <= out.keys()
-    assert {(r["config"], r["B"]) for r in out["rows"]} == {
-        (c, b) for c in ("baseline", "default") for b in (1, 2)
-    }
+    assert {"machine", "command", "settings", "rows", "bounds", "per_node"} <= out.keys()
+    # The default net is always timed, with both configurations; the other net the default only.
+    assert {(r["config"], r["nodes"], r["B"]) for r in out["rows"]} == {
+        (c, 256, b) for c in ("baseline", "default") for b in (1, 2)
+    } | {("default", 64, b) for b in (1, 2)}
+    assert [(n["nodes"], n["B"]) for n in out["per_node"]] == [(64, 1), (64, 2)]
+    for n in out["per_node"]:
+        assert n["measured"] > 0 and n["lapack_free"] > 0 and n["solve_free"] > 0
     for r in out["rows"]:
         assert 0.0 < r["lapack_s"] < r["solve_s"] < r["step_s"]
         assert r["rest_s"] == pytest.approx(r["step_s"] - r["solve_s"])
