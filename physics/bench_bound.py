@@ -166,10 +166,17 @@ class PerNode:
     solve_free: float
 
 
-def _speedup(base: PartRow, default: PartRow, part: str | None) -> float:
-    cost_b = base.step_s - (getattr(base, part) if part else 0.0)
-    cost_d = default.step_s - (getattr(default, part) if part else 0.0)
-    return (cost_b / cost_d) * (default.dt / base.dt)
+def _ratios(num: PartRow, den: PartRow, scale: float) -> tuple[float, float, float]:
+    """``scale`` x num's step over den's: as measured, with LAPACK free, with the solve free."""
+
+    def ratio(part: float, other: float) -> float:
+        return (num.step_s - part) / (den.step_s - other) * scale
+
+    return (
+        ratio(0.0, 0.0),
+        ratio(num.lapack_s, den.lapack_s),
+        ratio(num.solve_s, den.solve_s),
+    )
 
 
 def measure(
@@ -231,14 +238,8 @@ def bounds(rows: list[PartRow]) -> list[Bound]:
     for b in sorted({r.B for r in home}):
         (base,) = [r for r in home if r.B == b and r.config == BASELINE.name]
         (default,) = [r for r in home if r.B == b and r.config == DEFAULT.name]
-        out.append(
-            Bound(
-                B=b,
-                speedup=_speedup(base, default, None),
-                lapack_free=_speedup(base, default, "lapack_s"),
-                solve_free=_speedup(base, default, "solve_s"),
-            )
-        )
+        # Per simulated second: the baseline's step cost over the default's, times dt's ratio.
+        out.append(Bound(b, *_ratios(base, default, default.dt / base.dt)))
     return out
 
 
@@ -250,15 +251,7 @@ def per_node(rows: list[PartRow]) -> list[PerNode]:
         home = ref.get(r.B)
         if r.config != DEFAULT.name or home is None or r.nodes == home.nodes:
             continue
-        scale = home.nodes / r.nodes
-
-        def ratio(
-            part: str | None, r: PartRow = r, home: PartRow = home, scale: float = scale
-        ) -> float:
-            cost = r.step_s - (getattr(r, part) if part else 0.0)
-            return cost / (home.step_s - (getattr(home, part) if part else 0.0)) * scale
-
-        out.append(PerNode(r.B, r.nodes, ratio(None), ratio("lapack_s"), ratio("solve_s")))
+        out.append(PerNode(r.B, r.nodes, *_ratios(r, home, home.nodes / r.nodes)))
     return out
 
 

@@ -192,3 +192,27 @@ def test_bench_bound_quick_json_has_rows_bounds_and_costs_per_node(capsys):
         assert r["factorisations"] >= 1.0
     for b in out["bounds"]:
         assert b["speedup"] > 0 and b["lapack_free"] > 0 and b["solve_free"] > 0
+
+
+def test_bench_bound_ratios_subtract_the_free_part_from_both_steps():
+    # Made-up rows (no physics run): the speed-up per simulated second and the cost per node,
+    # each as measured and with LAPACK or the whole thread solve taken out of both steps.
+    from physics.bench_bound import PartRow, bounds, per_node
+
+    def row(config: str, nodes: int, dt: float, step: float, solve: float, lapack: float):
+        return PartRow(config, 1, nodes, dt, 5, 1, step, solve, lapack, 4.0, 1.0)
+
+    rows = [
+        row("baseline", 256, 1e-3, 1.0e-3, 0.6e-3, 0.2e-3),
+        row("default", 256, 25e-3, 2.5e-3, 2.0e-3, 1.0e-3),
+        row("default", 1024, 25e-3, 20e-3, 18e-3, 12e-3),
+    ]
+    (b,) = bounds(rows)
+    assert b.speedup == pytest.approx(25 * 1.0 / 2.5)  # 10x
+    assert b.lapack_free == pytest.approx(25 * 0.8 / 1.5)
+    assert b.solve_free == pytest.approx(25 * 0.4 / 0.5)
+    (n,) = per_node(rows)
+    assert n.nodes == 1024
+    assert n.measured == pytest.approx(20 / 2.5 / 4)
+    assert n.lapack_free == pytest.approx(8 / 1.5 / 4)
+    assert n.solve_free == pytest.approx(2 / 0.5 / 4)
