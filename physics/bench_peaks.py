@@ -4,7 +4,8 @@ Each case starts one simulation (B = 1) an instant before a thread snaps taut or
 the debris, and runs it twice from that same state:
 
 * ``Integrator.REFERENCE`` at 0.95 * ``model.reference_dt_max()`` (about 2e-6 s) for the case's
-  window, which holds the event (each pulse lasts 16-60 us): its resolved peak is the largest
+  window, which holds the event (each pulse lasts 16-60 us, about 7 times longer on the
+  "-soft" cases' 3.6 GPa threads): its resolved peak is the largest
   thread tension (``kind="thread"``) or contact-point normal force (``kind="contact"``) of any
   step of the window;
 * ``Integrator.XPBD`` at 1, 5 and 25 ms for as many steps as cover the window (one at 5 and
@@ -42,7 +43,7 @@ from physics.bench import command_line, machine_info
 from physics.model import Model
 from physics.peaks import contact_peak_force, thread_peak_tension
 
-__all__ = ["CASES", "DTS", "Case", "CaseResult", "main", "run_case"]
+__all__ = ["CASES", "DTS", "SOFT_MODULUS", "Case", "CaseResult", "main", "run_case"]
 
 DTS = (1e-3, 5e-3, 25e-3)
 """XPBD steps compared [s]: the baseline, an intermediate one and ``physics.DEFAULT_DT``."""
@@ -108,29 +109,44 @@ def _far_box() -> object:
     return box_debris((0.2, 0.2, 0.2), mass=100.0)
 
 
-def _light_snap() -> tuple[Model, State, np.ndarray]:
+SOFT_MODULUS = 3.6e9
+"""The Young's modulus [Pa] for which the paper's allowable tension, 395.84 N, is its 3.5 %
+elongation (``physics.NetParams.allowable_tension``): the "-soft" cases check the estimate on
+threads 50 times softer than the default's 180 GPa (``netcapture paper --net
+youngs_modulus=3.6e9``)."""
+
+
+def _light_snap(youngs_modulus: float = 180e9) -> Callable[[], tuple]:
     """A 2 x 2 net of four 3.6e-4 kg nodes (an interior node's mass): thread 0-1 is 1 um slack
     and node 1 leaves node 0 along it at 0.05 m/s; the other threads are slack by 1-2 cm.
-    m_eff = 1.8e-4 kg, zeta = 0.50: the analytic peak is c v = 2.53 N."""
-    net = NetParams(side=0.04, actuator_mass=3.6e-4)
-    model = build_model(_far_box(), net=net)  # type: ignore[arg-type]
-    l0 = model.rest_length
-    x = np.array([[0.0, 0, 0], [l0 - 1e-6, 0, 0], [0.0, 0.5 * l0, 0], [0.3 * l0, 0.5 * l0, 0]])
-    v = np.zeros((4, 3))
-    v[1, 0] = 0.05
-    return model, _state(model, x, v), np.zeros((1, 4, 3))
+    m_eff = 1.8e-4 kg, zeta = 0.50 at any modulus: the analytic peak is c v (2.53 N at 180 GPa,
+    0.358 N at 3.6 GPa, c growing as the root of the stiffness)."""
+
+    def build() -> tuple[Model, State, np.ndarray]:
+        net = NetParams(side=0.04, actuator_mass=3.6e-4, youngs_modulus=youngs_modulus)
+        model = build_model(_far_box(), net=net)  # type: ignore[arg-type]
+        l0 = model.rest_length
+        x = np.array([[0.0, 0, 0], [l0 - 1e-6, 0, 0], [0.0, 0.5 * l0, 0], [0.3 * l0, 0.5 * l0, 0]])
+        v = np.zeros((4, 3))
+        v[1, 0] = 0.05
+        return model, _state(model, x, v), np.zeros((1, 4, 3))
+
+    return build
 
 
-def _tiny_net(compress: float) -> tuple[Model, np.ndarray]:
+def _tiny_net(compress: float, youngs_modulus: float = 180e9) -> tuple[Model, np.ndarray]:
     """A 3 x 3 net (10 kg corners, light edge and centre nodes), its rest layout scaled by
     ``compress`` (every thread slack by (1 - compress) l0)."""
-    model = build_model(_far_box(), net=NetParams(side=0.08))  # type: ignore[arg-type]
+    net = NetParams(side=0.08, youngs_modulus=youngs_modulus)
+    model = build_model(_far_box(), net=net)  # type: ignore[arg-type]
     return model, model.rest_positions * compress
 
 
-def _actuator_snap(v0: float, thrust: float, gap: float) -> Callable[[], tuple]:
+def _actuator_snap(
+    v0: float, thrust: float, gap: float, youngs_modulus: float = 180e9
+) -> Callable[[], tuple]:
     def build() -> tuple[Model, State, np.ndarray]:
-        model, x = _tiny_net(0.7)
+        model, x = _tiny_net(0.7, youngs_modulus)
         l0 = model.rest_length
         # Actuator 0 (node 0) a gap short of l0 from the edge node 1, moving away from it along
         # -x; node 1's other threads and actuator 0's other thread are slack by >= 1 cm.
@@ -267,7 +283,7 @@ CASES: tuple[Case, ...] = (
     Case(
         "light-snap",
         "thread",
-        _light_snap,
+        _light_snap(),
         6e-5,
         "a thread between two 0.36 g nodes snaps taut at 0.05 m/s",
         refine=10,
@@ -335,6 +351,25 @@ CASES: tuple[Case, ...] = (
         3e-3,
         "a 3 x 3 net, slack by 4 um, pulled by its corners at 0.05 m/s (a cascade of snaps)",
     ),
+    # The pulses of threads 50 times softer last 7 times longer (1 / omega ~ k^-1/2): so do
+    # the windows. Their reference step is 6 times longer too (its limit goes as k^-1/2), and
+    # the damper's sampled jump, k h / c, with it (c ~ k^1/2): refine = 40 brings it to 1.5 %.
+    Case(
+        "light-snap-soft",
+        "thread",
+        _light_snap(SOFT_MODULUS),
+        4.2e-4,
+        "light-snap with threads of 3.6 GPa (the paper's allowable tension's modulus)",
+        refine=40,
+    ),
+    Case(
+        "actuator-snap-soft",
+        "thread",
+        _actuator_snap(0.05, 0.0, 1e-6, SOFT_MODULUS),
+        4.2e-4,
+        "actuator-snap with threads of 3.6 GPa",
+        refine=40,
+    ),
 )
 
 
@@ -392,13 +427,13 @@ def report(results: list[CaseResult], machine: dict, command: str) -> str:
         f"{machine['platform']}, python {machine['python']}, numpy {machine['numpy']}",
         "",
     ]
-    head = f"{'case':<16} {'kind':<8} {'ref [N]':>9}"
+    head = f"{'case':<18} {'kind':<8} {'ref [N]':>9}"
     for dt in DTS:
         ms = f"{dt * 1e3:g}ms"
         head += f" | {'avg ' + ms:>10} {'est ' + ms:>10} {'ratio':>6}"
     lines += [head, "-" * len(head)]
     for r in results:
-        row = f"{r.name:<16} {r.kind:<8} {r.reference:9.4f}"
+        row = f"{r.name:<18} {r.kind:<8} {r.reference:9.4f}"
         for dt in DTS:
             row += f" | {r.average[dt]:10.4g} {r.estimate[dt]:10.4f} {r.ratio(dt):6.3f}"
         lines.append(row)

@@ -253,3 +253,53 @@ def test_ensemble_members_are_the_scenario_and_its_offset_copies(tmp_path: Path)
         offset_copies(sc, 0)
     bad = _cli("ensemble", "--copies", "2", "--scenario", "paper-e", "--out", str(tmp_path))
     assert bad.returncode == 2 and "scenario" in bad.stderr
+
+
+def test_the_net_option_changes_the_threads_and_names_what_it_rejects(tmp_path: Path) -> None:
+    from physics import NetParams
+    from train.paper import ensemble_command, net_params, paper_command, robustness_command
+
+    assert net_params("") == NetParams()
+    assert net_params(" youngs_modulus=3.6e9, damping_ratio=0.5 ") == NetParams(
+        youngs_modulus=3.6e9
+    )
+    for spec, match in (
+        ("side=1", "net: side is the paper's net geometry"),
+        ("rest_length=0.02", "net: rest_length is the paper's net geometry"),
+        ("foo=1", "'foo=1' is not KEY=VALUE with KEY one of"),
+        ("youngs_modulus", "is not KEY=VALUE"),
+        ("youngs_modulus=abc", "net.youngs_modulus: must be a number, got 'abc'"),
+        ("youngs_modulus=0", "net.youngs_modulus: must be a finite number > 0"),
+        ("damping_ratio=nan", r"net.damping_ratio: must be in \[0.0, 10.0\]"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            net_params(spec)
+    # Checked before anything runs or is written.
+    common = {"plots": False, "progress": False, "net": "side=1"}
+    with pytest.raises(ValueError, match="net: side"):
+        paper_command(tmp_path / "p", scenarios=["paper-a"], **common)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="net: side"):
+        ensemble_command(tmp_path / "e", scenarios=["paper-a"], **common)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="net: side"):
+        robustness_command(tmp_path / "r", rates=2, max_spin=1.0, duration=1.0, **common)  # type: ignore[arg-type]
+    assert not any(tmp_path.iterdir())
+    bad = _cli("ensemble", "--net", "youngs_modulus=-1", "--out", str(tmp_path / "x"))
+    assert bad.returncode == 2 and "net.youngs_modulus: must be a finite number > 0" in bad.stderr
+    # The net reaches the model and the report: paper-a's first contact, at 3.6 GPa and at the
+    # default 180 GPa.
+    peak = {}
+    for spec in ("", "youngs_modulus=3.6e9"):
+        out = tmp_path / (spec or "default")
+        assert ensemble_command(
+            out, scenarios=["paper-a"], copies=1, progress=False, duration=1.5, plots=False,
+            net=spec,
+        ) == 0  # fmt: skip
+        report = json.loads((out / "ensemble.json").read_text())
+        assert report["net"] == dataclasses.asdict(net_params(spec))
+        assert (f"net {spec}" if spec else "the default net") in (out / "ensemble.md").read_text()
+        peak[spec] = report["scenarios"]["paper-a"]["max_tension_median_N"]
+    # A thread snapping taut at v peaks at G(zeta_e) sqrt(k m_e) v, with zeta_e = zeta
+    # sqrt(rho A l0 / m_e) independent of k (``physics.peaks``): the first contact's peak scales
+    # as sqrt(E) where the nodes arrive at the same speed, as they do here (the net flies slack
+    # until it meets the debris). 1 % is left for the rest, as in ``tests/test_physics_peaks.py``.
+    assert peak["youngs_modulus=3.6e9"] / peak[""] == pytest.approx((3.6 / 180) ** 0.5, rel=0.01)

@@ -102,9 +102,11 @@ def test_peak_estimate_matches_the_resolved_reference_peak_at_every_step(case):
         assert result.ratio(dt) == pytest.approx(1.0, abs=tol), f"dt = {dt}"
 
 
-def test_light_snap_is_the_damper_force_c_v():
-    # zeta = 0.50 for m_eff = 1.8e-4 kg: the peak is c v0 at the instant of arrival.
-    model, state, thrust = CASES[0].build()
+@pytest.mark.parametrize("name", ["light-snap", "light-snap-soft"])
+def test_light_snap_is_the_damper_force_c_v(name):
+    # zeta = 0.50 for m_eff = 1.8e-4 kg at any modulus: the peak is c v0 at the instant of
+    # arrival, c = 2 zeta sqrt(rho A l0 k) (50.6 N s/m at 180 GPa, 7.15 at 3.6 GPa).
+    model, state, thrust = next(c for c in CASES if c.name == name).build()
     dt = 1e-3
     new, info = step(model, state, thrust, dt)
     est = thread_peak_tension(model, state, new, info, dt)

@@ -607,6 +607,17 @@ def _add_smc(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_net(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--net",
+        default="",
+        metavar="KEY=VALUE,...",
+        help="physics.NetParams fields changed from their defaults, side and rest_length "
+        "excepted (e.g. --net youngs_modulus=3.6e9: the modulus that the paper's allowable "
+        "tension implies)",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="netcapture", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
@@ -680,6 +691,7 @@ def build_parser() -> argparse.ArgumentParser:
         "resolves more of the wrap's despin (python -m train.bench_despin)",
     )
     _add_smc(pp)
+    _add_net(pp)
     pp.add_argument("--no-plots", action="store_true", help="only the tables and time series")
     pp.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     pp.set_defaults(func=_paper)
@@ -712,6 +724,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="the SMC's desired trajectory (agents.SMCTrajectory; default close_and_drag)",
     )
     _add_smc(r)
+    _add_net(r)
     r.add_argument("--no-plots", action="store_true", help="only the table")
     r.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     r.set_defaults(func=_robustness)
@@ -735,6 +748,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--dt", type=float, default=None, help="XPBD step [s] (default physics.DEFAULT_DT)"
     )
     _add_smc(en)
+    _add_net(en)
     en.add_argument(
         "--duration",
         type=_positive("duration"),
@@ -852,6 +866,7 @@ def _paper(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         dt=args.dt,
         smc=args.smc,
+        net=args.net,
     )
 
 
@@ -867,6 +882,7 @@ def _ensemble(args: argparse.Namespace) -> int:
         smc=args.smc,
         duration=args.duration,
         plots=not args.no_plots,
+        net=args.net,
     )
 
 
@@ -882,6 +898,7 @@ def _robustness(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         trajectory=args.trajectory,
         smc=args.smc,
+        net=args.net,
     )
 
 

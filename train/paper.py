@@ -37,6 +37,7 @@ __all__ = [
     "PAPER",
     "captured_spins",
     "ensemble_command",
+    "net_params",
     "paper_command",
     "robustness_command",
     "success",
@@ -135,16 +136,55 @@ def _checked_run(scenarios: list[str], dt: float | None) -> float:
     return step
 
 
+NET_GEOMETRY = ("side", "rest_length")
+"""``physics.NetParams`` fields that ``net_params`` does not change: they set the paper's net
+(16 x 16 nodes over 60 cm), for which its scenarios' gaps, offsets and targets are stated."""
+
+
+def net_params(spec: str = "") -> Any:
+    """``physics.NetParams`` with the fields of ``spec``, ``"KEY=VALUE,KEY=VALUE"``, changed from
+    the defaults (empty: the defaults), for the ``--net`` option of ``paper``, ``ensemble`` and
+    ``robustness``: e.g. ``youngs_modulus=3.6e9``, the modulus for which the paper's allowable
+    tension (395.84 N) is its 3.5 % elongation. Every value is a number; ``NetParams`` checks each
+    range. A ValueError names the field and what it accepts."""
+    from physics import NetParams
+
+    if not spec.strip():
+        return NetParams()
+    fields = sorted(f.name for f in dataclasses.fields(NetParams) if f.name not in NET_GEOMETRY)
+    changes: dict[str, float] = {}
+    for item in spec.split(","):
+        key, eq, text = (part.strip() for part in item.partition("="))
+        if key in NET_GEOMETRY:
+            raise ValueError(
+                f"net: {key} is the paper's net geometry (its scenarios are stated for it) and "
+                f"cannot be changed here; KEY is one of {fields}"
+            )
+        if not eq or key not in fields:
+            raise ValueError(f"net: {item.strip()!r} is not KEY=VALUE with KEY one of {fields}")
+        try:
+            changes[key] = float(text)
+        except ValueError:
+            raise ValueError(f"net.{key}: must be a number, got {text!r}") from None
+    return NetParams(**changes)  # NetParams checks each range ("net.<field>: ...")
+
+
+def _net_words(spec: str) -> str:
+    """How a report names its net: the default, or the fields that ``--net`` changed."""
+    return f"net {spec.strip()}" if spec.strip() else "the default net"
+
+
 def _run_group(  # type: ignore[no-untyped-def]
-    scen: list[Any], duration: float, policy: str | None, progress: bool, dt: float
+    scen: list[Any], duration: float, policy: str | None, progress: bool, dt: float, net=None
 ):
     """One batch of paper scenarios (``physics.Scenario``, sharing the paper's debris and
-    targets) under one policy (None: no control), XPBD steps of dt [s]."""
+    targets) under one policy (None: no control), XPBD steps of dt [s], on the net ``net``
+    (``physics.NetParams``; None: the default)."""
     from agents import PolicyController, make_policy
     from physics import build_model, initial_state
     from physics.simulate import run
 
-    model = build_model(scen[0].debris())  # a-d share the paper's debris (shape seed 0)
+    model = build_model(scen[0].debris(), net=net)  # a-d share the paper's debris (shape seed 0)
     state = initial_state(model, scen, [0] * len(scen))
     ctl = None
     if policy is not None:
@@ -153,13 +193,19 @@ def _run_group(  # type: ignore[no-untyped-def]
     return model, state, rec
 
 
-def _provenance(gains: Any) -> tuple[str, dict[str, Any]]:
+def _provenance(gains: Any, net: Any) -> tuple[str, dict[str, Any]]:
     """What produced a report: its footer line (machine and command) and the same as JSON
-    fields, with the SMC gains it ran (``agents.SMCGains``, resolved)."""
+    fields, with the SMC gains it ran (``agents.SMCGains``, resolved) and the net
+    (``physics.NetParams``, every field)."""
     from train.cli import _machine
 
     machine, command = _machine(), " ".join(sys.argv)
-    fields = {"machine": machine, "command": command, "smc_gains": gains.to_dict()}
+    fields = {
+        "machine": machine,
+        "command": command,
+        "smc_gains": gains.to_dict(),
+        "net": dataclasses.asdict(net),
+    }
     return f"Machine: {machine}. Command: `{command}`", fields
 
 
@@ -203,18 +249,21 @@ def paper_command(
     progress: bool,
     dt: float | None = None,
     smc: str = "",
+    net: str = "",
 ) -> int:
     """Run ``scenarios`` (paper-a .. paper-d) with SMC and without control; write the tables,
     summary.json, and per scenario timeseries.npz and the plots into ``out``. ``dt`` [s] is the
     XPBD step (default ``physics.DEFAULT_DT``; between ``1e-5`` and ``DEFAULT_DT``). ``smc``:
     ``agents.SMCGains`` fields changed from their defaults, ``KEY=VALUE,...`` (as in
-    ``netcapture evaluate smc:KEY=VALUE,...``; empty: the defaults)."""
+    ``netcapture evaluate smc:KEY=VALUE,...``; empty: the defaults). ``net``: ``physics.NetParams``
+    fields changed from their defaults, as ``net_params`` reads them."""
     from agents import SMCGains, smc_gains
     from physics import metrics, paper_scenario
     from physics.simulate import CaptureThresholds
     from train.cli import _plots
 
     gains = smc_gains(smc) if smc else None  # checked before anything is written
+    net_p = net_params(net)
     policy_name = f"smc:{smc}" if smc else "smc"
     step = _checked_run(scenarios, dt)
     out.mkdir(parents=True, exist_ok=True)
@@ -232,7 +281,9 @@ def paper_command(
             if progress:
                 label = "SMC" if policy else "no control"
                 print(f"paper: {n}, {label}, {duration:g} s", file=sys.stderr)
-            model, state0, rec = _run_group([paper_scenario(n)], duration, policy, progress, step)
+            model, state0, rec = _run_group(
+                [paper_scenario(n)], duration, policy, progress, step, net_p
+            )
             allowable = model.net.allowable_tension
             if key == "passive":
                 b = metrics.collision_time_bound(model, state0, distance=thr.actuator_collision)
@@ -321,12 +372,12 @@ def paper_command(
         ],
         passive_rows,
     )
-    footer, provenance = _provenance(gains or SMCGains())
+    footer, provenance = _provenance(gains or SMCGains(), net_p)
     md = [
         "# netcapture paper: scenarios a-d",
         "",
         f"SMC (``agents.SMCPolicy``, {'gains ' + smc if smc else 'defaults'}) from first "
-        "contact; XPBD, direct threads, "
+        f"contact; {_net_words(net)}; XPBD, direct threads, "
         f"dt = {step * 1e3:g} ms; runs of the paper's length from the start of the approach "
         "(a, d: 20 s; b, c: 22.5 s). Cells: ours (the paper's). Our first contact comes ~1-2.5 s "
         "after the start, the paper's 13.7-16.5 s: compare contact to envelopment.",
@@ -392,6 +443,7 @@ def ensemble_command(
     smc: str = "",
     duration: float | None = None,
     plots: bool = True,
+    net: str = "",
 ) -> int:
     """Each of ``scenarios`` as an ensemble of ``copies`` SMC captures, one batch each: the
     scenario and copies with the net's offset moved by 0.5 mm (``physics.offset_copies``), each for
@@ -404,11 +456,13 @@ def ensemble_command(
     Why: single runs are chaotic (a 1e-7 change of the actions moved one run's median peak by
     40 %), so a setting is compared on ensembles; a batch equals its single runs bit for bit, so
     member 0 is ``netcapture paper``'s run. ``smc`` and ``dt`` as in ``paper_command``;
-    ``duration`` [s], if given, replaces the paper's run lengths."""
+    ``duration`` [s], if given, replaces the paper's run lengths; ``net`` as in
+    ``paper_command``."""
     from agents import SMCGains, smc_gains
     from physics import offset_copies, paper_scenario
 
     gains = smc_gains(smc) if smc else SMCGains()  # checked before anything runs
+    net_p = net_params(net)
     step = _checked_run(scenarios, dt)
     if not (isinstance(copies, int) and copies >= 1):
         raise ValueError(f"copies: must be an integer >= 1, got {copies!r}")
@@ -422,7 +476,7 @@ def ensemble_command(
         length = PAPER[n]["duration_s"] if duration is None else float(duration)
         if progress:
             print(f"ensemble: {n}, {copies} members of {length:g} s", file=sys.stderr)
-        model, _, rec = _run_group(members, length, policy, progress, step)
+        model, _, rec = _run_group(members, length, policy, progress, step, net_p)
         allowable = model.net.allowable_tension
         oks = [success(s, scenario=n, allowable=allowable) for s in rec.summary]
         failed = [[_FAIL_CODE[k] for k in CAPTURE if not ok[k]] for ok in oks]
@@ -489,13 +543,14 @@ def ensemble_command(
         "peak tension, median [N]",
         "peak contact force, median [N]",
     ]
-    footer, provenance = _provenance(gains)
+    footer, provenance = _provenance(gains, net_p)
     md = [
         "# netcapture ensemble: the paper's scenarios as ensembles of SMC captures",
         "",
         f"Each scenario and {copies - 1} cop{'y' if copies == 2 else 'ies'} with the net's offset "
         "moved by 0.5 mm, one batch; "
-        f"SMC {'gains ' + smc if smc else 'defaults'}; XPBD direct, dt = {step * 1e3:g} ms; "
+        f"SMC {'gains ' + smc if smc else 'defaults'}; {_net_words(net)}; "
+        f"XPBD direct, dt = {step * 1e3:g} ms; "
         + ("the paper's run lengths" if duration is None else f"{duration:g} s each")
         + ". Captured: enveloped at the end (>= 0.7), no escape, collision or "
         "piercing, net intact; failed: how many members failed each (N not enveloped at the "
@@ -578,16 +633,18 @@ def robustness_command(
     progress: bool,
     trajectory: str | None = None,
     smc: str = "",
+    net: str = "",
 ) -> int:
     """The SMC over ``rates`` spin rates in [0, max_spin] about each body axis, gaps 4 and 10 cm,
     in one batch of 6 x rates; writes robustness.md / .json and robustness.png into ``out``.
     ``smc``: ``agents.SMCGains`` fields changed from their defaults (``KEY=VALUE,...``);
-    ``trajectory``, if given, overrides its trajectory."""
+    ``trajectory``, if given, overrides its trajectory; ``net`` as in ``paper_command``."""
     from agents import PolicyController, SMCGains, SMCPolicy, SMCTrajectory, smc_gains
     from physics import DEFAULT_DT, build_model, initial_state, paper_scenario
     from physics.simulate import run
 
     gains = smc_gains(smc) if smc else SMCGains()
+    net_p = net_params(net)
     if trajectory is not None:
         gains = dataclasses.replace(gains, trajectory=SMCTrajectory(trajectory))
     if rates < 2:
@@ -607,7 +664,7 @@ def robustness_command(
                 # The box attitude puts the principal body axes on x, y, z (5, 13, 10 cm).
                 scen.append(replace(base, name=f"{axes[ai]}{w:.2f}@{gap}", spin=spin, gap=gap))
                 grid.append((gi, ai, ri))
-    model = build_model(base.debris())
+    model = build_model(base.debris(), net=net_p)
     state = initial_state(model, scen, [0] * len(scen))
     ctl = PolicyController(SMCPolicy(gains), model, np.asarray(base.targets))
     if progress:
@@ -654,11 +711,12 @@ def robustness_command(
             ]
             rows.append([f"{gap * 100:g} cm", axes[ai], *cells, _fmt(top), _fmt(fast)])
     table = _table(head, rows)
-    footer, provenance = _provenance(gains)
+    footer, provenance = _provenance(gains, net_p)
     md = [
         "# netcapture robustness: SMC over spin rate, axis and gap",
         "",
-        f"{len(scen)} captures of {duration:g} s (XPBD direct, dt = {DEFAULT_DT * 1e3:g} ms), SMC "
+        f"{len(scen)} captures of {duration:g} s (XPBD direct, dt = {DEFAULT_DT * 1e3:g} ms; "
+        f"{_net_words(net)}), SMC "
         f"trajectory {gains.trajectory.value}{', gains ' + smc if smc else ''}, the paper's "
         "debris and targets. A cell is captured "
         "when the run ends enveloped (>= 0.7) with "
