@@ -103,6 +103,17 @@ def test_simulate_takes_the_smc_with_changed_gains(tmp_path: Path) -> None:
     assert json.loads((out / "summary.json").read_text())["control"] == "smc:drag_speed=0.06"
 
 
+def test_simulate_takes_another_net(tmp_path: Path) -> None:
+    out = tmp_path / "soft"
+    r = cli(
+        "simulate", "--out", str(out), "--duration", "0.2", "--net", "youngs_modulus=3.6e9",
+        "--no-progress",
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    net = json.loads((out / "summary.json").read_text())["net"]
+    assert net["youngs_modulus"] == 3.6e9 and net["side"] == 0.6  # the rest at the defaults
+
+
 def test_bad_debris_mesh_exits_2_naming_the_field(tmp_path: Path) -> None:
     bad = tmp_path / "broken.stl"
     bad.write_text("solid broken\n  facet normal 0 0 1\nendsolid\n")
@@ -133,6 +144,8 @@ def test_bad_debris_mesh_exits_2_naming_the_field(tmp_path: Path) -> None:
         (["--scenario", "paper-z"], "scenario"),
         (["--scenario", "random:x"], "random:SEED"),
         (["--scenario", "random:-3"], "random:SEED"),
+        (["--net", "youngs_modulus=-1"], "net.youngs_modulus"),
+        (["--net", "rest_length=0.02"], "net: rest_length"),
     ],
 )
 def test_bad_arguments_exit_2(tmp_path: Path, args: list[str], field: str) -> None:

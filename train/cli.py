@@ -17,7 +17,7 @@ import argparse
 import json
 import math
 import sys
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -109,7 +109,9 @@ def _setup(args: argparse.Namespace):  # type: ignore[no-untyped-def]
         )
     else:
         shape = scenario.debris()
-    model = build_model(shape)
+    from train.paper import net_params
+
+    model = build_model(shape, net=net_params(args.net))
     state = initial_state(model, [scenario], [0])
     return scenario, model, state
 
@@ -157,6 +159,7 @@ def _simulate(args: argparse.Namespace) -> int:
         scenario=scenario.name,
         control="none" if controller is None else policy,
         paper=scenario.paper,
+        net=asdict(model.net),
         machine=_machine(),
         command=" ".join(sys.argv),
     )
@@ -649,6 +652,7 @@ def build_parser() -> argparse.ArgumentParser:
         "paper-a and paper-d, 22.5 s for paper-b and paper-c; 12 s for random ones)",
     )
     s.add_argument("--no-control", action="store_true", help="passive run: no controller at all")
+    _add_net(s)
     s.add_argument(
         "--policy",
         type=_policy_spec,
