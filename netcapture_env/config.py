@@ -49,6 +49,11 @@ class NetCaptureConfig:
     """Nodes per side of the 60 cm net: 16 is the paper's (4 cm threads); 6 gives a 6 x 6 net of
     12 cm threads, about 8 times fewer threads, for quick runs such as the trainers' smoke tests
     (not the paper's net)."""
+    youngs_modulus: float = 180e9
+    """Young's modulus E of the threads [Pa]: 180 GPa, the paper's stated Zylon (the default);
+    3.6e9 is the modulus for which the paper's allowable tension, 395.84 N, is its 3.5 %
+    elongation, at which every snap's peak tension is sqrt(50) = 7.1 times lower (README, "What
+    is not reached, and why"; ``netcapture paper --net youngs_modulus=3.6e9``)."""
     max_spin: float = 6.28
     """Random scenarios: largest debris spin rate [rad/s] (uniform in [0, max_spin], any axis)."""
     gap_range: tuple[float, float] = (0.04, 0.10)
@@ -196,6 +201,7 @@ class NetCaptureConfig:
             raise ValueError(f"scenario: must be a str or Scenario, got {self.scenario!r}")
         _int("n_shapes", self.n_shapes, 1)
         _int("net_nodes", self.net_nodes, 4)
+        _pos("youngs_modulus", self.youngs_modulus)
         if self.debris_mesh is not None:
             if not isinstance(self.debris_mesh, str) or not os.path.isfile(self.debris_mesh):
                 raise ValueError(f"debris_mesh: no such file: {self.debris_mesh!r}")

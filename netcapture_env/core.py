@@ -149,11 +149,20 @@ def get_model(
     net_nodes: int = 16,
     debris_mesh: str | None = None,
     debris_mass: float | None = None,
+    youngs_modulus: float = 180e9,
 ) -> Model:
     """The model with debris library ``[random_debris(i) for i in range(n_shapes)]`` (or the one
     shape of ``debris_mesh`` with ``debris_mass`` [kg]) and a 60 cm net of ``net_nodes`` per
-    side, cached. A broken mesh raises ``physics.debris_from_mesh``'s ValueError."""
-    key = (int(n_shapes), float(sdf_spacing), int(net_nodes), debris_mesh, debris_mass)
+    side, its threads of Young's modulus ``youngs_modulus`` [Pa], cached. A broken mesh raises
+    ``physics.debris_from_mesh``'s ValueError."""
+    key = (
+        int(n_shapes),
+        float(sdf_spacing),
+        int(net_nodes),
+        debris_mesh,
+        debris_mass,
+        float(youngs_modulus),
+    )
     model = _MODEL_CACHE.get(key)
     if model is None:
         if debris_mesh is not None:
@@ -162,7 +171,10 @@ def get_model(
             shapes = [debris_from_mesh(debris_mesh, mass=debris_mass, sdf_spacing=sdf_spacing)]
         else:
             shapes = [random_debris(i, sdf_spacing=sdf_spacing) for i in range(n_shapes)]
-        net = NetParams(rest_length=NetParams().side / (int(net_nodes) - 1))
+        net = NetParams(
+            rest_length=NetParams().side / (int(net_nodes) - 1),
+            youngs_modulus=float(youngs_modulus),
+        )
         model = build_model(shapes, net=net)
         _MODEL_CACHE[key] = model
     return model
@@ -259,6 +271,7 @@ class NetCaptureCore:
                 net_nodes=cfg.net_nodes,
                 debris_mesh=cfg.debris_mesh,
                 debris_mass=cfg.debris_mass,
+                youngs_modulus=cfg.youngs_modulus,
             )
             self._prepare(self._model)
         return self._model

@@ -566,6 +566,23 @@ def test_tiny_net_runs_with_the_same_spaces():
         NetCaptureConfig(net_nodes=3)
 
 
+def test_softer_threads_are_a_keyword_and_reach_the_model():
+    # youngs_modulus=3.6e9: the modulus of the paper's allowable tension (README); the model's
+    # stiffness k = E A / l0 and damping c = 2 zeta sqrt(rho A l0 k) follow it, and models of
+    # either modulus are cached apart.
+    soft = make(net_nodes=6, youngs_modulus=3.6e9).unwrapped.core.model
+    stiff = make(net_nodes=6).unwrapped.core.model
+    assert soft.net.youngs_modulus == 3.6e9 and stiff.net.youngs_modulus == 180e9
+    assert soft.stiffness == pytest.approx(stiff.stiffness / 50.0, rel=1e-12)
+    assert soft.net.damping == pytest.approx(stiff.net.damping / 50.0**0.5, rel=1e-12)
+    vec = NetCaptureVectorEnv(num_envs=2, net_nodes=6, n_shapes=2, youngs_modulus=3.6e9)
+    assert vec.core.model.net.youngs_modulus == 3.6e9
+    vec.close()
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="youngs_modulus: must be a finite number > 0"):
+            NetCaptureConfig(youngs_modulus=bad)
+
+
 def test_user_debris_mesh_in_single_and_vector_envs(tmp_path):
     import trimesh
 
