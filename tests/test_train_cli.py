@@ -439,6 +439,13 @@ def test_evaluate_names_the_training_env_fields_the_suite_sets_otherwise() -> No
     assert training_env_mismatch({"drag_target_offset": [0, 0, -0.3]}, suite) == [
         "drag_target_offset=[0, 0, -0.3] (the suite: (0.0, 0.0, -0.32))"
     ]
+    # A field the run left at its default, which the suite sets otherwise, is named too (not
+    # the paper suites' one-shape library, which is theirs by design).
+    soft = NetCaptureConfig.paper("paper-a", youngs_modulus=3.6e9)
+    assert training_env_mismatch({"w_drag": 0.0}, soft) == [
+        "youngs_modulus=180000000000.0, the default (the suite: 3600000000.0)"
+    ]
+    assert training_env_mismatch({}, NetCaptureConfig.paper("paper-a")) == []
 
 
 def test_evaluate_runs_the_papers_scenarios_for_the_papers_run_lengths() -> None:

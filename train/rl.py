@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import copy
 import csv
+import dataclasses
 import json
 import signal
 import sys
@@ -562,21 +563,34 @@ def training_env_mismatch(run_env: dict[str, Any], config: Any) -> list[str]:
     """The fields of a model's training env (its run's ``env`` overrides) that the suite's env
     (``config``, a ``netcapture_env.NetCaptureConfig``) sets otherwise, as "key=trained (the
     suite: value)": the model is evaluated on other physics, observations or debris than it was
-    trained on. Not compared: the reward weights (``w_*``, ``failure_penalty``), the action map
-    (``evaluate`` applies the model's own), the render size and the suite's own fields (scenario,
-    episode length, success)."""
+    trained on. A field the run did not override was trained at its default: where the suite
+    sets it otherwise (``--env youngs_modulus=3.6e9`` on the shipped policy) it is named as
+    "key=default, the default (the suite: value)". Not compared: the reward weights (``w_*``,
+    ``failure_penalty``), the action map (``evaluate`` applies the model's own), the render size
+    and the suite's own fields (scenario, episode length, success)."""
 
     def norm(v: Any) -> Any:
         v = getattr(v, "value", v)  # an enum as its value
         return tuple(norm(x) for x in v) if isinstance(v, (list, tuple)) else v
 
+    def compared(key: str) -> bool:
+        return not key.startswith("w_") and key not in _NOT_COMPARED
+
     out = []
     for key, trained in sorted(run_env.items()):
-        if key.startswith("w_") or key in _NOT_COMPARED:
+        if not compared(key):
             continue
         suite = getattr(config, key, None)
         if norm(suite) != norm(trained):
             out.append(f"{key}={trained!r} (the suite: {suite!r})")
+    defaults = type(config)()
+    for f in sorted(dataclasses.fields(config), key=lambda f: f.name):
+        # n_shapes: the paper suites' preset library (the paper's one shape), by design.
+        if f.name in run_env or not compared(f.name) or f.name == "n_shapes":
+            continue
+        default, suite = getattr(defaults, f.name), getattr(config, f.name)
+        if norm(suite) != norm(default):
+            out.append(f"{f.name}={default!r}, the default (the suite: {suite!r})")
     return out
 
 
@@ -587,13 +601,14 @@ def _actor(spec: str, seed: int):  # type: ignore[no-untyped-def]
     :func:`residual_gains`), else None). The action map is the
     one the model was trained with (its run's ``env.action_map`` and ``env.action_limit``), None
     for the hand-written policies, which act for the env's; the training env is the run's
-    ``env`` overrides ({} for those policies)."""
+    ``env`` overrides (None for those policies and for a model without its run's config: not
+    known, so not compared)."""
     from agents import make_policy
     from netcapture_env import ActionMap, NetCaptureConfig
 
     if spec in ("smc", "passive", "random") or spec.startswith("smc:"):
         pol = make_policy(spec, seed=seed)
-        return spec, pol.act, pol.reset, None, None, {}
+        return spec, pol.act, pol.reset, None, None, None
     path = SHIPPED if spec == "shipped" else Path(spec)
     # The run's config says whether it is residual: beside model.zip, or one folder up for a
     # checkpoint (run/checkpoints/model_N_steps.zip).
@@ -608,6 +623,7 @@ def _actor(spec: str, seed: int):  # type: ignore[no-untyped-def]
         )
     algo, residual = None, None
     env_cfg: dict[str, Any] = {}
+    trained_env: dict[str, Any] | None = None
     if cfg_path.is_file():
         import yaml
 
@@ -615,7 +631,7 @@ def _actor(spec: str, seed: int):  # type: ignore[no-untyped-def]
         algo, res = c.get("algo"), residual_of(c)
         if res is not None:
             residual = (*res, residual_gains(c))
-        env_cfg = c.get("env") or {}
+        env_cfg = trained_env = c.get("env") or {}
     amap = ActionMap(
         env_cfg.get("action_map", NetCaptureConfig.action_map), env_cfg.get("action_limit")
     )
@@ -641,7 +657,7 @@ def _actor(spec: str, seed: int):  # type: ignore[no-untyped-def]
     label = "shipped" if spec == "shipped" else spec.rstrip("/").split("/")[-1]
     kind = {None: "", "thrust": " (residual)", "trajectory": " (trajectory residual)"}
     name = label + kind[residual[0] if residual else None]
-    return name, act, (lambda mask=None: None), residual, amap, env_cfg
+    return name, act, (lambda mask=None: None), residual, amap, trained_env
 
 
 def _merged(info: dict[str, Any], done: np.ndarray, key: str) -> np.ndarray:
@@ -689,7 +705,7 @@ def _run_suite(
     ]
     if episodes:
         suites.append(("random", {}, episodes))
-    check_env = bool(trained_env)  # once per policy, on the first suite's env
+    check_env = trained_env is not None  # a run's model: once, on the first suite's env
     for label, kw, n in suites:
         vec = batched_env("NetCapture-v0", n, min(workers, n), {**env_kwargs, **kw})
         cfg = vec.config
