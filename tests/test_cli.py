@@ -154,6 +154,20 @@ def test_bad_arguments_exit_2(tmp_path: Path, args: list[str], field: str) -> No
     assert field in r.stderr
 
 
+def test_demo_takes_another_net_and_rejects_a_bad_one_before_writing(tmp_path: Path) -> None:
+    out = tmp_path / "soft"
+    r = cli(
+        "demo", "--out", str(out), "--duration", "0.1", "--net", "youngs_modulus=3.6e9",
+        "--no-plots", "--no-progress",
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert json.loads((out / "summary.json").read_text())["net"]["youngs_modulus"] == 3.6e9
+    assert "net youngs_modulus=3.6e9." in (out / "summary.md").read_text()
+    bad = tmp_path / "bad"
+    r = cli("demo", "--out", str(bad), "--net", "damping=x", "--no-plots", "--no-progress")
+    assert r.returncode == 2 and "net: 'damping=x'" in r.stderr and not bad.exists()
+
+
 @pytest.mark.slow  # a few seconds of simulation in a subprocess
 def test_demo_writes_table_plots_and_animation(tmp_path: Path) -> None:
     out = tmp_path / "demo"
@@ -165,7 +179,7 @@ def test_demo_writes_table_plots_and_animation(tmp_path: Path) -> None:
         assert CAPTURE_KEYS <= set(run)
     assert data["paper"]["final_open_area_cm2"]["control"] == "839.2552"
     md = (out / "summary.md").read_text()
-    assert "| final opening area [cm^2] | 839.2552 |" in md
+    assert "| final opening area [cm^2] | 839.2552 |" in md and "the default net." in md
     for name in (
         "tension_area.png",
         "actuators.png",

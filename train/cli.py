@@ -508,9 +508,10 @@ def _animation(out: Path, model, frames: dict[str, _Frames], progress: bool) -> 
 
 def _demo(args: argparse.Namespace) -> int:
     from physics import DEFAULT_DT, build_model, initial_state, paper_scenario
+    from train.paper import _net_words, net_params
 
     scenario = paper_scenario("paper-a")
-    model = build_model(scenario.debris())
+    model = build_model(scenario.debris(), net=net_params(args.net))  # checked before any output
     state = initial_state(model, [scenario], [0])
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -538,6 +539,7 @@ def _demo(args: argparse.Namespace) -> int:
         duration_s=args.duration,
         machine=_machine(),
         command=" ".join(sys.argv),
+        net=asdict(model.net),
         note=(
             "Our paper-a keeps the paper's stated 4 cm gap at 4 cm/s, so first contact comes ~1 s "
             "after the start (the paper: 13.7 s); compare the time from first contact to "
@@ -550,8 +552,8 @@ def _demo(args: argparse.Namespace) -> int:
     md = [
         "# netcapture demo: paper scenario a",
         "",
-        f"Duration {args.duration:g} s, XPBD dt = {DEFAULT_DT * 1e3:g} ms, control every 0.05 s. "
-        f"{data['note']}",
+        f"Duration {args.duration:g} s, XPBD dt = {DEFAULT_DT * 1e3:g} ms, control every 0.05 s, "
+        f"{_net_words(args.net)}. {data['note']}",
         "",
         table,
         "",
@@ -677,6 +679,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument(
         "--frames", type=_frames_arg, default=60, help="frames of the animation (default 60)"
     )
+    _add_net(d)
     d.add_argument("--no-plots", action="store_true", help="only the table (no PNG, no GIF)")
     d.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     d.set_defaults(func=_demo)

@@ -143,10 +143,10 @@ NET_GEOMETRY = ("side", "rest_length")
 
 def net_params(spec: str = "") -> Any:
     """``physics.NetParams`` with the fields of ``spec``, ``"KEY=VALUE,KEY=VALUE"``, changed from
-    the defaults (empty: the defaults), for the ``--net`` option of ``simulate``, ``paper``,
-    ``ensemble`` and ``robustness``: e.g. ``youngs_modulus=3.6e9``, the modulus for which the
-    paper's allowable tension (395.84 N) is its 3.5 % elongation. Every value is a number;
-    ``NetParams`` checks each range. A ValueError names the field and what it accepts."""
+    the defaults (empty: the defaults), for the ``--net`` option of ``simulate``, ``demo``,
+    ``paper``, ``ensemble`` and ``robustness``: e.g. ``youngs_modulus=3.6e9``, the modulus for
+    which the paper's allowable tension (395.84 N) is its 3.5 % elongation. Every value is a
+    number; ``NetParams`` checks each range. A ValueError names the field and what it accepts."""
     from physics import NetParams
 
     if not spec.strip():
