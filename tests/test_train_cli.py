@@ -185,6 +185,51 @@ def test_train_rejects_bad_config(tmp_path: Path) -> None:
     assert load_config("ppo", ["residual=trajectory"])["residual_speed"] == 0.05
 
 
+def test_set_and_env_read_exponent_floats_and_a_bad_set_writes_nothing(tmp_path: Path) -> None:
+    import yaml
+
+    from train.cli import _key_values
+    from train.rl import train_command
+
+    # YAML 1.1 (PyYAML) reads 1e-4 and 3.6e9 as strings; the configs and --set / --env do not.
+    cfg = load_config("ppo", ["hyperparams.learning_rate=1e-4", "env.youngs_modulus=3.6e9"])
+    assert cfg["hyperparams"]["learning_rate"] == 1e-4 and cfg["env"]["youngs_modulus"] == 3.6e9
+    assert load_config("ppo", ["env.drag_target_offset=[0, 0, -3.2e-1]"])["env"][
+        "drag_target_offset"
+    ] == [0, 0, -0.32]
+    assert load_config("ppo", ["env.scenario='1e3'"])["env"]["scenario"] == "1e3"  # quoted
+    assert _key_values(["youngs_modulus=3.6e9", "scenario=paper-a"]) == {
+        "youngs_modulus": 3.6e9,
+        "scenario": "paper-a",
+    }
+    # A bad env field or hyperparameter is named, and no run folder is left behind.
+    runs = tmp_path / "runs"
+    small = [
+        "n_envs=2",
+        "total_timesteps=64",
+        "hyperparams.n_steps=32",
+        "hyperparams.batch_size=64",
+    ]
+    for bad, field in [
+        ("env.youngs_modulus=-1", "youngs_modulus"),
+        ("hyperparams.learning_rate=fast", "hyperparams"),
+        ("hyperparams.gamma_x=0.9", "gamma_x"),
+    ]:
+        with pytest.raises(ValueError, match=field):
+            train_command("ppo", runs=runs, exp=None, seed=0, overrides=[*small, bad], resume=None)
+        assert not runs.exists() or not any(runs.iterdir()), bad
+    # --resume with a bad count leaves the run's config as it was.
+    run = tmp_path / "run"
+    run.mkdir()
+    text = yaml.safe_dump({**load_config("ppo", small), "seed": 0}, sort_keys=False)
+    (run / "config.yaml").write_text(text)
+    with pytest.raises(ValueError, match="total_timesteps"):
+        train_command(
+            "ppo", runs=runs, exp=None, seed=0, overrides=["total_timesteps=0"], resume=run
+        )
+    assert (run / "config.yaml").read_text() == text
+
+
 def test_residual_smc_is_recorded_in_the_run_config_and_rebuilt_from_it() -> None:
     """``residual_smc``: the SMC a residual acts through, resolved into every ``SMCGains`` field
     in the run's config, rebuilt from it by training (``make_vec_env``) and by ``evaluate``

@@ -852,14 +852,14 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 
 def _key_values(items: list[str]) -> dict[str, Any]:
-    import yaml
+    from train.rl import load_yaml
 
     out: dict[str, Any] = {}
     for item in items:
         if "=" not in item:
             raise ValueError(f"--env: expected KEY=VALUE, got {item!r}")
         key, text = item.split("=", 1)
-        out[key] = yaml.safe_load(text)
+        out[key] = load_yaml(text)  # 3.6e9 a number, as in --set
     return out
 
 

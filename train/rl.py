@@ -47,7 +47,9 @@ from __future__ import annotations
 import copy
 import csv
 import dataclasses
+import functools
 import json
+import re
 import signal
 import sys
 import time
@@ -63,6 +65,7 @@ __all__ = [
     "EvalResult",
     "evaluate_command",
     "load_config",
+    "load_yaml",
     "train_command",
     "training_env_mismatch",
 ]
@@ -80,19 +83,50 @@ changes no result, only how many processes step the batch)."""
 
 
 # --- config --------------------------------------------------------------------------------------
-def _parse_value(text: str) -> Any:
+_EXPONENT_FLOAT = re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$")
+"""A float in exponent notation as YAML 1.2 reads it: ``1e-4``, ``3.6e9``, ``-2E+3``."""
+
+
+@functools.cache
+def _loader() -> Any:
     import yaml
 
-    return yaml.safe_load(text)
+    class Loader(yaml.SafeLoader):
+        pass
+
+    # Why: PyYAML reads YAML 1.1, whose floats need a dot and a signed exponent (1.0e-4), so
+    # ``--set hyperparams.learning_rate=1e-4`` and ``--env youngs_modulus=3.6e9`` were strings.
+    Loader.add_implicit_resolver("tag:yaml.org,2002:float", _EXPONENT_FLOAT, list("-+0123456789."))
+    return Loader
+
+
+def load_yaml(text: str) -> Any:
+    """YAML as the configs, ``--set`` and ``--env`` read it: ``yaml.safe_load`` with YAML 1.2's
+    floats, so that ``1e-4`` and ``3.6e9`` are numbers (a quoted ``'1e-4'`` stays a string)."""
+    import yaml
+
+    return yaml.load(text, Loader=_loader())  # a SafeLoader subclass: no arbitrary objects
+
+
+def _parse_value(text: str) -> Any:
+    return load_yaml(text)
+
+
+def _check_counts(cfg: dict[str, Any]) -> None:
+    """``n_envs``, ``total_timesteps`` and ``checkpoint_every``: integers >= 1, and ``workers``
+    in [1, n_envs], or ValueError naming the key."""
+    for name in ("n_envs", "total_timesteps", "checkpoint_every"):
+        v = cfg.get(name)
+        if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+            raise ValueError(f"{name}: must be an integer >= 1, got {v!r}")
+    check_workers(cfg)
 
 
 def load_config(algo: str, overrides: list[str] | None = None) -> dict[str, Any]:
     """The shipped YAML of ``algo`` with ``key=value`` overrides (dotted keys for nested ones)."""
-    import yaml
-
     if algo not in ALGOS:
         raise ValueError(f"algo: must be one of {list(ALGOS)}, got {algo!r}")
-    cfg = yaml.safe_load((CONFIG_DIR / f"{algo}.yaml").read_text())
+    cfg = load_yaml((CONFIG_DIR / f"{algo}.yaml").read_text())
     for item in overrides or []:
         if "=" not in item:
             raise ValueError(f"--set: expected key=value, got {item!r}")
@@ -109,11 +143,7 @@ def load_config(algo: str, overrides: list[str] | None = None) -> dict[str, Any]
                 "(hyperparameters go under hyperparams.)"
             )
         node[parts[-1]] = _parse_value(text)
-    for name in ("n_envs", "total_timesteps", "checkpoint_every"):
-        v = cfg.get(name)
-        if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-            raise ValueError(f"{name}: must be an integer >= 1, got {v!r}")
-    check_workers(cfg)
+    _check_counts(cfg)
     residual_of(cfg)
     cfg.setdefault("residual_smc", {})  # a new run acts through today's defaults
     # The resolved gains, every field, so that the run's config.yaml says what its residual
@@ -403,7 +433,10 @@ def train_command(
     resume: Path | None,
     progress: bool = True,
 ) -> int:
-    """Train (or resume) a run; returns 0, also when stopped by Ctrl-C / SIGTERM."""
+    """Train (or resume) a run; returns 0, also when stopped by Ctrl-C / SIGTERM. The env and
+    the model are built before anything is written: a bad ``--set`` (an env field out of its
+    range, a hyperparameter SB3 rejects) is a ValueError that leaves no run folder behind and
+    a resumed run's config unchanged."""
     import yaml
     from stable_baselines3 import PPO, SAC
 
@@ -412,7 +445,7 @@ def train_command(
         run = Path(resume)
         if not (run / "config.yaml").is_file():
             raise ValueError(f"resume: {run} is not a run folder (no config.yaml)")
-        cfg = yaml.safe_load((run / "config.yaml").read_text())
+        cfg = load_yaml((run / "config.yaml").read_text())
         for item in overrides:
             key, _, text = item.partition("=")
             if key not in RESUMABLE:
@@ -420,28 +453,33 @@ def train_command(
                     f"--set: with --resume only {list(RESUMABLE)} may change, got {item!r}"
                 )
             cfg[key] = _parse_value(text)
-        check_workers(cfg)
-        if overrides:
-            (run / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+        _check_counts(cfg)
         algo, seed = cfg["algo"], int(cfg["seed"])
     else:
         cfg = load_config(algo, overrides)
         cfg["seed"] = seed
         name = f"{cfg['env_id']}__{exp or algo}__{seed}__{int(time.time())}"
         run = Path(runs) / name
-        run.mkdir(parents=True, exist_ok=False)
+        if run.exists():
+            raise ValueError(f"runs: {run} exists already (a run of the same second)")
         cfg["run"] = str(run)
-        (run / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
-    venv = make_vec_env(cfg, seed=seed)
+    venv = make_vec_env(cfg, seed=seed)  # raises on a bad env field, before anything is written
     cls = algos[algo]
     if resume is not None:
-        last = _last_model(run)
-        model = cls.load(str(last), env=venv, device="cpu")
+        model = cls.load(str(_last_model(run)), env=venv, device="cpu")
         model.set_random_seed(seed)
     else:
         hp = copy.deepcopy(cfg["hyperparams"])
         policy = hp.pop("policy")
-        model = cls(policy, venv, seed=seed, device="cpu", tensorboard_log=str(run), **hp)
+        try:
+            model = cls(policy, venv, seed=seed, device="cpu", tensorboard_log=str(run), **hp)
+        except (TypeError, ValueError, AssertionError) as exc:  # SB3's checks of its arguments
+            venv.close()
+            raise ValueError(f"hyperparams: {algo.upper()} rejects them: {exc}") from None
+    if resume is None:
+        run.mkdir(parents=True)
+    if resume is None or overrides:
+        (run / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
     total = int(cfg["total_timesteps"])
     start = int(model.num_timesteps)
     stop = {"now": False}
@@ -625,9 +663,7 @@ def _actor(spec: str, seed: int):  # type: ignore[no-untyped-def]
     env_cfg: dict[str, Any] = {}
     trained_env: dict[str, Any] | None = None
     if cfg_path.is_file():
-        import yaml
-
-        c = yaml.safe_load(cfg_path.read_text())
+        c = load_yaml(cfg_path.read_text())
         algo, res = c.get("algo"), residual_of(c)
         if res is not None:
             residual = (*res, residual_gains(c))

@@ -1,5 +1,6 @@
 # PPO on NetCapture-v0 (rl-zoo style: one file per algorithm; every key can be overridden with
-# `netcapture train ppo --set key=value`, e.g. --set learning_rate=1e-4 --set env.scenario=paper-a).
+# `netcapture train ppo --set key=value`, e.g. --set hyperparams.learning_rate=1e-4
+# --set env.scenario=paper-a).
 algo: ppo
 env_id: NetCapture-v0
 n_envs: 16            # one batched NetCaptureVectorEnv
