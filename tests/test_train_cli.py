@@ -189,7 +189,7 @@ def test_set_and_env_read_exponent_floats_and_a_bad_set_writes_nothing(tmp_path:
     import yaml
 
     from train.cli import _key_values
-    from train.rl import train_command
+    from train.rl import load_yaml, train_command
 
     # YAML 1.1 (PyYAML) reads 1e-4 and 3.6e9 as strings; the configs and --set / --env do not.
     cfg = load_config("ppo", ["hyperparams.learning_rate=1e-4", "env.youngs_modulus=3.6e9"])
@@ -197,7 +197,7 @@ def test_set_and_env_read_exponent_floats_and_a_bad_set_writes_nothing(tmp_path:
     assert load_config("ppo", ["env.drag_target_offset=[0, 0, -3.2e-1]"])["env"][
         "drag_target_offset"
     ] == [0, 0, -0.32]
-    assert load_config("ppo", ["env.scenario='1e3'"])["env"]["scenario"] == "1e3"  # quoted
+    assert load_yaml("'1e3'") == "1e3" and load_yaml("1e3") == 1000.0  # quoted: a string
     assert _key_values(["youngs_modulus=3.6e9", "scenario=paper-a"]) == {
         "youngs_modulus": 3.6e9,
         "scenario": "paper-a",
@@ -218,6 +218,24 @@ def test_set_and_env_read_exponent_floats_and_a_bad_set_writes_nothing(tmp_path:
         with pytest.raises(ValueError, match=field):
             train_command("ppo", runs=runs, exp=None, seed=0, overrides=[*small, bad], resume=None)
         assert not runs.exists() or not any(runs.iterdir()), bad
+    # A name that is not an env argument is an error naming the option, not a traceback; an
+    # evaluation that cannot start writes no folder either.
+    from train.rl import evaluate_command
+
+    with pytest.raises(ValueError, match=r"--set env\.\*: NetCapture-v0: unknown argument.*bogus"):
+        load_config("ppo", ["env.bogus=1"])
+    ev = tmp_path / "ev"
+    for policies, env, field in [
+        (["smc"], {"bogus": 1}, "--env: NetCapture-v0: unknown"),
+        (["smc"], {"youngs_modulus": "soft"}, "youngs_modulus"),
+        (["smc", str(tmp_path / "nothing.zip")], {}, "policy"),
+    ]:
+        with pytest.raises(ValueError, match=field):
+            evaluate_command(
+                policies, episodes=1, seed=0, out=ev, as_json=True, plots=False,
+                env_kwargs=env, progress=False,
+            )  # fmt: skip
+        assert not ev.exists(), policies
     # --resume with a bad count leaves the run's config as it was.
     run = tmp_path / "run"
     run.mkdir()

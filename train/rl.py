@@ -112,6 +112,20 @@ def _parse_value(text: str) -> Any:
     return load_yaml(text)
 
 
+def _check_env_kwargs(kwargs: dict[str, Any], *, option: str) -> None:
+    """NetCapture-v0 keyword arguments (``--set env.*``, ``--env``) checked as the env checks
+    them (``netcapture_env.NetCaptureConfig.from_kwargs``), before a run or an evaluation
+    starts: a ValueError naming the field and its range, or, for a name that is not an env
+    argument, ``option`` and the fields (the env's own TypeError, which would end the command
+    in a traceback)."""
+    from netcapture_env import NetCaptureConfig
+
+    try:
+        NetCaptureConfig.from_kwargs(**kwargs)
+    except TypeError as exc:
+        raise ValueError(f"{option}: {exc}") from None
+
+
 def _check_counts(cfg: dict[str, Any]) -> None:
     """``n_envs``, ``total_timesteps`` and ``checkpoint_every``: integers >= 1, and ``workers``
     in [1, n_envs], or ValueError naming the key."""
@@ -144,6 +158,9 @@ def load_config(algo: str, overrides: list[str] | None = None) -> dict[str, Any]
             )
         node[parts[-1]] = _parse_value(text)
     _check_counts(cfg)
+    if not isinstance(cfg.get("env") or {}, dict):
+        raise ValueError(f"env: must be a mapping of NetCapture-v0 arguments, got {cfg['env']!r}")
+    _check_env_kwargs(cfg.get("env") or {}, option="--set env.*")
     residual_of(cfg)
     cfg.setdefault("residual_smc", {})  # a new run acts through today's defaults
     # The resolved gains, every field, so that the run's config.yaml says what its residual
@@ -862,7 +879,11 @@ def evaluate_command(
         raise ValueError(f"episodes: must be >= 0, got {episodes}")
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers: must be an integer >= 1, got {workers!r}")
-    out.mkdir(parents=True, exist_ok=True)
+    _check_env_kwargs(env_kwargs or {}, option="--env")
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"out: {out} is a file, not a folder")
+    for spec in policies:  # every spec loads before the first suite runs, not an hour into it
+        _actor(spec, seed)
     results = []
     for spec in tqdm(policies, desc="evaluate", unit="policy", disable=not progress):
         results.append(
@@ -872,6 +893,7 @@ def evaluate_command(
         )
     suites = ["paper"] + (["random"] if episodes else [])
     rows = [_summary(r, s) for s in suites for r in results]
+    out.mkdir(parents=True, exist_ok=True)  # only now: a policy that fails to load writes nothing
     with open(out / "episodes.csv", "w", newline="") as fh:
         keys = ["policy", *results[0].episodes[0].keys()]
         w = csv.DictWriter(fh, fieldnames=keys)
