@@ -14,7 +14,7 @@ from dataclasses import dataclass, fields, replace
 from typing import Any
 
 from netcapture_env.actions import ActionMap
-from physics import DEFAULT_DT, PAPER_SCENARIOS, Integrator, Scenario
+from physics import DEFAULT_DT, PAPER_SCENARIOS, Integrator, NetParams, Scenario
 from physics.simulate import CaptureThresholds
 from physics.solvers import ThreadSolver
 
@@ -49,7 +49,7 @@ class NetCaptureConfig:
     """Nodes per side of the 60 cm net: 16 is the paper's (4 cm threads); 6 gives a 6 x 6 net of
     12 cm threads, about 8 times fewer threads, for quick runs such as the trainers' smoke tests
     (not the paper's net)."""
-    youngs_modulus: float = 180e9
+    youngs_modulus: float = NetParams.youngs_modulus
     """Young's modulus E of the threads [Pa]: 180 GPa, the paper's stated Zylon (the default);
     3.6e9 is the modulus for which the paper's allowable tension, 395.84 N, is its 3.5 %
     elongation, at which every snap's peak tension is sqrt(50) = 7.1 times lower (README, "What

@@ -149,7 +149,7 @@ def get_model(
     net_nodes: int = 16,
     debris_mesh: str | None = None,
     debris_mass: float | None = None,
-    youngs_modulus: float = 180e9,
+    youngs_modulus: float = NetParams.youngs_modulus,
 ) -> Model:
     """The model with debris library ``[random_debris(i) for i in range(n_shapes)]`` (or the one
     shape of ``debris_mesh`` with ``debris_mass`` [kg]) and a 60 cm net of ``net_nodes`` per

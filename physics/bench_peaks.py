@@ -116,7 +116,7 @@ threads 50 times softer than the default's 180 GPa (``netcapture paper --net
 youngs_modulus=3.6e9``)."""
 
 
-def _light_snap(youngs_modulus: float = 180e9) -> Callable[[], tuple]:
+def _light_snap(youngs_modulus: float = NetParams.youngs_modulus) -> Callable[[], tuple]:
     """A 2 x 2 net of four 3.6e-4 kg nodes (an interior node's mass): thread 0-1 is 1 um slack
     and node 1 leaves node 0 along it at 0.05 m/s; the other threads are slack by 1-2 cm.
     m_eff = 1.8e-4 kg, zeta = 0.50 at any modulus: the analytic peak is c v (2.53 N at 180 GPa,
@@ -134,7 +134,9 @@ def _light_snap(youngs_modulus: float = 180e9) -> Callable[[], tuple]:
     return build
 
 
-def _tiny_net(compress: float, youngs_modulus: float = 180e9) -> tuple[Model, np.ndarray]:
+def _tiny_net(
+    compress: float, youngs_modulus: float = NetParams.youngs_modulus
+) -> tuple[Model, np.ndarray]:
     """A 3 x 3 net (10 kg corners, light edge and centre nodes), its rest layout scaled by
     ``compress`` (every thread slack by (1 - compress) l0)."""
     net = NetParams(side=0.08, youngs_modulus=youngs_modulus)
@@ -143,7 +145,7 @@ def _tiny_net(compress: float, youngs_modulus: float = 180e9) -> tuple[Model, np
 
 
 def _actuator_snap(
-    v0: float, thrust: float, gap: float, youngs_modulus: float = 180e9
+    v0: float, thrust: float, gap: float, youngs_modulus: float = NetParams.youngs_modulus
 ) -> Callable[[], tuple]:
     def build() -> tuple[Model, State, np.ndarray]:
         model, x = _tiny_net(0.7, youngs_modulus)

@@ -460,7 +460,10 @@ def test_evaluate_applies_a_model_through_its_own_action_map(tmp_path: Path, mon
     with warnings.catch_warnings(record=True) as seen:
         warnings.simplefilter("always")
         rl._run_suite(
-            str(run), episodes=1, seed=0, env_kwargs={"net_nodes": 6, "max_episode_steps": 4}
+            rl._actor(str(run), 0),
+            episodes=1,
+            seed=0,
+            env_kwargs={"net_nodes": 6, "max_episode_steps": 4},
         )
     assert not [w for w in seen if "trained with env" in str(w.message)]
 
@@ -475,7 +478,9 @@ def test_evaluate_applies_a_model_through_its_own_action_map(tmp_path: Path, mon
         np.testing.assert_allclose(cubic.thrust(action), asked, rtol=1e-5, atol=1e-9)
     # On its own 6 x 6 net (above) nothing was said; on the default 16 x 16 net it is warned.
     with pytest.warns(UserWarning, match=r"trained with env net_nodes=6 \(the suite: 16\)"):
-        rl._run_suite(str(run), episodes=0, seed=0, env_kwargs={"max_episode_steps": 1})
+        rl._run_suite(
+            rl._actor(str(run), 0), episodes=0, seed=0, env_kwargs={"max_episode_steps": 1}
+        )
 
 
 def test_evaluate_names_the_training_env_fields_the_suite_sets_otherwise() -> None:

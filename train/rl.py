@@ -108,10 +108,6 @@ def load_yaml(text: str) -> Any:
     return yaml.load(text, Loader=_loader())  # a SafeLoader subclass: no arbitrary objects
 
 
-def _parse_value(text: str) -> Any:
-    return load_yaml(text)
-
-
 def _check_env_kwargs(kwargs: dict[str, Any], *, option: str) -> None:
     """NetCapture-v0 keyword arguments (``--set env.*``, ``--env``) checked as the env checks
     them (``netcapture_env.NetCaptureConfig.from_kwargs``), before a run or an evaluation
@@ -156,7 +152,7 @@ def load_config(algo: str, overrides: list[str] | None = None) -> dict[str, Any]
                 f"--set: unknown key {key!r}; top-level keys are {sorted(cfg)} "
                 "(hyperparameters go under hyperparams.)"
             )
-        node[parts[-1]] = _parse_value(text)
+        node[parts[-1]] = load_yaml(text)
     _check_counts(cfg)
     if not isinstance(cfg.get("env") or {}, dict):
         raise ValueError(f"env: must be a mapping of NetCapture-v0 arguments, got {cfg['env']!r}")
@@ -469,7 +465,7 @@ def train_command(
                 raise ValueError(
                     f"--set: with --resume only {list(RESUMABLE)} may change, got {item!r}"
                 )
-            cfg[key] = _parse_value(text)
+            cfg[key] = load_yaml(text)
         _check_counts(cfg)
         algo, seed = cfg["algo"], int(cfg["seed"])
     else:
@@ -742,15 +738,15 @@ def _paper_suite_kwargs(scenario: str, env_kwargs: dict[str, Any]) -> dict[str, 
 
 
 def _run_suite(
-    spec: str, *, episodes: int, seed: int, env_kwargs: dict[str, Any], workers: int = 1
+    actor: tuple, *, episodes: int, seed: int, env_kwargs: dict[str, Any], workers: int = 1
 ) -> EvalResult:
-    """One policy on the suite: the paper's four scenarios, then ``episodes`` random ones (over
-    up to ``workers`` processes, ``netcapture_env.ShardedNetCaptureVectorEnv``: the same
-    episodes, bit for bit)."""
+    """One policy (``actor``: what :func:`_actor` returns for its spec) on the suite: the
+    paper's four scenarios, then ``episodes`` random ones (over up to ``workers`` processes,
+    ``netcapture_env.ShardedNetCaptureVectorEnv``: the same episodes, bit for bit)."""
     from agents import SMCPolicy
     from netcapture_env import OBS_SLICES
 
-    name, act, reset, residual, own_map, trained_env = _actor(spec, seed)
+    name, act, reset, residual, own_map, trained_env = actor
     result = EvalResult(name)
     suites: list[tuple[str, dict[str, Any], int]] = [
         (p, _paper_suite_kwargs(p, env_kwargs), 1)
@@ -882,13 +878,13 @@ def evaluate_command(
     _check_env_kwargs(env_kwargs or {}, option="--env")
     if out.exists() and not out.is_dir():
         raise ValueError(f"out: {out} is a file, not a folder")
-    for spec in policies:  # every spec loads before the first suite runs, not an hour into it
-        _actor(spec, seed)
+    # Every spec loads before the first suite runs: a typo is named at once, not an hour in.
+    actors = [_actor(spec, seed) for spec in policies]
     results = []
-    for spec in tqdm(policies, desc="evaluate", unit="policy", disable=not progress):
+    for actor in tqdm(actors, desc="evaluate", unit="policy", disable=not progress):
         results.append(
             _run_suite(
-                spec, episodes=episodes, seed=seed, env_kwargs=env_kwargs or {}, workers=workers
+                actor, episodes=episodes, seed=seed, env_kwargs=env_kwargs or {}, workers=workers
             )
         )
     suites = ["paper"] + (["random"] if episodes else [])
