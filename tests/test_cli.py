@@ -133,6 +133,26 @@ def test_bad_debris_mesh_exits_2_naming_the_field(tmp_path: Path) -> None:
     assert r.returncode == 2 and "debris_mass" in r.stderr
 
 
+def test_a_large_mesh_runs_on_a_coarser_sdf_grid(tmp_path: Path) -> None:
+    # A 0.8 m cube needs 3.6e7 points at the default 2.5 mm grid (over the 2e7 limit): the error
+    # names sdf_spacing, which --sdf-spacing sets.
+    import trimesh
+
+    mesh = tmp_path / "big.stl"
+    trimesh.creation.box(extents=(0.8, 0.8, 0.8)).export(mesh)
+    base = ["simulate", "--debris-mesh", str(mesh), "--debris-mass", "2", "--no-progress"]
+    r = cli(*base, "--out", str(tmp_path / "fine"), "--duration", "0.05")
+    assert r.returncode == 2 and "sdf_spacing" in r.stderr and not (tmp_path / "fine").exists()
+    out = tmp_path / "coarse"
+    r = cli(*base, "--out", str(out), "--duration", "0.05", "--sdf-spacing", "0.02")
+    assert r.returncode == 0, r.stderr
+    assert json.loads((out / "summary.json").read_text())["duration_s"] == pytest.approx(0.05)
+    r = cli(*base, "--out", str(tmp_path / "x"), "--sdf-spacing", "-1")
+    assert r.returncode == 2 and "sdf_spacing" in r.stderr
+    r = cli("simulate", "--out", str(tmp_path / "y"), "--sdf-spacing", "0.01", "--no-progress")
+    assert r.returncode == 2 and "sdf_spacing: only with --debris-mesh" in r.stderr
+
+
 @pytest.mark.parametrize(
     ("args", "field"),
     [

@@ -165,6 +165,40 @@ def test_paper_command_takes_a_finer_step_and_rejects_one_out_of_range(tmp_path:
     assert bad.returncode != 0 and "dt: must be in" in bad.stderr
 
 
+def test_paper_command_runs_a_shorter_look_and_says_so(tmp_path: Path) -> None:
+    # --duration replaces the paper's run lengths for a quick look; the SMC run is the one
+    # `physics.run` gives for that length, and the table says which length it ran.
+    from train.paper import paper_command
+
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match=r"duration: must be a finite time > 0 s"):
+            paper_command(
+                tmp_path, scenarios=["paper-a"], plots=False, progress=False, duration=bad
+            )
+    assert not any(tmp_path.iterdir())  # nothing written
+    out = tmp_path / "short"
+    r = _cli(
+        "paper", "--scenario", "paper-a", "--duration", "1.5", "--no-plots", "--no-progress",
+        "--out", str(out),
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    data = json.loads((out / "summary.json").read_text())
+    assert data["duration_s"] == {"paper-a": 1.5}
+    assert "runs of 1.5 s from the start of the approach" in (out / "summary.md").read_text()
+    sc = paper_scenario("paper-a")
+    model = build_model(sc.debris())
+    ctl = PolicyController(SMCPolicy(), model, np.asarray(sc.targets))
+    alone = run(model, initial_state(model, [sc], [0]), duration=1.5, controller=ctl,
+                progress=False).summary[0]  # fmt: skip
+    ours = data["summaries"]["paper-a"]["smc"]
+    assert ours["residual_spin_rad_s"] == list(alone["residual_spin_rad_s"])
+    assert ours["max_tension_N"] == alone["max_tension_N"]
+    with np.load(out / "paper-a" / "timeseries.npz") as z:
+        assert z["smc/t"][-1] == pytest.approx(1.5)
+    bad = _cli("paper", "--duration", "0", "--out", str(tmp_path / "x"))
+    assert bad.returncode != 0 and "duration" in bad.stderr and not (tmp_path / "x").exists()
+
+
 def test_robustness_command_covers_axes_gaps_and_rates(tmp_path: Path) -> None:
     out = tmp_path / "rob"
     r = _cli(

@@ -101,11 +101,16 @@ def _setup(args: argparse.Namespace):  # type: ignore[no-untyped-def]
     if args.debris_mesh is not None:
         if args.debris_mass is None:
             raise ValueError("debris_mass: --debris-mass KG (> 0) is required with --debris-mesh")
-        shape = debris_from_mesh(args.debris_mesh, mass=args.debris_mass)
+        spacing = {} if args.sdf_spacing is None else {"sdf_spacing": args.sdf_spacing}
+        shape = debris_from_mesh(args.debris_mesh, mass=args.debris_mass, **spacing)
         scenario = _replace(scenario, attitude=(1.0, 0.0, 0.0, 0.0))
     elif args.debris_mass is not None:
         raise ValueError(
             "debris_mass: only with --debris-mesh (the default debris has 0.3087747 kg)"
+        )
+    elif args.sdf_spacing is not None:
+        raise ValueError(
+            "sdf_spacing: only with --debris-mesh (the paper's debris has its own grid)"
         )
     else:
         shape = scenario.debris()
@@ -588,6 +593,13 @@ def _add_scenario_args(s: argparse.ArgumentParser) -> None:
     s.add_argument(
         "--debris-mass", type=float, default=None, help="debris mass [kg] with --debris-mesh"
     )
+    s.add_argument(
+        "--sdf-spacing",
+        type=float,
+        default=None,
+        help="cell of the mesh's signed-distance grid [m] with --debris-mesh (default 0.0025; "
+        "a cube over 0.65 m across needs a coarser one)",
+    )
     s.add_argument("--seed", type=int, default=0, help="seed of a random scenario / policy")
 
 
@@ -699,6 +711,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_smc(pp)
     _add_net(pp)
+    pp.add_argument(
+        "--duration",
+        type=_positive("duration"),
+        default=None,
+        help="simulated time of each run [s] (default: the paper's run lengths, 20 s for a and "
+        "d, 22.5 s for b and c)",
+    )
     pp.add_argument("--no-plots", action="store_true", help="only the tables and time series")
     pp.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     pp.set_defaults(func=_paper)
@@ -874,6 +893,7 @@ def _paper(args: argparse.Namespace) -> int:
         dt=args.dt,
         smc=args.smc,
         net=args.net,
+        duration=args.duration,
     )
 
 

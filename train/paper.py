@@ -136,6 +136,19 @@ def _checked_run(scenarios: list[str], dt: float | None) -> float:
     return step
 
 
+def _lengths(scenarios: list[str], duration: float | None) -> dict[str, float]:
+    """Each scenario's simulated time [s]: the paper's run length, or ``duration`` for all of
+    them; a ValueError naming the field unless ``duration`` is a finite time > 0 s."""
+    if duration is not None and not (
+        isinstance(duration, int | float)
+        and not isinstance(duration, bool)
+        and np.isfinite(duration)
+        and duration > 0
+    ):
+        raise ValueError(f"duration: must be a finite time > 0 s, got {duration!r}")
+    return {n: PAPER[n]["duration_s"] if duration is None else float(duration) for n in scenarios}
+
+
 NET_GEOMETRY = ("side", "rest_length")
 """``physics.NetParams`` fields that ``net_params`` does not change: they set the paper's net
 (16 x 16 nodes over 60 cm), for which its scenarios' gaps, offsets and targets are stated."""
@@ -250,13 +263,16 @@ def paper_command(
     dt: float | None = None,
     smc: str = "",
     net: str = "",
+    duration: float | None = None,
 ) -> int:
     """Run ``scenarios`` (paper-a .. paper-d) with SMC and without control; write the tables,
     summary.json, and per scenario timeseries.npz and the plots into ``out``. ``dt`` [s] is the
     XPBD step (default ``physics.DEFAULT_DT``; between ``1e-5`` and ``DEFAULT_DT``). ``smc``:
     ``agents.SMCGains`` fields changed from their defaults, ``KEY=VALUE,...`` (as in
     ``netcapture evaluate smc:KEY=VALUE,...``; empty: the defaults). ``net``: ``physics.NetParams``
-    fields changed from their defaults, as ``net_params`` reads them."""
+    fields changed from their defaults, as ``net_params`` reads them. ``duration`` [s], if given,
+    replaces the paper's run lengths (a shorter look; the targets are the paper's at its own
+    lengths, so the table says which was run)."""
     from agents import SMCGains, smc_gains
     from physics import metrics, paper_scenario
     from physics.simulate import CaptureThresholds
@@ -266,6 +282,7 @@ def paper_command(
     net_p = net_params(net)
     policy_name = f"smc:{smc}" if smc else "smc"
     step = _checked_run(scenarios, dt)
+    lengths = _lengths(scenarios, duration)
     out.mkdir(parents=True, exist_ok=True)
     thr = CaptureThresholds()
     summaries: dict[str, dict[str, dict[str, Any]]] = {n: {} for n in scenarios}
@@ -276,13 +293,12 @@ def paper_command(
     # One simulation per run: the recording keeps the contact points of simulation 0 only, and
     # a batch of one runs at 8x real time, so the eight runs take well under a minute.
     for n in scenarios:
-        duration = PAPER[n]["duration_s"]
         for key, policy in (("smc", policy_name), ("passive", None)):
             if progress:
                 label = "SMC" if policy else "no control"
-                print(f"paper: {n}, {label}, {duration:g} s", file=sys.stderr)
+                print(f"paper: {n}, {label}, {lengths[n]:g} s", file=sys.stderr)
             model, state0, rec = _run_group(
-                [paper_scenario(n)], duration, policy, progress, step, net_p
+                [paper_scenario(n)], lengths[n], policy, progress, step, net_p
             )
             allowable = model.net.allowable_tension
             if key == "passive":
@@ -378,8 +394,14 @@ def paper_command(
         "",
         f"SMC (``agents.SMCPolicy``, {'gains ' + smc if smc else 'defaults'}) from first "
         f"contact; {_net_words(net)}; XPBD, direct threads, "
-        f"dt = {step * 1e3:g} ms; runs of the paper's length from the start of the approach "
-        "(a, d: 20 s; b, c: 22.5 s). Cells: ours (the paper's). Our first contact comes ~1-2.5 s "
+        f"dt = {step * 1e3:g} ms; "
+        + (
+            "runs of the paper's length from the start of the approach (a, d: 20 s; b, c: 22.5 s)"
+            if duration is None
+            else f"runs of {duration:g} s from the start of the approach (the paper's: a, d: "
+            "20 s; b, c: 22.5 s)"
+        )
+        + ". Cells: ours (the paper's). Our first contact comes ~1-2.5 s "
         "after the start, the paper's 13.7-16.5 s: compare contact to envelopment.",
         "",
         "## With the SMC",
@@ -404,6 +426,7 @@ def paper_command(
     data = {
         **provenance,
         "dt_s": step,
+        "duration_s": lengths,
         "paper": PAPER,
         "criteria": CRITERIA,
         "met": checks,
@@ -466,14 +489,13 @@ def ensemble_command(
     step = _checked_run(scenarios, dt)
     if not (isinstance(copies, int) and copies >= 1):
         raise ValueError(f"copies: must be an integer >= 1, got {copies!r}")
-    if duration is not None and not (np.isfinite(duration) and duration > 0):
-        raise ValueError(f"duration: must be a finite time > 0 s, got {duration!r}")
+    lengths = _lengths(scenarios, duration)
     out.mkdir(parents=True, exist_ok=True)
     policy = f"smc:{smc}" if smc else "smc"
     rows, results = [], {}
     for n in scenarios:
         members = offset_copies(paper_scenario(n), copies)
-        length = PAPER[n]["duration_s"] if duration is None else float(duration)
+        length = lengths[n]
         if progress:
             print(f"ensemble: {n}, {copies} members of {length:g} s", file=sys.stderr)
         model, _, rec = _run_group(members, length, policy, progress, step, net_p)
