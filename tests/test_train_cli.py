@@ -48,6 +48,7 @@ def test_train_ppo_saves_resumes_and_evaluates(tmp_path: Path) -> None:
 
     r = _cli("train", "ppo", "--runs", str(tmp_path), *PPO_SMALL, "--set", "total_timesteps=128")
     assert r.returncode == 0, r.stderr
+    assert "step/s]" in r.stderr  # the progress bar
     run = _run_folder(r.stdout)
     assert run.name.startswith("NetCapture-v0__ppo__0__")
     cfg = (run / "config.yaml").read_text()
@@ -55,8 +56,11 @@ def test_train_ppo_saves_resumes_and_evaluates(tmp_path: Path) -> None:
     assert PPO.load(str(run / "model.zip"), device="cpu").num_timesteps == 128
     assert any((run / "tb_0").iterdir())  # TensorBoard events
     # --resume continues the step count.
-    r = _cli("train", "ppo", "--resume", str(run), "--set", "total_timesteps=256")
+    r = _cli(
+        "train", "ppo", "--resume", str(run), "--set", "total_timesteps=256", "--no-progress"
+    )  # fmt: skip
     assert r.returncode == 0, r.stderr
+    assert "step/s]" not in r.stderr and "done at 256 steps" in r.stderr
     assert PPO.load(str(run / "model.zip"), device="cpu").num_timesteps == 256
     assert (run / "checkpoints" / "model_256_steps.zip").is_file()
     bad = _cli("train", "ppo", "--resume", str(run), "--set", "hyperparams.gamma=0.5")
@@ -185,6 +189,56 @@ def test_train_rejects_bad_config(tmp_path: Path) -> None:
     assert load_config("ppo", ["residual=trajectory"])["residual_speed"] == 0.05
 
 
+@pytest.mark.parametrize(
+    ("algo", "item", "message"),
+    [
+        ("ppo", "hyperparams.batch_size=3.5", "hyperparams.batch_size: must be an integer >= 1"),
+        ("ppo", "hyperparams.n_epochs=0", "hyperparams.n_epochs: must be an integer >= 1"),
+        ("ppo", "hyperparams.gamma=2", r"hyperparams.gamma: must be a finite number in \[0, 1\]"),
+        ("ppo", "hyperparams.gae_lambda=.nan", r"gae_lambda: must be a finite number in \[0, 1\]"),
+        ("ppo", "hyperparams.learning_rate=0", "learning_rate: must be a finite number > 0"),
+        ("ppo", "hyperparams.target_kl=-1", "target_kl: must be a finite number > 0 or null"),
+        ("ppo", "hyperparams.use_sde=1", "hyperparams.use_sde: must be true or false"),
+        ("ppo", "hyperparams.sde_sample_freq=-2", "sde_sample_freq: must be -1 or an integer >= 0"),
+        ("ppo", "hyperparams.ent_coef=auto", "ent_coef: must be a finite number >= 0, got 'auto'"),
+        ("sac", "hyperparams.tau=0", r"hyperparams.tau: must be a finite number in \(0, 1\]"),
+        ("sac", "hyperparams.learning_starts=-1", "learning_starts: must be an integer >= 0"),
+        ("sac", "hyperparams.gradient_steps=0", "gradient_steps: must be -1 or an integer >= 1"),
+        ("sac", "hyperparams.ent_coef=auto_x", "ent_coef: must be a finite number >= 0, 'auto'"),
+        ("sac", "hyperparams.target_entropy=high", "target_entropy: must be 'auto' or a finite"),
+        ("sac", "hyperparams.train_freq=[1, epoch]", "train_freq: must be an integer >= 1 or"),
+        ("sac", "hyperparams.train_freq=[1, episode]", r"\[N, 'episode'\] needs n_envs = 1"),
+        ("sac", "hyperparams=3", "hyperparams: must be a mapping with a policy"),
+    ],
+)
+def test_hyperparameters_out_of_range_are_named_before_sb3_sees_them(
+    algo: str, item: str, message: str
+) -> None:
+    # SB3 checks few of them: a gamma of 2 trained into NaN weights and a batch_size of 3.5 failed
+    # at the first update, each after the run folder was written.
+    with pytest.raises(ValueError, match=message):
+        load_config(algo, [item])
+
+
+def test_hyperparameters_in_range_pass() -> None:
+    from train.rl import load_yaml
+
+    for algo, items in [
+        ("ppo", ["hyperparams.clip_range_vf=null", "hyperparams.gamma=1",
+                 "hyperparams.use_sde=true", "hyperparams.sde_sample_freq=-1",
+                 "hyperparams.target_kl=0.02"]),
+        ("sac", ["hyperparams.ent_coef=auto_0.1", "hyperparams.gradient_steps=-1",
+                 "hyperparams.train_freq=[4, step]", "hyperparams.target_entropy=-3"]),
+        ("sac", ["n_envs=1", "hyperparams.train_freq=[1, episode]", "hyperparams.ent_coef=0.05"]),
+    ]:  # fmt: skip
+        cfg = load_config(algo, items)
+        for item in items:
+            key, _, text = item.partition("=")
+            *path, last = key.split(".")
+            node = cfg[path[0]] if path else cfg
+            assert node[last] == load_yaml(text), item
+
+
 def test_set_and_env_read_exponent_floats_and_a_bad_set_writes_nothing(tmp_path: Path) -> None:
     import yaml
 
@@ -214,6 +268,7 @@ def test_set_and_env_read_exponent_floats_and_a_bad_set_writes_nothing(tmp_path:
         ("env.youngs_modulus=-1", "youngs_modulus"),
         ("hyperparams.learning_rate=fast", "hyperparams"),
         ("hyperparams.gamma_x=0.9", "gamma_x"),
+        ("hyperparams.gamma=2", "hyperparams.gamma"),
     ]:
         with pytest.raises(ValueError, match=field):
             train_command("ppo", runs=runs, exp=None, seed=0, overrides=[*small, bad], resume=None)

@@ -804,6 +804,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument(
         "--resume", type=Path, default=None, help="run folder to continue (its config, its steps)"
     )
+    t.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     t.set_defaults(func=_train)
 
     e = sub.add_parser("evaluate", help="compare policies on one seeded suite")
@@ -851,6 +852,7 @@ def _train(args: argparse.Namespace) -> int:
         seed=args.seed,
         overrides=args.overrides,
         resume=args.resume,
+        progress=not args.no_progress,
     )
 
 

@@ -49,6 +49,7 @@ import csv
 import dataclasses
 import functools
 import json
+import math
 import re
 import signal
 import sys
@@ -132,6 +133,113 @@ def _check_counts(cfg: dict[str, Any]) -> None:
     check_workers(cfg)
 
 
+_HP_INTS = {
+    "n_steps": 1,
+    "batch_size": 1,
+    "n_epochs": 1,
+    "buffer_size": 1,
+    "learning_starts": 0,
+    "target_update_interval": 1,
+    "stats_window_size": 1,
+    "verbose": 0,
+}
+"""Integer hyperparameters of SB3's PPO and SAC, and their least value."""
+_HP_INTS_OR_ALL = {"gradient_steps": 1, "sde_sample_freq": 0}
+"""Integers that also take -1 (SB3: as many gradient steps as env steps in the rollout; gSDE's
+noise drawn once per rollout, as with 0), and their least value otherwise (no gradient step at
+all, 0, would train nothing)."""
+_HP_REALS: dict[str, tuple[float, bool, float]] = {
+    # name: (least value, whether it is allowed itself, largest value)
+    "learning_rate": (0.0, False, math.inf),
+    "gamma": (0.0, True, 1.0),
+    "gae_lambda": (0.0, True, 1.0),
+    "clip_range": (0.0, False, math.inf),
+    "clip_range_vf": (0.0, False, math.inf),
+    "vf_coef": (0.0, True, math.inf),
+    "max_grad_norm": (0.0, False, math.inf),
+    "target_kl": (0.0, False, math.inf),
+    "tau": (0.0, False, 1.0),
+}
+"""Real hyperparameters, and their ranges (SB3 checks few of them: a ``gamma`` of 2 trained into
+NaN weights and a ``batch_size`` of 3.5 failed at the first update, after the run folder was
+written)."""
+_HP_OPTIONAL = ("clip_range_vf", "target_kl")
+"""Reals that may be null (SB3's None: no clipping of the value function, no KL limit)."""
+_HP_BOOLS = ("use_sde", "normalize_advantage", "optimize_memory_usage", "use_sde_at_warmup")
+
+
+def _check_hyperparams(algo: str, hp: Any, n_envs: int) -> None:
+    """The hyperparameters of ``hp`` that SB3's PPO and SAC share or have alone, checked against
+    their types and ranges before SB3 sees them: a ValueError naming ``hyperparams.KEY`` and the
+    range. Keys not listed here (``policy``, ``policy_kwargs``, ...) are left to SB3, which rejects
+    an unknown one when the model is made."""
+
+    def is_int(v: Any) -> bool:
+        return isinstance(v, int) and not isinstance(v, bool)
+
+    def is_real(v: Any) -> bool:
+        return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+    def in_range(v: Any, lo: float, closed: bool, hi: float) -> bool:
+        return is_real(v) and (float(v) >= lo if closed else float(v) > lo) and float(v) <= hi
+
+    if not isinstance(hp, dict) or "policy" not in hp:
+        raise ValueError(f"hyperparams: must be a mapping with a policy, got {hp!r}")
+    for key, v in hp.items():
+        name = f"hyperparams.{key}"
+        if key in _HP_INTS and not (is_int(v) and v >= _HP_INTS[key]):
+            raise ValueError(f"{name}: must be an integer >= {_HP_INTS[key]}, got {v!r}")
+        if key in _HP_INTS_OR_ALL and not (is_int(v) and (v == -1 or v >= _HP_INTS_OR_ALL[key])):
+            least = _HP_INTS_OR_ALL[key]
+            raise ValueError(f"{name}: must be -1 or an integer >= {least}, got {v!r}")
+        if key in _HP_REALS and not (v is None and key in _HP_OPTIONAL):
+            lo, closed, hi = _HP_REALS[key]
+            if not in_range(v, lo, closed, hi):
+                if hi < math.inf:
+                    rng = f"in {'[' if closed else '('}{lo:g}, {hi:g}]"
+                else:
+                    rng = f"{'>=' if closed else '>'} {lo:g}"
+                extra = " or null" if key in _HP_OPTIONAL else ""
+                raise ValueError(f"{name}: must be a finite number {rng}{extra}, got {v!r}")
+        if key in _HP_BOOLS and not isinstance(v, bool):
+            raise ValueError(f"{name}: must be true or false, got {v!r}")
+    if "ent_coef" in hp:
+        ent = hp["ent_coef"]
+        # SAC also learns it: 'auto', or 'auto_X' to start from X > 0.
+        text = ent[5:] if algo == "sac" and isinstance(ent, str) and ent.startswith("auto_") else ""
+        try:
+            learned = (algo == "sac" and ent == "auto") or (bool(text) and float(text) > 0.0)
+        except ValueError:
+            learned = False
+        if not (learned or in_range(ent, 0.0, True, math.inf)):
+            also = ", 'auto' or 'auto_X' (X > 0)" if algo == "sac" else ""
+            raise ValueError(
+                f"hyperparams.ent_coef: must be a finite number >= 0{also}, got {ent!r}"
+            )
+    target = hp.get("target_entropy", "auto")
+    if not (target == "auto" or is_real(target)):
+        raise ValueError(
+            f"hyperparams.target_entropy: must be 'auto' or a finite number, got {target!r}"
+        )
+    freq = hp.get("train_freq", 1)
+    if isinstance(freq, list | tuple) and len(freq) == 2 and freq[1] == "episode" and n_envs > 1:
+        raise ValueError(
+            f"hyperparams.train_freq: [N, 'episode'] needs n_envs = 1 (SB3), got n_envs = {n_envs}"
+        )
+    by_unit = (
+        isinstance(freq, list | tuple)
+        and len(freq) == 2
+        and is_int(freq[0])
+        and freq[0] >= 1
+        and freq[1] in ("step", "episode")
+    )
+    if not ((is_int(freq) and freq >= 1) or by_unit):
+        raise ValueError(
+            "hyperparams.train_freq: must be an integer >= 1 or [N, 'step' | 'episode'], "
+            f"got {freq!r}"
+        )
+
+
 def load_config(algo: str, overrides: list[str] | None = None) -> dict[str, Any]:
     """The shipped YAML of ``algo`` with ``key=value`` overrides (dotted keys for nested ones)."""
     if algo not in ALGOS:
@@ -154,6 +262,7 @@ def load_config(algo: str, overrides: list[str] | None = None) -> dict[str, Any]
             )
         node[parts[-1]] = load_yaml(text)
     _check_counts(cfg)
+    _check_hyperparams(algo, cfg.get("hyperparams"), cfg["n_envs"])
     if not isinstance(cfg.get("env") or {}, dict):
         raise ValueError(f"env: must be a mapping of NetCapture-v0 arguments, got {cfg['env']!r}")
     _check_env_kwargs(cfg.get("env") or {}, option="--set env.*")
@@ -380,7 +489,14 @@ def ResidualSMCVecEnv(  # type: ignore[no-untyped-def]
 
 
 # --- train ---------------------------------------------------------------------------------------
-def _callbacks(run: Path, cfg: dict[str, Any], total: int, start: int, stop: dict[str, bool]):  # type: ignore[no-untyped-def]
+def _callbacks(  # type: ignore[no-untyped-def]
+    run: Path,
+    cfg: dict[str, Any],
+    total: int,
+    start: int,
+    stop: dict[str, bool],
+    progress: bool = True,
+):
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
     from tqdm.auto import tqdm
 
@@ -393,7 +509,9 @@ def _callbacks(run: Path, cfg: dict[str, Any], total: int, start: int, stop: dic
             self.fuel = np.zeros(n)
             self.first_env = np.full(n, np.nan)
             self.finished: list[dict[str, Any]] = []
-            self.bar = tqdm(total=total, initial=start, desc="train", unit="step")
+            self.bar = tqdm(
+                total=total, initial=start, desc="train", unit="step", disable=not progress
+            )
             self.dt = float(self.training_env.get_attr("config")[0].control_period)
 
         def _on_step(self) -> bool:
@@ -484,6 +602,8 @@ def train_command(
     else:
         hp = copy.deepcopy(cfg["hyperparams"])
         policy = hp.pop("policy")
+        if isinstance(hp.get("train_freq"), list):  # YAML's [N, unit]: SB3 takes a tuple
+            hp["train_freq"] = tuple(hp["train_freq"])
         try:
             model = cls(policy, venv, seed=seed, device="cpu", tensorboard_log=str(run), **hp)
         except (TypeError, ValueError, AssertionError) as exc:  # SB3's checks of its arguments
@@ -505,7 +625,7 @@ def train_command(
         if start < total:
             model.learn(
                 total_timesteps=total - start,
-                callback=_callbacks(run, cfg, total, start, stop),
+                callback=_callbacks(run, cfg, total, start, stop, progress),
                 reset_num_timesteps=False,
                 tb_log_name="tb",
                 progress_bar=False,
