@@ -166,6 +166,8 @@ def test_a_large_mesh_runs_on_a_coarser_sdf_grid(tmp_path: Path) -> None:
         (["--scenario", "random:-3"], "random:SEED"),
         (["--net", "youngs_modulus=-1"], "net.youngs_modulus"),
         (["--net", "rest_length=0.02"], "net: rest_length"),
+        (["--seed", "-1"], "seed: must be in [0, 4294967295]"),
+        (["--seed", "1.5"], "seed: expected an integer"),
     ],
 )
 def test_bad_arguments_exit_2(tmp_path: Path, args: list[str], field: str) -> None:

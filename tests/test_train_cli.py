@@ -182,6 +182,21 @@ def test_train_rejects_bad_config(tmp_path: Path) -> None:
         "net_nodes": 6
     }
     assert main(["evaluate", "not-a-model", "--out", str(tmp_path / "e"), "--no-progress"]) == 2
+    # A run folder without a model names the policy; a seed numpy cannot take is named too.
+    from train.rl import _actor
+
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ValueError, match="policy: no model in"):
+        _actor(str(tmp_path / "empty"), 0)
+    from train.rl import train_command
+
+    with pytest.raises(ValueError, match=r"seed: must be an integer in \[0, 4294967295\]"):
+        train_command("ppo", runs=tmp_path / "r", exp=None, seed=-1, overrides=[], resume=None)
+    assert not (tmp_path / "r").exists()
+    for argv in (["train", "ppo", "--seed", "-1"], ["evaluate", "smc", "--seed", "-1"]):
+        with pytest.raises(SystemExit) as exc:
+            main([*argv, "--no-progress"])
+        assert exc.value.code == 2, argv
     with pytest.raises(ValueError, match="residual: must be false, true or one of"):
         load_config("ppo", ["residual=setpoint"])
     with pytest.raises(ValueError, match="residual_speed: must be a number > 0"):

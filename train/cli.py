@@ -55,6 +55,23 @@ def _positive(name: str) -> Any:
     return parse
 
 
+SEED_MAX = 2**32 - 1
+"""The largest seed numpy's generators and SB3 take."""
+
+
+def _seed_arg(text: str) -> int:
+    try:
+        val = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"seed: expected an integer, got {text!r}") from None
+    if not 0 <= val <= SEED_MAX:
+        raise argparse.ArgumentTypeError(f"seed: must be in [0, {SEED_MAX}], got {text!r}")
+    return val
+
+
+_seed_arg.__name__ = "seed"
+
+
 def _frames_arg(text: str) -> int:
     try:
         val = int(text)
@@ -600,7 +617,7 @@ def _add_scenario_args(s: argparse.ArgumentParser) -> None:
         help="cell of the mesh's signed-distance grid [m] with --debris-mesh (default 0.0025; "
         "a cube over 0.65 m across needs a coarser one)",
     )
-    s.add_argument("--seed", type=int, default=0, help="seed of a random scenario / policy")
+    s.add_argument("--seed", type=_seed_arg, default=0, help="seed of a random scenario / policy")
 
 
 def _add_paper_scenarios(p: argparse.ArgumentParser) -> None:
@@ -787,7 +804,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     t = sub.add_parser("train", help="train PPO or SAC on NetCapture-v0 (stable-baselines3)")
     t.add_argument("algo", choices=["ppo", "sac"])
-    t.add_argument("--seed", type=int, default=0, help="seed of the run (default 0)")
+    t.add_argument("--seed", type=_seed_arg, default=0, help="seed of the run (default 0)")
     t.add_argument("--runs", type=Path, default=Path("runs"), help="parent of run folders")
     t.add_argument("--exp", default=None, help="experiment name in the run folder (default algo)")
     t.add_argument(
@@ -818,7 +835,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument(
         "--episodes", type=int, default=16, help="random episodes besides the paper's four"
     )
-    e.add_argument("--seed", type=int, default=0, help="seed of the suite (default 0)")
+    e.add_argument("--seed", type=_seed_arg, default=0, help="seed of the suite (default 0)")
     e.add_argument("--out", type=Path, default=Path("evaluation"), help="output folder")
     e.add_argument(
         "--env",

@@ -572,6 +572,8 @@ def train_command(
     from stable_baselines3 import PPO, SAC
 
     algos: dict[str, Any] = {"ppo": PPO, "sac": SAC}
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**32:
+        raise ValueError(f"seed: must be an integer in [0, {2**32 - 1}], got {seed!r}")
     if resume is not None:
         run = Path(resume)
         if not (run / "config.yaml").is_file():
@@ -694,7 +696,9 @@ def learning_curve(run: Path) -> list[str]:
     return ["learning_curve.csv", "learning_curve.png"]
 
 
-def _last_model(run: Path) -> Path:
+def _last_model(run: Path, field: str = "resume") -> Path:
+    """The run's last checkpoint, else its model.zip; a ValueError naming ``field`` if it has
+    neither."""
     cks = sorted(
         (run / "checkpoints").glob("model_*_steps.zip"),
         key=lambda p: int(p.stem.split("_")[1]),
@@ -703,7 +707,7 @@ def _last_model(run: Path) -> Path:
         return cks[-1]
     if (run / "model.zip").is_file():
         return run / "model.zip"
-    raise ValueError(f"resume: no model in {run} (checkpoints/ or model.zip)")
+    raise ValueError(f"{field}: no model in {run} (checkpoints/ or model.zip)")
 
 
 # --- evaluate ------------------------------------------------------------------------------------
@@ -787,7 +791,7 @@ def _actor(spec: str, seed: int):  # type: ignore[no-untyped-def]
     if not path.is_dir() and path.parent.name == "checkpoints":
         cfg_path = path.parent.parent / "config.yaml"
     if path.is_dir():
-        path = _last_model(path) if not (path / "model.zip").is_file() else path / "model.zip"
+        path = path / "model.zip" if (path / "model.zip").is_file() else _last_model(path, "policy")
     if not path.is_file():
         raise ValueError(
             f"policy: {spec!r} is neither smc, passive, random, smc:KEY=VALUE,... nor a saved model"
