@@ -108,8 +108,11 @@ def run(
     for name, val in (("duration", duration), ("dt", dt), ("control_period", control_period)):
         if not (np.isfinite(val) and val > 0):
             raise ValueError(f"{name}: must be a finite time > 0 s, got {val!r}")
-    if not (np.isfinite(record_period) and record_period >= dt):
-        raise ValueError(f"record_period: must be >= dt ({dt} s), got {record_period!r}")
+    if not (np.isfinite(record_period) and record_period > 0):
+        raise ValueError(f"record_period: must be a finite time > 0 s, got {record_period!r}")
+    if dt > record_period:
+        # Named as dt: a step longer than the record period is what a user typed (--dt 1).
+        raise ValueError(f"dt: must be <= record_period ({record_period:g} s), got {dt!r}")
     thr = thresholds or CaptureThresholds()
     bsz = state.batch_size
     n_steps = round(duration / dt)

@@ -168,6 +168,9 @@ def test_a_large_mesh_runs_on_a_coarser_sdf_grid(tmp_path: Path) -> None:
         (["--net", "rest_length=0.02"], "net: rest_length"),
         (["--seed", "-1"], "seed: must be in [0, 4294967295]"),
         (["--seed", "1.5"], "seed: expected an integer"),
+        (["--dt", "0.1"], "dt: must be <= record_period (0.05 s)"),
+        (["--integrator", "reference", "--threads", "sweeps"], "threads: only with --integrator"),
+        (["--no-control", "--policy", "random"], "policy: not with --no-control"),
     ],
 )
 def test_bad_arguments_exit_2(tmp_path: Path, args: list[str], field: str) -> None:

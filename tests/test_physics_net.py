@@ -209,6 +209,24 @@ def test_reference_refuses_a_step_above_its_stability_limit_and_changes_nothing(
 
 
 @pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"dt": 0.1}, r"dt: must be <= record_period \(0.05 s\), got 0.1"),
+        ({"dt": float("nan")}, "dt: must be a finite time > 0 s"),
+        ({"record_period": 0.0}, "record_period: must be a finite time > 0 s"),
+        ({"duration": -1.0}, "duration: must be a finite time > 0 s"),
+    ],
+)
+def test_run_names_a_bad_time(kwargs, match):
+    # A step longer than the record period is the step's fault (a user's --dt), so it is named.
+    from physics.simulate import run
+
+    model, state = _free_net(4)
+    with pytest.raises(ValueError, match=match):
+        run(model, state, **{"duration": 0.1, "progress": False, **kwargs})
+
+
+@pytest.mark.parametrize(
     ("thrust", "match"),
     [
         (np.full((1, 4, 3), np.nan), "thrust: must be finite"),

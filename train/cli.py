@@ -151,16 +151,21 @@ def _simulate(args: argparse.Namespace) -> int:
     from physics import BASELINE_DT, DEFAULT_DT, Integrator, ThreadSolver
     from physics.simulate import run
 
-    scenario, model, state = _setup(args)
     integrator = Integrator(args.integrator)
-    threads = ThreadSolver(args.threads)
+    # Options that only one kind of run reads are refused elsewhere, not ignored.
+    if args.threads is not None and integrator is not Integrator.XPBD:
+        raise ValueError("threads: only with --integrator xpbd (the reference has no projection)")
+    if args.policy is not None and args.no_control:
+        raise ValueError("policy: not with --no-control (a passive run has no controller)")
+    scenario, model, state = _setup(args)
+    threads = ThreadSolver(args.threads or ThreadSolver.DIRECT.value)
     # The sweeps stretch a thread by T dt^2 / m_node: they are meant for 1 ms, not 25 ms.
     xpbd_dt = BASELINE_DT if threads is ThreadSolver.SWEEPS else DEFAULT_DT
     dt = args.dt if args.dt is not None else (xpbd_dt if integrator is Integrator.XPBD else None)
     if dt is None:
         dt = 0.95 * model.reference_dt_max()
     duration = args.duration if args.duration is not None else scenario.duration
-    policy = "passive" if args.no_control else args.policy
+    policy = "passive" if args.no_control else (args.policy or "smc")
     controller = None
     if not args.no_control:
         controller = _controller(policy, model, scenario, seed=args.seed)
@@ -664,7 +669,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--threads",
         choices=["direct", "sweeps"],
-        default="direct",
+        default=None,
         help="xpbd: how the threads are projected (direct: physical strain, the default; "
         "sweeps: one Gauss-Seidel pass at 1 ms, strain T dt^2 / m_node, for comparison)",
     )
@@ -687,7 +692,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--policy",
         type=_policy_spec,
-        default="smc",
+        default=None,
         help="controller when control is on: smc, the paper's sliding-mode controller (default), "
         "passive (zero thrust), random (uniform random thrust), or smc:KEY=VALUE,... (the SMC "
         "with those agents.SMCGains fields changed, e.g. smc:drag_speed=0.06)",
