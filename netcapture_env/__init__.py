@@ -9,6 +9,8 @@ Importing this package registers ``NetCapture-v0`` with Gymnasium (also reachabl
     env = gym.make("NetCapture-v0")                        # random scenarios
     env = gym.make("NetCapture-v0", scenario="paper-a", control_period=0.1)
     venv = gym.make_vec("NetCapture-v0", num_envs=64, vectorization_mode="vector_entry_point")
+    venv = gym.make_vec("NetCapture-v0", num_envs=64, vectorization_mode="vector_entry_point",
+                        autoreset_mode="NextStep")  # for Gymnasium's stateful vector wrappers
     venv = netcapture_env.ShardedNetCaptureVectorEnv(num_envs=64, workers=4)  # on 4 cores
 
 Depends on physics, gymnasium, numpy and matplotlib (for rendering, imported when rendering);

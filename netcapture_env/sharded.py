@@ -41,11 +41,17 @@ from multiprocessing.connection import Connection
 from typing import Any
 
 import numpy as np
-from gymnasium.vector import VectorEnv
+from gymnasium.vector import AutoresetMode, VectorEnv
 
 from netcapture_env.config import NetCaptureConfig
 from netcapture_env.core import validate_actions
-from netcapture_env.vector import NetCaptureVectorEnv, batch_seeds, reset_mask, set_up_batch
+from netcapture_env.vector import (
+    NetCaptureVectorEnv,
+    batch_seeds,
+    ended_before,
+    reset_mask,
+    set_up_batch,
+)
 
 __all__ = ["ShardedNetCaptureVectorEnv", "shard_sizes"]
 
@@ -70,13 +76,19 @@ def _portable(e: BaseException) -> BaseException:
 
 
 def _serve(
-    remote: Connection, num_envs: int, config: NetCaptureConfig, render_mode: str | None
+    remote: Connection,
+    num_envs: int,
+    config: NetCaptureConfig,
+    render_mode: str | None,
+    autoreset_mode: AutoresetMode = AutoresetMode.SAME_STEP,
 ) -> None:
     """A worker: one ``NetCaptureVectorEnv`` answering ``(command, data)`` on ``remote`` with
     ``("ok", result)`` or ``("error", exception)``, until ``close`` or until the parent is gone."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when to stop
     try:
-        env = NetCaptureVectorEnv(num_envs=num_envs, config=config, render_mode=render_mode)
+        env = NetCaptureVectorEnv(
+            num_envs=num_envs, config=config, render_mode=render_mode, autoreset_mode=autoreset_mode
+        )
     except Exception as e:
         remote.send(("error", _portable(e)))
         remote.close()
@@ -145,12 +157,15 @@ class ShardedNetCaptureVectorEnv(VectorEnv):
         config: a ``NetCaptureConfig`` to start from; keyword arguments are its fields, as for
             ``NetCaptureVectorEnv``.
         render_mode: ``rgb_array`` (a frame per env) or ``human`` (env 0, drawn by worker 0).
+        autoreset_mode: as ``NetCaptureVectorEnv``'s (default ``SAME_STEP``); each worker
+            resets its own envs so.
         start_method: multiprocessing start method; None: ``forkserver`` where available, else
             ``spawn`` (forking a process that has started threads, torch's for one, can
             deadlock).
     """
 
     config: NetCaptureConfig
+    autoreset_mode: AutoresetMode
     metadata: dict[str, Any] = dict(NetCaptureVectorEnv.metadata)  # noqa: RUF012
 
     def __init__(
@@ -160,10 +175,12 @@ class ShardedNetCaptureVectorEnv(VectorEnv):
         config: NetCaptureConfig | None = None,
         *,
         render_mode: str | None = None,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.SAME_STEP,
         start_method: str | None = None,
         **kwargs: Any,
     ):
-        set_up_batch(self, num_envs, config, render_mode, kwargs)
+        set_up_batch(self, num_envs, config, render_mode, kwargs, autoreset_mode)
+        self._ended = np.zeros(num_envs, dtype=bool)  # as NetCaptureVectorEnv's
         if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
             raise ValueError(f"workers: must be an integer >= 1, got {workers!r}")
         if workers > num_envs:
@@ -184,7 +201,9 @@ class ShardedNetCaptureVectorEnv(VectorEnv):
             for size in self.sizes:
                 parent, child = ctx.Pipe()
                 proc = ctx.Process(
-                    target=_serve, args=(child, size, self.config, self.render_mode), daemon=True
+                    target=_serve,
+                    args=(child, size, self.config, self.render_mode, self.autoreset_mode),
+                    daemon=True,
                 )
                 proc.start()
                 child.close()
@@ -259,16 +278,19 @@ class ShardedNetCaptureVectorEnv(VectorEnv):
             data.append((seeds[sl], opts))
         answers = self._send_all("reset", data)
         self._started = True
+        self._ended[np.ones(self.num_envs, dtype=bool) if mask is None else mask] = False
         obs = np.concatenate([a[0] for a in answers])
         return obs, merge_infos([a[1] for a in answers], self.sizes)
 
     def step(self, actions: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict]:
         a = validate_actions(actions, self.num_envs)  # before any worker steps
+        ended_before(self, self.autoreset_mode)  # likewise
         answers = self._send_all("step", [a[sl] for sl in self._slices()])
         obs = np.concatenate([r[0] for r in answers])
         reward = np.concatenate([r[1] for r in answers])
         term = np.concatenate([r[2] for r in answers])
         trunc = np.concatenate([r[3] for r in answers])
+        self._ended = term | trunc
         return obs, reward, term, trunc, merge_infos([r[4] for r in answers], self.sizes)
 
     def render(self) -> tuple[np.ndarray, ...] | None:

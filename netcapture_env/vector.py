@@ -1,13 +1,24 @@
 """NetCaptureVectorEnv: B NetCapture-v0 envs stepped in one batched physics call.
 
-Autoreset: ``AutoresetMode.SAME_STEP``. When env i terminates or truncates in ``step``, it is
-reset within the same call: the returned observation of env i is the first of its new episode,
-its last observation is in ``info["final_obs"][i]`` (``info["_final_obs"][i]`` True) and its last
-step's info in ``info["final_info"]`` (masked by ``info["final_info"]["_<key>"]``), while the
-top-level info of env i holds its reset info (``scenario``, ``shape_id``); the reward,
-terminated and truncated are those of the finished step. This is what Gymnasium's
-``SyncVectorEnv(autoreset_mode=SAME_STEP)`` returns, and it maps one to one onto SB3's VecEnv
-contract (``terminal_observation``).
+Autoreset (``autoreset_mode``, Gymnasium's three modes, https://farama.org/Vector-Autoreset-Mode):
+
+* ``AutoresetMode.SAME_STEP``, the default. When env i terminates or truncates in ``step``, it
+  is reset within the same call: the returned observation of env i is the first of its new
+  episode, its last observation is in ``info["final_obs"][i]`` (``info["_final_obs"][i]`` True)
+  and its last step's info in ``info["final_info"]`` (masked by
+  ``info["final_info"]["_<key>"]``), while the top-level info of env i holds its reset info
+  (``scenario``, ``shape_id``); the reward, terminated and truncated are those of the finished
+  step. This is what Gymnasium's ``SyncVectorEnv(autoreset_mode=SAME_STEP)`` returns, and it maps
+  one to one onto SB3's VecEnv contract (``terminal_observation``).
+* ``AutoresetMode.NEXT_STEP`` (``SyncVectorEnv``'s default, and what Gymnasium's stateful vector
+  wrappers, ``NormalizeObservation`` among them, accept): the ending step returns env i's last
+  observation; the next ``step`` resets env i instead of stepping it (its action is ignored) and
+  returns its first observation, reward 0, terminated and truncated False, and its reset info.
+* ``AutoresetMode.DISABLED``: an env that ended stays ended until ``reset(options={"reset_mask":
+  mask})`` resets it; a ``step`` before that raises and changes nothing.
+
+The episodes are the same in every mode (each env draws them from its own generator, one reset
+per episode); only when the calls return them differs.
 
 Seeding: ``reset(seed=s)`` seeds env i with ``s + i`` (a list seeds each env), so env i equals a
 single ``NetCaptureEnv`` reset with seed ``s + i``; later episodes draw from each env's own
@@ -40,21 +51,38 @@ _STEP_KEYS = (
 )
 
 
+def check_autoreset_mode(mode: Any) -> AutoresetMode:
+    """``mode`` as an ``AutoresetMode`` (the enum or its value, e.g. ``"NextStep"``); ValueError
+    naming the field otherwise."""
+    if isinstance(mode, AutoresetMode):
+        return mode
+    values = [m.value for m in AutoresetMode]
+    if isinstance(mode, str) and mode in values:
+        return AutoresetMode(mode)
+    raise ValueError(f"autoreset_mode: must be an AutoresetMode or one of {values}, got {mode!r}")
+
+
 def set_up_batch(
     env: Any,
     num_envs: int,
     config: NetCaptureConfig | None,
     render_mode: str | None,
     kwargs: dict[str, Any],
+    autoreset_mode: Any = AutoresetMode.SAME_STEP,
 ) -> None:
-    """A batched env's checked ``num_envs``, ``config``, ``render_mode``, ``metadata`` and
-    spaces (ValueError / TypeError naming the field otherwise)."""
+    """A batched env's checked ``num_envs``, ``config``, ``render_mode``, ``autoreset_mode``,
+    ``metadata`` and spaces (ValueError / TypeError naming the field otherwise)."""
     if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
         raise ValueError(f"num_envs: must be an integer >= 1, got {num_envs!r}")
+    env.autoreset_mode = check_autoreset_mode(autoreset_mode)
     env.config = NetCaptureConfig.from_kwargs(config, **kwargs)
     env.num_envs = num_envs
     env.render_mode = check_render_mode(render_mode)
-    env.metadata = {**type(env).metadata, "render_fps": 1.0 / env.config.control_period}
+    env.metadata = {
+        **type(env).metadata,
+        "render_fps": 1.0 / env.config.control_period,
+        "autoreset_mode": env.autoreset_mode,
+    }
     env.single_observation_space, env.single_action_space = make_spaces(env.config)
     env.observation_space = batch_space(env.single_observation_space, num_envs)
     env.action_space = batch_space(env.single_action_space, num_envs)
@@ -91,11 +119,23 @@ def reset_mask(
     return mask
 
 
+def ended_before(env: Any, mode: AutoresetMode) -> None:
+    """Under ``AutoresetMode.DISABLED``, a RuntimeError if an env that ended (``env._ended``) is
+    stepped before it was reset; nothing otherwise."""
+    if mode is AutoresetMode.DISABLED and env._ended.any():
+        raise RuntimeError(
+            f"step: envs {np.flatnonzero(env._ended).tolist()} ended and autoreset_mode is "
+            "Disabled: reset them first, reset(options={'reset_mask': mask})"
+        )
+
+
 class NetCaptureVectorEnv(VectorEnv):
     """B NetCapture-v0 envs in one batch (see ``NetCaptureEnv`` for the task and this module's
-    docstring for autoreset and seeding). Keyword arguments are ``NetCaptureConfig`` fields."""
+    docstring for autoreset and seeding). Keyword arguments are ``NetCaptureConfig`` fields;
+    ``autoreset_mode`` is Gymnasium's (the module docstring; default ``SAME_STEP``)."""
 
     config: NetCaptureConfig
+    autoreset_mode: AutoresetMode
     metadata: dict[str, Any] = {  # noqa: RUF012
         "render_modes": ["human", "rgb_array"],
         "render_fps": 20,
@@ -108,11 +148,15 @@ class NetCaptureVectorEnv(VectorEnv):
         config: NetCaptureConfig | None = None,
         *,
         render_mode: str | None = None,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.SAME_STEP,
         **kwargs: Any,
     ):
-        set_up_batch(self, num_envs, config, render_mode, kwargs)
+        set_up_batch(self, num_envs, config, render_mode, kwargs, autoreset_mode)
         self.core = NetCaptureCore(self.config, num_envs)
         self._renderer: Any = None
+        # Envs whose episode ended in the last step and that the vector env has not reset yet
+        # (NEXT_STEP resets them in the next step; DISABLED waits for reset()).
+        self._ended = np.zeros(num_envs, dtype=bool)
 
     def __getstate__(self) -> dict[str, Any]:
         d = self.__dict__.copy()
@@ -178,14 +222,19 @@ class NetCaptureVectorEnv(VectorEnv):
             if seeds[i] is not None:
                 self.core.rngs[i] = np.random.default_rng(seeds[i])
         self.core.reset(idx)
+        self._ended[idx] = False
         return self._obs(), self._reset_info(idx)
 
     def step(self, actions: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict]:
         a = self.core.validate_actions(actions)
+        mode = self.autoreset_mode
+        ended_before(self, mode)
         out = self.core.step(a)
         term, trunc = out["terminated"], out["truncated"]
         reward = out["reward"]
         done = term | trunc
+        if mode is not AutoresetMode.SAME_STEP:
+            return self._step_later(out, done)
         obs = self._obs()
         if not done.any():
             return obs, reward, term, trunc, self._step_info(out, np.ones(self.num_envs, bool))
@@ -203,6 +252,34 @@ class NetCaptureVectorEnv(VectorEnv):
         info["final_info"] = final_info
         info["_final_info"] = done.copy()
         return obs, reward, term, trunc, info
+
+    def _step_later(
+        self, out: dict[str, Any], done: np.ndarray
+    ) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict]:
+        """``step``'s result under NEXT_STEP and DISABLED: the envs that ended in the last step
+        (NEXT_STEP) are reset now and their step is dropped."""
+        reward, term, trunc = (
+            out["reward"].copy(),
+            out["terminated"].copy(),
+            out["truncated"].copy(),
+        )
+        pending = self._ended.copy()
+        if not pending.any():
+            self._ended = done.copy()
+            return self._obs(), reward, term, trunc, self._step_info(out, np.ones_like(done))
+        # Why step them at all: the batch steps as one, and a simulation's step does not depend
+        # on the rest of its batch, so the step of a finished episode (from its last state, which
+        # is finite: the core keeps the last finite one) is computed and dropped; its reset then
+        # sets every per-env figure anew, as in SAME_STEP.
+        idx = np.flatnonzero(pending)
+        self.core.reset(idx)
+        reward[pending] = 0.0
+        term[pending] = False
+        trunc[pending] = False
+        info = self._step_info(out, ~pending)
+        info.update(self._reset_info(idx))
+        self._ended = term | trunc
+        return self._obs(), reward, term, trunc, info
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         """``rgb_array``: a tuple of (H, W, 3) uint8 frames, one per env; ``human``: env 0."""

@@ -102,6 +102,34 @@ def test_gymnasium_vector_env_equals_one_process_bit_for_bit() -> None:
     assert all(not p.is_alive() for p in env._procs)
 
 
+@pytest.mark.parametrize("mode", ["NextStep", "Disabled"])
+def test_the_other_autoreset_modes_equal_one_process_bit_for_bit(mode: str) -> None:
+    """NEXT_STEP's resets happen in the workers, one call after an episode ends; DISABLED's
+    refusal to step an ended env comes before any worker steps."""
+    ref = NetCaptureVectorEnv(num_envs=N, autoreset_mode=mode, **KW)
+    env = ShardedNetCaptureVectorEnv(num_envs=N, workers=2, autoreset_mode=mode, **KW)
+    try:
+        assert env.metadata == ref.metadata and env.autoreset_mode is ref.autoreset_mode
+        _same(list(env.reset(seed=11)), list(ref.reset(seed=11)), "reset")
+        rng = np.random.default_rng(0)
+        ends = 0
+        for k in range(8):
+            a = rng.uniform(-3.0, 3.0, size=(N, 12))
+            if mode == "Disabled" and ref._ended.any():
+                for venv in (env, ref):
+                    with pytest.raises(RuntimeError, match="reset them first"):
+                        venv.step(a)
+                opts = {"reset_mask": ref._ended.copy()}
+                _same(list(env.reset(options=opts)), list(ref.reset(options=opts)), "masked")
+            got, want = env.step(a), ref.step(a)
+            _same(list(got), list(want), f"step {k}")
+            ends += int(np.sum(want[2] | want[3]))
+        assert ends >= N
+    finally:
+        env.close()
+        ref.close()
+
+
 def test_sb3_vecenv_equals_one_process_bit_for_bit() -> None:
     ref = SB3NetCaptureVecEnv(NetCaptureVectorEnv(num_envs=N, **KW))
     env = ShardedVecEnv(N, 2, env_kwargs=KW)
