@@ -133,6 +133,31 @@ _MODEL_CACHE: dict[tuple[Any, ...], Model] = {}
 RENDER_MODES = ("human", "rgb_array")
 
 
+RESET_OPTIONS = ("reset_mask",)
+"""The ``reset`` options NetCapture-v0 reads: ``reset_mask`` (its vector envs; the single env
+takes it from ``SyncVectorEnv``, which hands its options to every env, and ignores it)."""
+
+
+def check_reset_options(options: Any) -> None:
+    """A ValueError unless ``options`` is a dict or None; a warning (Gymnasium's logger) naming
+    the keys NetCapture-v0 does not read, which it ignores: other tools may pass options of their
+    own, but a user who expects ``options={"scenario": ...}`` to choose the episode is told that
+    the scenario is an env argument."""
+    if options is None:
+        return
+    if not isinstance(options, dict):
+        raise ValueError(f"options: must be a dict or None, got {options!r}")
+    unused = sorted(str(k) for k in options if k not in RESET_OPTIONS)
+    if unused:
+        from gymnasium import logger
+
+        logger.warn(
+            f"reset: options {unused} are not NetCapture-v0's and are ignored (its vector envs "
+            "take 'reset_mask'); the scenario and the rest are env arguments, e.g. "
+            "gym.make('NetCapture-v0', scenario='paper-a')"
+        )
+
+
 def check_render_mode(render_mode: str | None) -> str | None:
     """The render mode if it is one of ``RENDER_MODES`` or None; ValueError otherwise."""
     if render_mode is not None and render_mode not in RENDER_MODES:

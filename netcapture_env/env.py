@@ -15,6 +15,7 @@ from netcapture_env.core import (
     OBS_LOW,
     NetCaptureCore,
     check_render_mode,
+    check_reset_options,
     dict_shapes,
 )
 
@@ -203,6 +204,7 @@ class NetCaptureEnv(Env):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[Any, dict[str, Any]]:
+        check_reset_options(options)
         super().reset(seed=seed)
         self.core.rngs[0] = self.np_random
         self.core.reset(np.array([0]))

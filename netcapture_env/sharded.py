@@ -270,11 +270,8 @@ class ShardedNetCaptureVectorEnv(VectorEnv):
         mask = reset_mask(options, self.num_envs, started=self._started)
         data = []
         for sl in self._slices():
-            opts = None
-            if options is not None:
-                opts = dict(options)
-                if mask is not None:
-                    opts["reset_mask"] = mask[sl]
+            # Only what the workers read: the options checked above (and warned about) here.
+            opts = None if mask is None else {"reset_mask": mask[sl]}
             data.append((seeds[sl], opts))
         answers = self._send_all("reset", data)
         self._started = True

@@ -34,7 +34,12 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from netcapture_env.config import NetCaptureConfig
-from netcapture_env.core import REWARD_TERMS, NetCaptureCore, check_render_mode
+from netcapture_env.core import (
+    REWARD_TERMS,
+    NetCaptureCore,
+    check_render_mode,
+    check_reset_options,
+)
 from netcapture_env.env import make_spaces, render_env
 
 __all__ = ["NetCaptureVectorEnv"]
@@ -108,7 +113,9 @@ def reset_mask(
     options: dict[str, Any] | None, num_envs: int, *, started: bool
 ) -> np.ndarray | None:
     """``options["reset_mask"]`` as a (num_envs,) bool array, None if not given; ValueError for
-    another shape, or for a partial mask before the first reset (``started`` False)."""
+    another shape, or for a partial mask before the first reset (``started`` False); options it
+    does not read are named in a warning (``check_reset_options``)."""
+    check_reset_options(options)
     if not options or "reset_mask" not in options:
         return None
     mask = np.asarray(options["reset_mask"], dtype=bool)

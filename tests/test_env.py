@@ -724,3 +724,26 @@ def test_vector_reset_mask_resets_only_its_envs() -> None:
     assert info["_scenario"].tolist() == [False, True, False]
     with pytest.raises(ValueError, match="reset_mask"):
         env.reset(options={"reset_mask": np.ones(4, dtype=bool)})
+
+
+def test_reset_options_it_does_not_read_are_named_not_silently_dropped() -> None:
+    # options={"scenario": ...} does not choose the episode (the scenario is an env argument):
+    # the env says so and goes on; SyncVectorEnv's masked reset, which hands "reset_mask" to
+    # every env, passes quietly.
+    env = NetCaptureEnv(**FAST, net_nodes=6)
+    plain, _ = env.reset(seed=2)
+    with pytest.warns(UserWarning, match=r"options \['scenario'\] are not NetCapture-v0's"):
+        obs, info = env.reset(seed=2, options={"scenario": "paper-a"})
+    np.testing.assert_array_equal(obs, plain)
+    assert info["scenario"].startswith("random")
+    with pytest.raises(ValueError, match="options: must be a dict or None"):
+        env.reset(options="paper-a")  # type: ignore[arg-type]
+    venv = NetCaptureVectorEnv(num_envs=2, **FAST, net_nodes=6)
+    venv.reset(seed=0)
+    with pytest.warns(UserWarning, match=r"options \['bogus'\]"):
+        venv.reset(options={"bogus": 1, "reset_mask": np.array([True, False])})
+    sync = gym.vector.SyncVectorEnv([lambda: make(net_nodes=6) for _ in range(2)])
+    sync.reset(seed=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        sync.reset(options={"reset_mask": np.array([False, True])})
