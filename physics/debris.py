@@ -162,7 +162,8 @@ def _load_mesh(mesh_or_path: object) -> tuple[trimesh.Trimesh, str]:
     path = os.fspath(mesh_or_path)
     stem = os.path.splitext(os.path.basename(path))[0] or "mesh"
     if not os.path.isfile(path):
-        raise ValueError(f"debris_mesh: cannot read file {path!r}: no such file")
+        what = "a directory, not a file" if os.path.isdir(path) else "no such file"
+        raise ValueError(f"debris_mesh: cannot read file {path!r}: {what}")
     try:
         # force="mesh" concatenates scenes into one Trimesh; anything trimesh raises on a garbage
         # file (struct errors, KeyError, index errors, ...) is an input problem, not a bug here.
@@ -186,10 +187,14 @@ def _validate_mesh(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
     # before the watertight test means anything.
     mesh.merge_vertices()
     if not mesh.is_watertight:
-        n_open = len(trimesh.grouping.group_rows(mesh.edges_sorted, require_count=1))
+        # Count what breaks it: edges of one face (holes) and edges of more than two faces (a
+        # flat or self-touching surface, whose coincident vertices the merge above joined).
+        _, uses = np.unique(mesh.edges_sorted, axis=0, return_counts=True)
+        n_open, n_shared = int(np.sum(uses == 1)), int(np.sum(uses > 2))
         raise ValueError(
-            f"debris_mesh: mesh is not watertight ({n_open} boundary edges, {len(mesh.faces)} "
-            "faces); a closed 2-manifold surface is required"
+            f"debris_mesh: mesh is not watertight ({n_open} boundary edges, {n_shared} edges of "
+            f"more than two faces, {len(mesh.faces)} faces); a closed 2-manifold surface is "
+            "required"
         )
     if not mesh.is_winding_consistent:
         raise ValueError("debris_mesh: face winding is inconsistent; orient the faces coherently")

@@ -273,8 +273,14 @@ def test_from_mesh_density_and_inverted_winding() -> None:
 def test_from_mesh_validation(tmp_path) -> None:
     box = trimesh.creation.box(extents=BOX_SIZE)
     open_mesh = trimesh.Trimesh(box.vertices, box.faces[1:], process=False)
-    with pytest.raises(ValueError, match="debris_mesh: mesh is not watertight"):
+    with pytest.raises(ValueError, match=r"not watertight \(2 boundary edges, 0 edges of more"):
         debris_from_mesh(open_mesh, mass=1.0)
+    # A box of zero height: its top and bottom merge, every side edge then has four faces.
+    squashed = trimesh.creation.box(extents=(0.1, 0.1, 0.0))
+    with pytest.raises(ValueError, match=r"0 boundary edges, 4 edges of more than two faces"):
+        debris_from_mesh(squashed, mass=1.0)
+    with pytest.raises(ValueError, match="a directory, not a file"):
+        debris_from_mesh(tmp_path, mass=1.0)
     # Double-sided triangle: watertight, consistently wound, zero volume.
     flat = trimesh.Trimesh(np.eye(3) * 0.1, [[0, 1, 2], [0, 2, 1]], process=False)
     with pytest.raises(ValueError, match=r"debris_mesh: volume must be > 0 m\^3"):
