@@ -273,7 +273,7 @@ def test_from_mesh_density_and_inverted_winding() -> None:
 def test_from_mesh_validation(tmp_path) -> None:
     box = trimesh.creation.box(extents=BOX_SIZE)
     open_mesh = trimesh.Trimesh(box.vertices, box.faces[1:], process=False)
-    with pytest.raises(ValueError, match=r"not watertight \(2 boundary edges, 0 edges of more"):
+    with pytest.raises(ValueError, match=r"not watertight \(3 boundary edges, 0 edges of more"):
         debris_from_mesh(open_mesh, mass=1.0)
     # A box of zero height: its top and bottom merge, every side edge then has four faces.
     squashed = trimesh.creation.box(extents=(0.1, 0.1, 0.0))
