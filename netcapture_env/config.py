@@ -65,8 +65,9 @@ class NetCaptureConfig:
     control_period: float = 0.05
     """Time between two agent actions [s]; the thrust is held over it."""
     substeps: int | None = None
-    """Physics steps per control period; ``None``: ``round(control_period / physics.DEFAULT_DT)``
-    (at least 1; 2 steps of 25 ms by default, the same physics as ``netcapture simulate``). The
+    """Physics steps per control period; ``None``: the fewest of at most ``physics.DEFAULT_DT``,
+    ``ceil(control_period / DEFAULT_DT)`` (2 steps of 25 ms by default, the same physics as
+    ``netcapture simulate``; 2 of 15 ms for ``control_period=0.03``). The
     physics step is ``dt = control_period / substeps``; ``substeps=50`` is the 1 ms baseline of
     ``python -m train.bench_env``."""
     max_time: float = 12.0
@@ -235,6 +236,10 @@ class NetCaptureConfig:
         lo, hi = self.gap_range
         if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo <= hi):
             raise ValueError(f"gap_range: must be (lo, hi) with 0 <= lo <= hi [m], got {lo, hi}")
+        if not isinstance(self.terminate_on_success, bool):
+            raise ValueError(
+                f"terminate_on_success: must be True or False, got {self.terminate_on_success!r}"
+            )
         if self.substeps is not None:
             _int("substeps", self.substeps, 1)
         if self.max_episode_steps is not None:
@@ -295,7 +300,10 @@ class NetCaptureConfig:
         """Physics steps per control period."""
         if self.substeps is not None:
             return int(self.substeps)
-        return max(1, round(self.control_period / DEFAULT_DT))
+        # The fewest steps of at most DEFAULT_DT, the largest step measured to hold the physics'
+        # tolerances (a rounded count gave a 30 ms step for control_period=0.03); the slack keeps
+        # an exact multiple (0.05 / 0.025) from gaining a step through rounding.
+        return max(1, math.ceil(self.control_period / DEFAULT_DT - 1e-9))
 
     @property
     def dt(self) -> float:

@@ -114,7 +114,16 @@ def test_config_validation_and_kwargs():
     assert cfg.scenario == "paper-d" and cfg.num_substeps == 4 and cfg.episode_steps == 200
     default = NetCaptureConfig()
     assert default.episode_steps == 240 and default.dt == pytest.approx(DEFAULT_DT)
-    assert default.thread_solver == "direct"
+    assert default.thread_solver == "direct" and default.num_substeps == 2
+    # Any control period: the fewest physics steps of at most DEFAULT_DT (a rounded count gave
+    # one 30 ms step at 0.03 s).
+    for period in (0.01, 0.025, 0.03, 0.0374, 0.05, 0.06, 0.1, 0.2):
+        cfg = NetCaptureConfig(control_period=period)
+        assert cfg.dt <= DEFAULT_DT * (1 + 1e-12), period
+        assert (cfg.num_substeps - 1) * DEFAULT_DT < period, period
+    assert NetCaptureConfig(control_period=0.03).num_substeps == 2
+    with pytest.raises(ValueError, match="terminate_on_success: must be True or False"):
+        NetCaptureConfig(terminate_on_success="yes")  # type: ignore[arg-type]
 
 
 # --- observation layout --------------------------------------------------------------------
