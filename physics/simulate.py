@@ -118,6 +118,17 @@ def run(
     n_steps = round(duration / dt)
     ctrl_every = max(1, round(control_period / dt))
     rec_every = max(1, round(record_period / dt))
+    for name, period, every in (
+        ("control_period", control_period, ctrl_every),
+        ("record_period", record_period, rec_every),
+    ):
+        # A period is counted in whole steps: --dt 0.03 would have controlled every 60 ms. Within
+        # 1 % (the reference integrator's step, 0.95 of its stability limit, is no divisor).
+        if abs(every * dt - period) > 0.01 * period:
+            raise ValueError(
+                f"dt: the {name} of {period:g} s is not a whole number of steps of {dt:g} s (it "
+                f"would be {every * dt:g} s); take dt = {period:g} s / k for an integer k"
+            )
     samples = _sample_nodes(model.n)
     act = model.actuators
     lib = model.debris

@@ -169,6 +169,7 @@ def test_a_large_mesh_runs_on_a_coarser_sdf_grid(tmp_path: Path) -> None:
         (["--seed", "-1"], "seed: must be in [0, 4294967295]"),
         (["--seed", "1.5"], "seed: expected an integer"),
         (["--dt", "0.1"], "dt: must be <= record_period (0.05 s)"),
+        (["--dt", "0.03"], "dt: the control_period of 0.05 s is not a whole number of steps"),
         (["--integrator", "reference", "--threads", "sweeps"], "threads: only with --integrator"),
         (["--no-control", "--policy", "random"], "policy: not with --no-control"),
     ],

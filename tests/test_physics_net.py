@@ -213,6 +213,8 @@ def test_reference_refuses_a_step_above_its_stability_limit_and_changes_nothing(
     [
         ({"dt": 0.1}, r"dt: must be <= record_period \(0.05 s\), got 0.1"),
         ({"dt": float("nan")}, "dt: must be a finite time > 0 s"),
+        ({"dt": 0.03}, r"dt: the control_period of 0.05 s is not a whole number of steps of 0.03"),
+        ({"dt": 0.02, "control_period": 0.04}, r"record_period of 0.05 s .* would be 0.04 s"),
         ({"record_period": 0.0}, "record_period: must be a finite time > 0 s"),
         ({"duration": -1.0}, "duration: must be a finite time > 0 s"),
     ],
