@@ -127,7 +127,9 @@ class NetCaptureEnv(Env):
     The net lies flat and deployed in z = 0, every node moving at the scenario's net velocity
     (4 cm/s along +z); the debris sits ``gap`` above it at its attitude and spin
     (``physics.initial_state``). ``reset(seed=s)`` seeds the scenario generator
-    (``np.random.default_rng``): the same seed gives the same episode bit for bit.
+    (``np.random.default_rng``): the same seed gives the same episode bit for bit. ``reset``
+    reads no ``options`` (the scenario is an env argument); keys it does not read are named in a
+    warning and ignored, except ``reset_mask``, which Gymnasium's ``SyncVectorEnv`` hands on.
 
     ## Episode End
 
