@@ -235,6 +235,28 @@ def test_hyperparameters_out_of_range_are_named_before_sb3_sees_them(
         load_config(algo, [item])
 
 
+def test_evaluate_takes_a_runs_checkpoints_folder(tmp_path: Path) -> None:
+    # run/checkpoints itself: its last checkpoint, read as its run's (here the shipped policy's
+    # trajectory residual), as run/checkpoints/model_N_steps.zip is.
+    import shutil
+
+    import numpy as np
+
+    from train.rl import SHIPPED, _actor
+
+    run = tmp_path / "run"
+    (run / "checkpoints").mkdir(parents=True)
+    shutil.copy(SHIPPED / "config.yaml", run / "config.yaml")
+    shutil.copy(SHIPPED / "model.zip", run / "checkpoints" / "model_128_steps.zip")
+    (run / "checkpoints" / "model_64_steps.zip").write_text("not a model")  # not the last one
+    whole = _actor(str(run / "checkpoints" / "model_128_steps.zip"), 0)
+    folder = _actor(str(run / "checkpoints"), 0)
+    assert folder[0] == "checkpoints (trajectory residual)"
+    assert folder[3][:1] == whole[3][:1] == ("trajectory",) and folder[5] == whole[5]
+    obs = np.zeros((2, 120), dtype=np.float32)
+    np.testing.assert_array_equal(folder[1](obs), whole[1](obs))
+
+
 def test_hyperparameters_in_range_pass() -> None:
     from train.rl import load_yaml
 

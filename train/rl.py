@@ -785,6 +785,8 @@ def _actor(spec: str, seed: int):  # type: ignore[no-untyped-def]
         pol = make_policy(spec, seed=seed)
         return spec, pol.act, pol.reset, None, None, None
     path = SHIPPED if spec == "shipped" else Path(spec)
+    if path.is_dir() and path.name == "checkpoints" and (path.parent / "config.yaml").is_file():
+        path = _last_model(path.parent, "policy")  # a run's checkpoints folder: its last one
     # The run's config says whether it is residual: beside model.zip, or one folder up for a
     # checkpoint (run/checkpoints/model_N_steps.zip).
     cfg_path = path / "config.yaml" if path.is_dir() else path.parent / "config.yaml"
