@@ -18,7 +18,7 @@ from tqdm.auto import tqdm
 from physics import metrics
 from physics.model import Model, State
 from physics.rigid import quat_to_matrix
-from physics.solvers import DEFAULT_DT, Integrator, StepInfo, ThreadSolver, step
+from physics.solvers import DEFAULT_DT, Integrator, StepInfo, ThreadSolver, as_choice, step
 
 __all__ = ["CaptureThresholds", "Controller", "Recording", "run"]
 
@@ -105,6 +105,8 @@ def run(
     Stops early for a simulation whose state goes non-finite (its summary says so); the others go
     on. Raises ValueError for a non-positive duration, dt or period.
     """
+    integrator = as_choice(Integrator, integrator, "integrator")
+    threads = as_choice(ThreadSolver, threads, "threads")
     for name, val in (("duration", duration), ("dt", dt), ("control_period", control_period)):
         if not (np.isfinite(val) and val > 0):
             raise ValueError(f"{name}: must be a finite time > 0 s, got {val!r}")

@@ -61,6 +61,7 @@ from __future__ import annotations
 import enum
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import TypeVar
 
 import numpy as np
 from scipy.linalg import lapack
@@ -200,6 +201,22 @@ def clip_thrust(model: Model, thrust: np.ndarray, batch: int) -> np.ndarray:
     return np.clip(f, -fmax, fmax)
 
 
+_E = TypeVar("_E", Integrator, ThreadSolver)
+
+
+def as_choice(cls: type[_E], value: object, name: str) -> _E:
+    """``value`` as a member of the enum ``cls`` (the member itself or its value, e.g.
+    ``"xpbd"``); a ValueError naming ``name`` and the choices otherwise."""
+    if isinstance(value, cls):
+        return value
+    if isinstance(value, str):
+        for member in cls:
+            if member.value == value:
+                return member
+    choices = [m.value for m in cls]
+    raise ValueError(f"{name}: must be a physics.{cls.__name__} or one of {choices}, got {value!r}")
+
+
 def step(
     model: Model,
     state: State,
@@ -236,11 +253,9 @@ def step(
     if not (isinstance(dt, int | float | np.floating) and np.isfinite(dt) and dt > 0):
         raise ValueError(f"dt: must be a finite step > 0 s, got {dt!r}")
     f = np.zeros((bsz, 4, 3)) if thrust is None else clip_thrust(model, thrust, bsz)
+    integrator = as_choice(Integrator, integrator, "integrator")
     if integrator is Integrator.XPBD:
-        if not isinstance(threads, ThreadSolver):
-            raise ValueError(
-                f"threads: must be one of {[t.value for t in ThreadSolver]}, got {threads!r}"
-            )
+        threads = as_choice(ThreadSolver, threads, "threads")
         if iterations is None:
             iterations = THREAD_ITERATIONS if threads is ThreadSolver.DIRECT else 1
         if not isinstance(iterations, int | np.integer) or iterations < 1:
@@ -266,9 +281,7 @@ def step(
             )
             info.strike_speed = _per_sim_max(_reference_approach(model, state, con), con.env, bsz)
         return out, info
-    raise ValueError(
-        f"integrator: must be one of {[i.value for i in Integrator]}, got {integrator!r}"
-    )
+    raise AssertionError(integrator)  # every Integrator is handled above
 
 
 _NEXT = np.array([1, 2, 0])

@@ -243,8 +243,14 @@ def test_bad_thrust_raises(thrust, match):
 
 def test_bad_thread_options_raise():
     model, state = _free_net(5)
-    with pytest.raises(ValueError, match="threads: must be one of"):
+    with pytest.raises(ValueError, match=r"threads: must be a physics.ThreadSolver or one of"):
         step(model, state, None, 1e-3, threads="cg")
+    with pytest.raises(ValueError, match=r"integrator: must be a physics.Integrator or one of"):
+        step(model, state, None, 1e-3, integrator="euler")
+    # The choices' values name them as well as the enums do, bit for bit.
+    by_name, _ = step(model, state, None, 1e-3, integrator="xpbd", threads="sweeps")
+    by_enum, _ = step(model, state, None, 1e-3, threads=ThreadSolver.SWEEPS)
+    np.testing.assert_array_equal(by_name.x, by_enum.x)
     with pytest.raises(ValueError, match="iterations: must be an integer >= 1"):
         step(model, state, None, 1e-3, iterations=0)
 
