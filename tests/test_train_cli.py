@@ -192,6 +192,10 @@ def test_train_rejects_bad_config(tmp_path: Path) -> None:
 
     with pytest.raises(ValueError, match=r"seed: must be an integer in \[0, 4294967295\]"):
         train_command("ppo", runs=tmp_path / "r", exp=None, seed=-1, overrides=[], resume=None)
+    # The experiment name is one field of one folder name: {env}__{exp}__{seed}__{time}.
+    for exp in ("a/b", "../up", "x__y", "", "-x"):
+        with pytest.raises(ValueError, match="exp: must be letters, digits"):
+            train_command("ppo", runs=tmp_path / "r", exp=exp, seed=0, overrides=[], resume=None)
     assert not (tmp_path / "r").exists()
     for argv in (["train", "ppo", "--seed", "-1"], ["evaluate", "smc", "--seed", "-1"]):
         with pytest.raises(SystemExit) as exc:

@@ -78,6 +78,8 @@ SHIPPED = Path(__file__).parent / "models" / "ppo_trajectory"
 ENV_METRICS = ("envelopment", "max_tension", "max_contact_force", "open_area")
 RESIDUAL_MODES = ("thrust", "trajectory")
 """What a residual policy's action changes: the SMC's thrust, or its desired trajectory."""
+_EXP_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9._-]*")
+"""An experiment name: one path component of the run folder ``{env}__{exp}__{seed}__{time}``."""
 RESUMABLE = ("total_timesteps", "checkpoint_every", "workers")
 """Config keys that ``--set`` may change on ``--resume`` (to train a run further; ``workers``
 changes no result, only how many processes step the batch)."""
@@ -589,6 +591,11 @@ def train_command(
         _check_counts(cfg)
         algo, seed = cfg["algo"], int(cfg["seed"])
     else:
+        if exp is not None and not (_EXP_NAME.fullmatch(exp) and "__" not in exp):
+            raise ValueError(
+                "exp: must be letters, digits, '.', '-' or '_' (not starting with '.' or '-', "
+                f"no '__', which separates the run folder's fields), got {exp!r}"
+            )
         cfg = load_config(algo, overrides)
         cfg["seed"] = seed
         name = f"{cfg['env_id']}__{exp or algo}__{seed}__{int(time.time())}"
