@@ -1052,7 +1052,8 @@ def evaluate_command(
         print(json.dumps(data, indent=2, default=float))
     else:
         print(table)
-        print(f"evaluate: wrote evaluation.md, evaluation.json, summary.csv, episodes.csv to {out}")
+        files = "evaluation.md, evaluation.json, summary.csv, episodes.csv"
+        print(f"evaluate: wrote {files}{', evaluation.png' if plots else ''} to {out}")
     return 0
 
 
