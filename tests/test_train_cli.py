@@ -325,6 +325,7 @@ def test_set_and_env_read_exponent_floats_and_a_bad_set_writes_nothing(tmp_path:
         (["smc"], {"bogus": 1}, "--env: NetCapture-v0: unknown"),
         (["smc"], {"youngs_modulus": "soft"}, "youngs_modulus"),
         (["smc", str(tmp_path / "nothing.zip")], {}, "policy"),
+        (["smc"], {"scenario": "paper-a"}, "--env: scenario is the suite's own"),
     ]:
         with pytest.raises(ValueError, match=field):
             evaluate_command(

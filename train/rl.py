@@ -1009,6 +1009,12 @@ def evaluate_command(
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers: must be an integer >= 1, got {workers!r}")
     _check_env_kwargs(env_kwargs or {}, option="--env")
+    if "scenario" in (env_kwargs or {}):
+        # The suite is its scenarios: --env scenario=paper-a ran paper-a as every "random" episode.
+        raise ValueError(
+            "--env: scenario is the suite's own (the paper's four and --episodes random ones); "
+            "for one scenario use netcapture paper --scenario or netcapture simulate --scenario"
+        )
     if out.exists() and not out.is_dir():
         raise ValueError(f"out: {out} is a file, not a folder")
     # Every spec loads before the first suite runs: a typo is named at once, not an hour in.
