@@ -1093,9 +1093,13 @@ def _eval_plots(out: Path, rows: list[dict[str, Any]], suites: list[str]) -> Non
         names = [r["policy"] for r in sub]
         for fi, (key, label) in enumerate(FIGURES):
             ax = axs[si, fi]
-            m = [np.nan if r[key] is None else r[key] for r in sub]
-            sd = [0.0 if r[key + "_std"] is None else r[key + "_std"] for r in sub]
-            ax.bar(range(len(sub)), m, yerr=sd, color=[f"C{i}" for i in range(len(sub))])
+            m = np.array([np.nan if r[key] is None else r[key] for r in sub], dtype=float)
+            sd = np.array([0.0 if r[key + "_std"] is None else r[key + "_std"] for r in sub])
+            # Mean +- std, kept within what the figure can be (every one is >= 0, a rate <= 1):
+            # a bar's whisker below zero read as a negative spin or force.
+            top = 1.0 if key == "success" else np.inf
+            err = np.nan_to_num(np.stack([np.minimum(sd, m), np.minimum(sd, top - m)]))
+            ax.bar(range(len(sub)), m, yerr=err, color=[f"C{i}" for i in range(len(sub))])
             ax.set_xticks(range(len(sub)), names, rotation=30, ha="right", fontsize=7)
             ax.set_title(f"{label}\n({suite})", fontsize=8)
     fig.tight_layout()
