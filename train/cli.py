@@ -127,7 +127,7 @@ def _setup(args: argparse.Namespace):  # type: ignore[no-untyped-def]
         )
     elif args.sdf_spacing is not None:
         raise ValueError(
-            "sdf_spacing: only with --debris-mesh (the paper's debris has its own grid)"
+            "sdf_spacing: only with --debris-mesh (the built-in debris have their own grid)"
         )
     else:
         shape = scenario.debris()
@@ -152,7 +152,7 @@ def _simulate(args: argparse.Namespace) -> int:
     from physics.simulate import run
 
     integrator = Integrator(args.integrator)
-    # Options that only one kind of run reads are refused elsewhere, not ignored.
+    # An option this run would not read is refused, not silently ignored.
     if args.threads is not None and integrator is not Integrator.XPBD:
         raise ValueError("threads: only with --integrator xpbd (the reference has no projection)")
     if args.policy is not None and args.no_control:
