@@ -352,8 +352,18 @@ class NetCaptureConfig:
         names = {f.name for f in fields(cls)}
         unknown = sorted(set(kwargs) - names)
         if unknown:
+            hint = ""
+            if "autoreset_mode" in unknown:
+                # A vector env's argument, which gym.make_vec's sync and async modes hand to each
+                # single env unless it comes through vector_kwargs.
+                hint = (
+                    " (autoreset_mode is the vector envs': NetCaptureVectorEnv(autoreset_mode=...),"
+                    " or vector_kwargs={'autoreset_mode': ...} for gym.make_vec's sync and async"
+                    " modes)"
+                )
             raise TypeError(
-                f"NetCapture-v0: unknown argument(s) {unknown}; config fields are {sorted(names)}"
+                f"NetCapture-v0: unknown argument(s) {unknown}{hint}; config fields are "
+                f"{sorted(names)}"
             )
         if config is not None:
             return replace(config, **kwargs)

@@ -160,3 +160,15 @@ def test_sb3_wrapper_gives_the_same_experience_in_either_mode() -> None:
 def test_a_bad_autoreset_mode_is_named() -> None:
     with pytest.raises(ValueError, match=r"autoreset_mode: must be an AutoresetMode or one of"):
         NetCaptureVectorEnv(num_envs=2, autoreset_mode="next", **KW)
+    # gym.make_vec's sync mode hands its keyword arguments to each single env: the error says
+    # where the vector env's argument goes instead.
+    with pytest.raises(TypeError, match=r"vector_kwargs=\{'autoreset_mode': \.\.\.\}"):
+        gym.make_vec(
+            "NetCapture-v0", num_envs=2, vectorization_mode="sync", autoreset_mode="NextStep", **KW
+        )
+    sync = gym.make_vec(
+        "NetCapture-v0", num_envs=2, vectorization_mode="sync",
+        vector_kwargs={"autoreset_mode": "NextStep"}, **KW,
+    )  # fmt: skip
+    assert sync.metadata["autoreset_mode"] is AutoresetMode.NEXT_STEP
+    sync.close()
