@@ -41,6 +41,7 @@ from netcapture_env.core import (
     check_reset_options,
 )
 from netcapture_env.env import make_spaces, render_env
+from physics.solvers import as_choice
 
 __all__ = ["NetCaptureVectorEnv"]
 
@@ -56,17 +57,6 @@ _STEP_KEYS = (
 )
 
 
-def check_autoreset_mode(mode: Any) -> AutoresetMode:
-    """``mode`` as an ``AutoresetMode`` (the enum or its value, e.g. ``"NextStep"``); ValueError
-    naming the field otherwise."""
-    if isinstance(mode, AutoresetMode):
-        return mode
-    values = [m.value for m in AutoresetMode]
-    if isinstance(mode, str) and mode in values:
-        return AutoresetMode(mode)
-    raise ValueError(f"autoreset_mode: must be an AutoresetMode or one of {values}, got {mode!r}")
-
-
 def set_up_batch(
     env: Any,
     num_envs: int,
@@ -79,7 +69,7 @@ def set_up_batch(
     ``metadata`` and spaces (ValueError / TypeError naming the field otherwise)."""
     if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
         raise ValueError(f"num_envs: must be an integer >= 1, got {num_envs!r}")
-    env.autoreset_mode = check_autoreset_mode(autoreset_mode)
+    env.autoreset_mode = as_choice(AutoresetMode, autoreset_mode, "autoreset_mode")
     env.config = NetCaptureConfig.from_kwargs(config, **kwargs)
     env.num_envs = num_envs
     env.render_mode = check_render_mode(render_mode)

@@ -201,12 +201,13 @@ def clip_thrust(model: Model, thrust: np.ndarray, batch: int) -> np.ndarray:
     return np.clip(f, -fmax, fmax)
 
 
-_E = TypeVar("_E", Integrator, ThreadSolver)
+_E = TypeVar("_E", bound=enum.Enum)
 
 
 def as_choice(cls: type[_E], value: object, name: str) -> _E:
     """``value`` as a member of the enum ``cls`` (the member itself or its value, e.g.
-    ``"xpbd"``); a ValueError naming ``name`` and the choices otherwise."""
+    ``"xpbd"``); a ValueError naming ``name`` and the choices otherwise. Also the env's check
+    of Gymnasium's ``AutoresetMode``."""
     if isinstance(value, cls):
         return value
     if isinstance(value, str):
@@ -214,7 +215,9 @@ def as_choice(cls: type[_E], value: object, name: str) -> _E:
             if member.value == value:
                 return member
     choices = [m.value for m in cls]
-    raise ValueError(f"{name}: must be a physics.{cls.__name__} or one of {choices}, got {value!r}")
+    raise ValueError(
+        f"{name}: must be one of {choices} or a member of {cls.__name__}, got {value!r}"
+    )
 
 
 def step(

@@ -158,7 +158,10 @@ def test_sb3_wrapper_gives_the_same_experience_in_either_mode() -> None:
 
 
 def test_a_bad_autoreset_mode_is_named() -> None:
-    with pytest.raises(ValueError, match=r"autoreset_mode: must be an AutoresetMode or one of"):
+    with pytest.raises(
+        ValueError,
+        match=r"autoreset_mode: must be one of \[.*'NextStep'.*\] or a member of AutoresetMode",
+    ):
         NetCaptureVectorEnv(num_envs=2, autoreset_mode="next", **KW)
     # gym.make_vec's sync mode hands its keyword arguments to each single env: the error says
     # where the vector env's argument goes instead.

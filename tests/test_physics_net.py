@@ -243,9 +243,15 @@ def test_bad_thrust_raises(thrust, match):
 
 def test_bad_thread_options_raise():
     model, state = _free_net(5)
-    with pytest.raises(ValueError, match=r"threads: must be a physics.ThreadSolver or one of"):
+    with pytest.raises(
+        ValueError,
+        match=r"threads: must be one of \['direct', 'sweeps'\] or a member of ThreadSolver",
+    ):
         step(model, state, None, 1e-3, threads="cg")
-    with pytest.raises(ValueError, match=r"integrator: must be a physics.Integrator or one of"):
+    with pytest.raises(
+        ValueError,
+        match=r"integrator: must be one of \['reference', 'xpbd'\] or a member of Integrator",
+    ):
         step(model, state, None, 1e-3, integrator="euler")
     # The choices' values name them as well as the enums do, bit for bit.
     by_name, _ = step(model, state, None, 1e-3, integrator="xpbd", threads="sweeps")

@@ -55,11 +55,9 @@ def _positive(name: str) -> Any:
     return parse
 
 
-SEED_MAX = 2**32 - 1
-"""The largest seed numpy's generators and SB3 take."""
-
-
 def _seed_arg(text: str) -> int:
+    from train.rl import SEED_MAX
+
     try:
         val = int(text)
     except ValueError:

@@ -78,6 +78,8 @@ SHIPPED = Path(__file__).parent / "models" / "ppo_trajectory"
 ENV_METRICS = ("envelopment", "max_tension", "max_contact_force", "open_area")
 RESIDUAL_MODES = ("thrust", "trajectory")
 """What a residual policy's action changes: the SMC's thrust, or its desired trajectory."""
+SEED_MAX = 2**32 - 1
+"""The largest seed numpy's generators and SB3 take (``--seed`` of every command)."""
 _EXP_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9._-]*")
 """An experiment name: one path component of the run folder ``{env}__{exp}__{seed}__{time}``."""
 RESUMABLE = ("total_timesteps", "checkpoint_every", "workers")
@@ -574,8 +576,8 @@ def train_command(
     from stable_baselines3 import PPO, SAC
 
     algos: dict[str, Any] = {"ppo": PPO, "sac": SAC}
-    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**32:
-        raise ValueError(f"seed: must be an integer in [0, {2**32 - 1}], got {seed!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= SEED_MAX:
+        raise ValueError(f"seed: must be an integer in [0, {SEED_MAX}], got {seed!r}")
     if resume is not None:
         run = Path(resume)
         if not (run / "config.yaml").is_file():
