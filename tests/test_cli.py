@@ -217,3 +217,46 @@ def test_demo_writes_table_plots_and_animation(tmp_path: Path) -> None:
         "capture.gif",
     ):
         assert (out / name).stat().st_size > 1000, name
+
+
+def test_an_output_folder_that_cannot_be_made_is_named_before_anything_runs(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from train.cli import check_out_folder, main
+
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    for argv, message in (
+        (["simulate", "--out", str(afile)], f"out: {afile} is a file, not a folder"),
+        (["paper", "--out", str(afile / "a" / "b")], f"out: cannot create the folder {afile}/a/b"),
+        (["ensemble", "--out", str(afile)], "out: "),
+        (["robustness", "--out", str(afile)], "out: "),
+        (["demo", "--out", str(afile)], "out: "),
+        (["evaluate", "smc", "--out", str(afile)], "out: "),
+        (["train", "ppo", "--runs", str(afile)], f"runs: {afile} is a file"),
+    ):
+        assert main(argv) == 2, argv
+        assert message in capsys.readouterr().err, argv
+    # The folders made to find out are removed again; an existing folder passes as it is.
+    deep = tmp_path / "new" / "deeper" / "out"
+    check_out_folder(deep)
+    assert not (tmp_path / "new").exists()
+    check_out_folder(tmp_path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
+
+
+def test_a_scenario_or_policy_given_twice_is_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from train.cli import main
+
+    twice = ["--scenario", "paper-b", "--scenario", "paper-a", "--scenario", "paper-b"]
+    for argv, message in (
+        (["paper", *twice], "scenario: paper-b is given twice"),
+        (["ensemble", *twice], "scenario: paper-b is given twice"),
+        (["evaluate", "smc", "passive", "smc"], "policies: smc is given twice"),
+    ):
+        out = tmp_path / argv[0]
+        assert main([*argv, "--out", str(out), "--no-progress"]) == 2, argv
+        assert message in capsys.readouterr().err, argv
+        assert not out.exists()

@@ -343,6 +343,16 @@ def test_set_and_env_read_exponent_floats_and_a_bad_set_writes_nothing(tmp_path:
             "ppo", runs=runs, exp=None, seed=0, overrides=["total_timesteps=0"], resume=run
         )
     assert (run / "config.yaml").read_text() == text
+    # What names the run is its own: another algorithm, seed or experiment name is refused, not
+    # dropped in silence (the CLI used to take `train sac --resume` of a PPO run quietly).
+    for algo, seed, exp, field in (
+        ("sac", None, None, "algo: .* is a ppo run; resume it with netcapture train ppo"),
+        ("ppo", 5, None, "seed: .* was trained with seed 0, got 5"),
+        ("ppo", None, "other", "exp: not with --resume"),
+    ):
+        with pytest.raises(ValueError, match=field):
+            train_command(algo, runs=runs, exp=exp, seed=seed, overrides=[], resume=run)
+    assert (run / "config.yaml").read_text() == text
 
 
 def test_residual_smc_is_recorded_in_the_run_config_and_rebuilt_from_it() -> None:

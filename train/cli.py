@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["build_parser", "main"]
+__all__ = ["build_parser", "check_out_folder", "main"]
 
 POLICIES = ("smc", "passive", "random")
 
@@ -807,7 +807,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     t = sub.add_parser("train", help="train PPO or SAC on NetCapture-v0 (stable-baselines3)")
     t.add_argument("algo", choices=["ppo", "sac"])
-    t.add_argument("--seed", type=_seed_arg, default=0, help="seed of the run (default 0)")
+    t.add_argument(
+        "--seed",
+        type=_seed_arg,
+        default=None,
+        help="seed of the run (default 0; with --resume, its own)",
+    )
     t.add_argument("--runs", type=Path, default=Path("runs"), help="parent of run folders")
     t.add_argument("--exp", default=None, help="experiment name in the run folder (default algo)")
     t.add_argument(
@@ -951,13 +956,46 @@ def _robustness(args: argparse.Namespace) -> int:
     )
 
 
+def check_out_folder(path: Path, *, field: str = "out") -> None:
+    """A ValueError naming ``field`` unless the folder ``path`` exists or can be made, checked
+    before a command runs: a run of minutes used to end in a traceback from ``mkdir`` (a file of
+    that name, a parent that is a file, a read-only place) and lose what it had computed. Folders
+    it makes to find out are removed again, so a command that fails later leaves nothing."""
+    path = Path(path)
+    if path.exists():
+        if not path.is_dir():
+            raise ValueError(f"{field}: {path} is a file, not a folder")
+        return
+    made: list[Path] = []
+    for missing in reversed([path, *path.parents]):
+        if missing.exists():
+            continue
+        try:
+            missing.mkdir()
+        except OSError as exc:
+            for folder in reversed(made):
+                folder.rmdir()
+            raise ValueError(
+                f"{field}: cannot create the folder {path} ({exc.strerror or exc})"
+            ) from None
+        made.append(missing)
+    for folder in reversed(made):
+        folder.rmdir()
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        for name in ("out", "runs"):  # every command's output folder, before anything runs
+            if getattr(args, name, None) is not None:
+                check_out_folder(getattr(args, name), field=name)
         return int(args.func(args))
     except ValueError as exc:
         print(f"netcapture: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # writing the results failed all the same (a full disk, say)
+        print(f"netcapture: error: {exc}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

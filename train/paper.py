@@ -127,9 +127,13 @@ def _checked_run(scenarios: list[str], dt: float | None) -> float:
     checking the scenarios and the step; a ValueError naming the field otherwise."""
     from physics import DEFAULT_DT
 
-    for n in scenarios:
+    for k, n in enumerate(scenarios):
         if n not in PAPER:
             raise ValueError(f"scenario: must be among {sorted(PAPER)}, got {n!r}")
+        if n in scenarios[:k]:  # it would run twice and fill two rows of the table alike
+            raise ValueError(f"scenario: {n} is given twice")
+    if not scenarios:
+        raise ValueError(f"scenario: give at least one of {sorted(PAPER)}")
     step = DEFAULT_DT if dt is None else float(dt)
     if not (1e-5 <= step <= DEFAULT_DT):
         raise ValueError(f"dt: must be in [1e-05, {DEFAULT_DT:g}] s, got {dt!r}")

@@ -563,7 +563,7 @@ def train_command(
     *,
     runs: Path,
     exp: str | None,
-    seed: int,
+    seed: int | None,
     overrides: list[str],
     resume: Path | None,
     progress: bool = True,
@@ -571,18 +571,32 @@ def train_command(
     """Train (or resume) a run; returns 0, also when stopped by Ctrl-C / SIGTERM. The env and
     the model are built before anything is written: a bad ``--set`` (an env field out of its
     range, a hyperparameter SB3 rejects) is a ValueError that leaves no run folder behind and
-    a resumed run's config unchanged."""
+    a resumed run's config unchanged. ``seed`` None: 0 for a new run, the run's own with
+    ``resume``, which keeps its algorithm, seed and folder name (a different ``algo``, ``seed``
+    or any ``exp`` is refused, not ignored)."""
     import yaml
     from stable_baselines3 import PPO, SAC
 
     algos: dict[str, Any] = {"ppo": PPO, "sac": SAC}
-    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= SEED_MAX:
+    if seed is not None and (
+        isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= SEED_MAX
+    ):
         raise ValueError(f"seed: must be an integer in [0, {SEED_MAX}], got {seed!r}")
     if resume is not None:
         run = Path(resume)
         if not (run / "config.yaml").is_file():
             raise ValueError(f"resume: {run} is not a run folder (no config.yaml)")
         cfg = load_yaml((run / "config.yaml").read_text())
+        # What names the run cannot change under it: the CLI's values would be dropped silently.
+        if algo != cfg["algo"]:
+            raise ValueError(
+                f"algo: {run} is a {cfg['algo']} run; resume it with "
+                f"netcapture train {cfg['algo']} --resume {run}"
+            )
+        if seed is not None and seed != int(cfg["seed"]):
+            raise ValueError(f"seed: {run} was trained with seed {cfg['seed']}, got {seed}")
+        if exp is not None:
+            raise ValueError(f"exp: not with --resume ({run} keeps its name)")
         for item in overrides:
             key, _, text = item.partition("=")
             if key not in RESUMABLE:
@@ -599,6 +613,7 @@ def train_command(
                 f"no '__', which separates the run folder's fields), got {exp!r}"
             )
         cfg = load_config(algo, overrides)
+        seed = 0 if seed is None else seed
         cfg["seed"] = seed
         name = f"{cfg['env_id']}__{exp or algo}__{seed}__{int(time.time())}"
         run = Path(runs) / name
@@ -1006,6 +1021,9 @@ def evaluate_command(
 
     if not policies:
         raise ValueError("policies: give at least one (smc, passive, random or a model path)")
+    for k, spec in enumerate(policies):
+        if spec in policies[:k]:  # the same suite again: twice the time for a duplicate row
+            raise ValueError(f"policies: {spec} is given twice")
     if episodes < 0:
         raise ValueError(f"episodes: must be >= 0, got {episodes}")
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
