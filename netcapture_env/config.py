@@ -23,6 +23,8 @@ _EVENTS = CaptureThresholds()
 
 __all__ = ["NetCaptureConfig"]
 
+MAX_RENDER_PX = 4096
+"""Largest ``render_width`` / ``render_height`` [px]: a 4K frame."""
 OBS_MODES = ("flat", "dict")
 
 
@@ -187,9 +189,9 @@ class NetCaptureConfig:
 
     # --- Rendering --------------------------------------------------------------------------
     render_width: int = 480
-    """Width of an ``rgb_array`` frame [px]."""
+    """Width of an ``rgb_array`` frame [px], 16 to ``MAX_RENDER_PX``."""
     render_height: int = 480
-    """Height of an ``rgb_array`` frame [px]."""
+    """Height of an ``rgb_array`` frame [px], 16 to ``MAX_RENDER_PX``."""
 
     def __post_init__(self) -> None:
         if isinstance(self.scenario, str):
@@ -286,8 +288,9 @@ class NetCaptureConfig:
             raise ValueError(
                 f"area_min: must be below area_max ({self.area_max}), got {self.area_min}"
             )
-        _int("render_width", self.render_width, 16)
-        _int("render_height", self.render_height, 16)
+        # 4096 px: a 4K frame; render_width=10**6 drew a 1.4 GB frame without a word.
+        _int("render_width", self.render_width, 16, MAX_RENDER_PX)
+        _int("render_height", self.render_height, 16, MAX_RENDER_PX)
 
     # --- Derived ----------------------------------------------------------------------------
     @property
@@ -384,6 +387,7 @@ def _nonneg(name: str, v: float) -> None:
         raise ValueError(f"{name}: must be a finite number >= 0, got {v!r}")
 
 
-def _int(name: str, v: int, lo: int) -> None:
-    if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-        raise ValueError(f"{name}: must be an integer >= {lo}, got {v!r}")
+def _int(name: str, v: int, lo: int, hi: int | None = None) -> None:
+    if isinstance(v, bool) or not isinstance(v, int) or v < lo or (hi is not None and v > hi):
+        limits = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
+        raise ValueError(f"{name}: must be an integer {limits}, got {v!r}")

@@ -79,8 +79,53 @@ class Scenario:
     """What the paper reports: first_contact_s, enveloped_s (its own clock; a: "fully enveloped
     ... at the time of 17.2 s", section 4.3; b-d: by the end of their runs)."""
 
+    def __post_init__(self) -> None:
+        # Checked here, once, so that a bad field is named where it is set: a NaN spin or an
+        # all-zero attitude used to pass into the state and come out as NaN positions.
+        if not isinstance(self.name, str):
+            raise ValueError(f"scenario.name: must be a str, got {self.name!r}")
+        for key, size in (("spin", 3), ("offset", 2), ("net_velocity", 3), ("debris_velocity", 3)):
+            _check_vector(key, getattr(self, key), (size,))
+        if not (_is_number(self.gap) and np.isfinite(self.gap) and self.gap >= 0):
+            raise ValueError(f"scenario.gap: must be a finite distance >= 0 m, got {self.gap!r}")
+        if self.attitude is not None:
+            q = _check_vector("attitude", self.attitude, (4,))
+            if not np.linalg.norm(q) > 0:
+                raise ValueError("scenario.attitude: must be a non-zero quaternion (w, x, y, z)")
+        if not (
+            isinstance(self.shape_seed, int | np.integer)
+            and not isinstance(self.shape_seed, bool)
+            and self.shape_seed >= 0
+        ):
+            raise ValueError(
+                f"scenario.shape_seed: must be an integer >= 0, got {self.shape_seed!r}"
+            )
+        if not (_is_number(self.duration) and np.isfinite(self.duration) and self.duration > 0):
+            raise ValueError(
+                f"scenario.duration: must be a finite time > 0 s, got {self.duration!r}"
+            )
+        _check_vector("targets", self.targets, (4, 3))  # one per actuator
+
     def debris(self) -> DebrisShape:
         return random_debris(self.shape_seed)
+
+
+def _is_number(x: object) -> bool:
+    return isinstance(x, int | float | np.integer | np.floating) and not isinstance(x, bool)
+
+
+def _check_vector(key: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
+    """``value`` as a float array of ``shape`` with finite entries; a ValueError naming
+    ``scenario.<key>`` otherwise."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"scenario.{key}: must be {shape} numbers, got {value!r}") from None
+    if arr.shape != shape:
+        raise ValueError(f"scenario.{key}: expected shape {shape}, got {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"scenario.{key}: must be finite (no NaN or inf), got {value!r}")
+    return arr
 
 
 PAPER_SCENARIOS: dict[str, Scenario] = {
@@ -153,6 +198,8 @@ def random_scenario(
     rad/s, gap uniform in ``gap_range`` [m] (the paper's 4 and 10 cm), centre offset uniform in a
     disc of radius ``max_offset`` [m], random attitude, and a random shape seed (in
     ``range(n_shapes)`` when given, so that a precomputed library covers it)."""
+    if not (isinstance(seed, int | np.integer) and not isinstance(seed, bool) and seed >= 0):
+        raise ValueError(f"seed: must be an integer >= 0, got {seed!r}")
     rng = np.random.default_rng(seed)
     axis = rng.normal(size=3)
     axis /= np.linalg.norm(axis)
@@ -238,6 +285,8 @@ def offset_copies(scenario: Scenario, members: int, offset: float = 5e-4) -> lis
 def initial_state(model: Model, scenarios: list[Scenario], shape_ids: list[int]) -> State:
     """Batch state at t = 0 for the scenarios; ``shape_ids[i]`` indexes ``model.debris``."""
     bsz = len(scenarios)
+    if bsz == 0:
+        raise ValueError("scenarios: give at least one (the batch size is their number)")
     if len(shape_ids) != bsz:
         raise ValueError(f"shape_ids: expected {bsz} entries, got {len(shape_ids)}")
     nn = model.num_nodes
@@ -251,8 +300,6 @@ def initial_state(model: Model, scenarios: list[Scenario], shape_ids: list[int])
     for i, (sc, sid) in enumerate(zip(scenarios, shape_ids, strict=True)):
         if not 0 <= sid < len(lib.shapes):
             raise ValueError(f"shape_ids: must be in [0, {len(lib.shapes) - 1}], got {sid}")
-        if not np.isfinite(sc.gap) or sc.gap < 0:
-            raise ValueError(f"scenario.gap: must be a finite distance >= 0 m, got {sc.gap}")
         shape = lib.shapes[sid]
         q = np.asarray(sc.attitude, float) if sc.attitude is not None else box_attitude(shape)
         q = q / np.linalg.norm(q)

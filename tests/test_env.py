@@ -124,6 +124,11 @@ def test_config_validation_and_kwargs():
     assert NetCaptureConfig(control_period=0.03).num_substeps == 2
     with pytest.raises(ValueError, match="terminate_on_success: must be True or False"):
         NetCaptureConfig(terminate_on_success="yes")  # type: ignore[arg-type]
+    # A frame is bounded: render_width=10**6 drew a 1.4 GB frame without a word.
+    with pytest.raises(ValueError, match=r"render_width: must be an integer in \[16, 4096\]"):
+        NetCaptureConfig(render_width=10**6)
+    with pytest.raises(ValueError, match=r"render_height: must be an integer in \[16, 4096\]"):
+        NetCaptureConfig(render_height=8)
 
 
 # --- observation layout --------------------------------------------------------------------

@@ -110,3 +110,34 @@ def test_the_same_seed_gives_the_same_run():
     for f in FIELDS:
         np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
     assert not np.array_equal(a.debris_omega, c.debris_omega)
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"spin": (float("nan"), 0.0, 0.0)}, "scenario.spin: must be finite"),
+        ({"spin": (1.0, 2.0)}, r"scenario.spin: expected shape \(3,\), got \(2,\)"),
+        ({"gap": -0.01}, "scenario.gap: must be a finite distance >= 0 m"),
+        ({"offset": (0.0, float("inf"))}, "scenario.offset: must be finite"),
+        ({"net_velocity": "up"}, "scenario.net_velocity: "),
+        ({"debris_velocity": (0.0, 0.0, float("nan"))}, "scenario.debris_velocity: must be finite"),
+        ({"attitude": (0.0, 0.0, 0.0, 0.0)}, "scenario.attitude: must be a non-zero quaternion"),
+        ({"attitude": (1.0, 0.0, 0.0)}, r"scenario.attitude: expected shape \(4,\)"),
+        ({"shape_seed": -2}, "scenario.shape_seed: must be an integer >= 0"),
+        ({"duration": 0.0}, "scenario.duration: must be a finite time > 0 s"),
+        ({"targets": ((0.0, 0.0, 0.45),) * 3}, r"scenario.targets: expected shape \(4, 3\)"),
+    ],
+)
+def test_a_scenario_names_its_bad_field(changes, message):
+    """A bad initial condition is named where it is set: a NaN spin or an all-zero attitude used
+    to pass into the state and come out as NaN positions."""
+    with pytest.raises(ValueError, match=message):
+        replace(random_scenario(11), **changes)
+
+
+def test_initial_state_and_random_scenario_refuse_what_has_no_batch_or_seed(model):
+    with pytest.raises(ValueError, match="scenarios: give at least one"):
+        initial_state(model, [], [])
+    for seed in (-1, 1.5, True):
+        with pytest.raises(ValueError, match="seed: must be an integer >= 0"):
+            random_scenario(seed)  # type: ignore[arg-type]
