@@ -87,6 +87,8 @@ def smc_gains(spec: str) -> SMCGains:
                 f"policy: smc:{spec}: {item.strip()!r} is not KEY=VALUE with KEY one of "
                 f"{sorted(fields)}"
             )
+        if key in changes:  # the spec is the policy's label in every table: it must read one way
+            raise ValueError(f"policy: smc:{spec}: {key} is given twice")
         if key in ("trajectory", "despin_axes"):
             changes[key] = text
         elif "None" in str(fields[key].type) and text.lower() == "none":

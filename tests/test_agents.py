@@ -653,6 +653,7 @@ def test_make_policy_takes_smc_gains_by_name() -> None:
         ("smc:drag_speed=-0.01", "drag_speed: must be finite and >= 0"),
         ("smc:cancel_tether=maybe", "cancel_tether: must be true or false"),
         ("smc:trajectory=spiral", "trajectory: must be one of"),
+        ("smc:drag_speed=0.06,drag_speed=0.05", "drag_speed is given twice"),
     ):
         with pytest.raises(ValueError, match=field):
             make_policy(spec)

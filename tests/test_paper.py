@@ -305,6 +305,7 @@ def test_the_net_option_changes_the_threads_and_names_what_it_rejects(tmp_path: 
         ("youngs_modulus=abc", "net.youngs_modulus: must be a number, got 'abc'"),
         ("youngs_modulus=0", "net.youngs_modulus: must be a finite number > 0"),
         ("damping_ratio=nan", r"net.damping_ratio: must be in \[0.0, 10.0\]"),
+        ("youngs_modulus=3.6e9,youngs_modulus=1e9", "net: youngs_modulus is given twice"),
     ):
         with pytest.raises(ValueError, match=match):
             net_params(spec)

@@ -179,6 +179,8 @@ def net_params(spec: str = "") -> Any:
             )
         if not eq or key not in fields:
             raise ValueError(f"net: {item.strip()!r} is not KEY=VALUE with KEY one of {fields}")
+        if key in changes:  # the spec names the net in every report: it must read one way
+            raise ValueError(f"net: {key} is given twice")
         try:
             changes[key] = float(text)
         except ValueError:
