@@ -9,6 +9,7 @@ global state); ``human`` opens a pyplot window.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -21,6 +22,7 @@ from physics.rigid import quat_to_matrix
 
 __all__ = ["Renderer", "record_episode"]
 
+_VIDEO = (".mp4", ".mov", ".avi", ".mkv")  # written through imageio's ffmpeg backend
 _EXTRA = 'install the render extra: pip install "netcapture[render]"'
 
 
@@ -145,7 +147,25 @@ def record_episode(
         raise DependencyNotInstalled(f"imageio is not installed; {_EXTRA}") from e
     if getattr(env, "render_mode", None) != "rgb_array":
         raise ValueError(f"env.render_mode: must be 'rgb_array', got {env.render_mode!r}")
+    # Checked before the episode runs: each of these used to fail only when the frames were
+    # written (fps=0 was taken as the default in silence).
     path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in (".gif", *_VIDEO):
+        raise ValueError(f"path: must end in .gif or one of {', '.join(_VIDEO)}, got {path.name!r}")
+    if not path.parent.is_dir():
+        raise ValueError(f"path: the folder {path.parent} does not exist")
+    if fps is not None and not (
+        isinstance(fps, int | float)
+        and not isinstance(fps, bool)
+        and math.isfinite(fps)
+        and fps > 0
+    ):
+        raise ValueError(f"fps: must be a finite rate > 0 frames/s, got {fps!r}")
+    if max_steps is not None and (
+        isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1
+    ):
+        raise ValueError(f"max_steps: must be an integer >= 1 or None, got {max_steps!r}")
     obs, info = env.reset(seed=seed)
     frames = [env.render()]
     total, steps = 0.0, 0
@@ -156,17 +176,14 @@ def record_episode(
         frames.append(env.render())
         if terminated or truncated:
             break
-    rate = fps or env.metadata.get("render_fps", 20)
-    suffix = path.suffix.lower()
+    rate = env.metadata.get("render_fps", 20) if fps is None else fps
     if suffix == ".gif":
         iio.imwrite(path, np.stack(frames), duration=1000.0 / rate, loop=0)
-    elif suffix in (".mp4", ".mov", ".avi", ".mkv"):
+    else:
         try:
             iio.imwrite(path, np.stack(frames), fps=rate)
         except Exception as e:
             raise DependencyNotInstalled(
                 f"writing {suffix} needs an ffmpeg backend: pip install imageio[ffmpeg] ({e})"
             ) from e
-    else:
-        raise ValueError(f"path: must end in .gif or .mp4, got {path.name!r}")
     return {"steps": steps, "return": total, "frames": len(frames), "info": info}

@@ -481,6 +481,20 @@ def test_record_episode_gif(tmp_path):
     )
     assert out["steps"] == 3 and out["frames"] == 4
     assert (tmp_path / "ep.gif").stat().st_size > 0
+    # A bad path, rate or length is named before the episode runs (it failed only at the write,
+    # and fps=0 fell back to the default in silence): the policy is never called.
+    def never(obs):
+        raise AssertionError("the episode ran")
+
+    for path, kwargs, message in (
+        ("ep.png", {}, "path: must end in .gif or one of .mp4"),
+        ("nodir/ep.gif", {}, "path: the folder .*nodir does not exist"),
+        ("ep.gif", {"fps": 0}, "fps: must be a finite rate > 0"),
+        ("ep.gif", {"fps": float("nan")}, "fps: must be a finite rate > 0"),
+        ("ep.gif", {"max_steps": 0}, "max_steps: must be an integer >= 1 or None"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            ne.record_episode(env, never, tmp_path / path, seed=0, **kwargs)
 
 
 # --- packaging -----------------------------------------------------------------------------
