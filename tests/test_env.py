@@ -481,6 +481,7 @@ def test_record_episode_gif(tmp_path):
     )
     assert out["steps"] == 3 and out["frames"] == 4
     assert (tmp_path / "ep.gif").stat().st_size > 0
+
     # A bad path, rate or length is named before the episode runs (it failed only at the write,
     # and fps=0 fell back to the default in silence): the policy is never called.
     def never(obs):
