@@ -43,6 +43,13 @@ def _action_map(action_map: Any) -> Any:
     """The given ``netcapture_env.ActionMap``, or the env's default one (imported here so that
     ``agents`` imports without the env)."""
     if action_map is not None:
+        # Duck-typed, so that a map of the user's own passes; a string or a config used to pass
+        # here and fail at the first act.
+        if not all(hasattr(action_map, name) for name in ("thrust", "action", "high")):
+            raise ValueError(
+                "action_map: must be a netcapture_env.ActionMap (e.g. the env's config.actions) "
+                f"or None, got {action_map!r}"
+            )
         return action_map
     from netcapture_env.actions import ActionMap
 
@@ -83,10 +90,14 @@ class RandomPolicy(Policy):
 
     def __init__(self, seed: int | None = 0, action_map: Any = None) -> None:
         self.action_map = _action_map(action_map)
-        self._seed = seed
-        self.rng = np.random.default_rng(seed)
+        self.seed(seed)
 
     def seed(self, seed: int | None) -> None:
+        """Restart the actions from ``seed`` (an integer >= 0; None: fresh entropy)."""
+        if seed is not None and (
+            isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0
+        ):
+            raise ValueError(f"seed: must be an integer >= 0 or None, got {seed!r}")
         self._seed = seed
         self.rng = np.random.default_rng(seed)
 

@@ -675,6 +675,13 @@ def test_passive_and_random() -> None:
     assert isinstance(make_policy("smc"), SMCPolicy)
     with pytest.raises(ValueError, match="policy"):
         make_policy("pid")
+    # Named where they are given, not at the first act (numpy's "expected non-negative integer").
+    for seed in (-1, 1.5, True):
+        with pytest.raises(ValueError, match="seed: must be an integer >= 0 or None"):
+            RandomPolicy(seed)  # type: ignore[arg-type]
+    for name in ("smc", "passive", "random"):
+        with pytest.raises(ValueError, match=r"action_map: must be a netcapture_env\.ActionMap"):
+            make_policy(name, action_map="cubic")
 
 
 # --- observation builder ---------------------------------------------------------------------
