@@ -30,13 +30,18 @@ __all__ = ["PassivePolicy", "Policy", "RandomPolicy", "SMCGains", "SMCPolicy", "
 ACTION_DIM = 12
 
 
-def _as_batch(obs: np.ndarray) -> tuple[np.ndarray, bool]:
+def _as_batch(obs: np.ndarray, dim: int | None = None) -> tuple[np.ndarray, bool]:
+    """``obs`` as a (B, D) float array and whether it was one observation; with ``dim``, D must
+    be it (the policy reads the env's flat layout)."""
+    if isinstance(obs, dict):
+        raise ValueError(
+            "obs: expected the env's flat observation array (obs_mode='flat'), got a dict"
+        )
     o = np.asarray(obs, dtype=np.float64)
-    if o.ndim == 1:
-        return o[None], True
-    if o.ndim == 2:
-        return o, False
-    raise ValueError(f"obs: expected shape (D,) or (B, D), got {o.shape}")
+    if o.ndim not in (1, 2) or (dim is not None and o.shape[-1] != dim):
+        d = "D" if dim is None else str(dim)
+        raise ValueError(f"obs: expected shape ({d},) or (B, {d}), got {o.shape}")
+    return (o[None], True) if o.ndim == 1 else (o, False)
 
 
 def _action_map(action_map: Any) -> Any:
@@ -682,6 +687,7 @@ class SMCPolicy(Policy):
         self.action_map = _action_map(action_map)
         self._mem = _SMCMemory()
         self._sl = obs_slices()
+        self._obs_dim = max(s.stop for s in self._sl.values())
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         if mask is None:
@@ -749,7 +755,7 @@ class SMCPolicy(Policy):
         return xd, vd, ad
 
     def act(self, obs: np.ndarray, reference_velocity: np.ndarray | None = None) -> np.ndarray:
-        o, single = _as_batch(obs)
+        o, single = _as_batch(obs, self._obs_dim)
         g = self.gains
         sl = self._sl
         b = o.shape[0]

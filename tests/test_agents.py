@@ -682,6 +682,16 @@ def test_passive_and_random() -> None:
     for name in ("smc", "passive", "random"):
         with pytest.raises(ValueError, match=r"action_map: must be a netcapture_env\.ActionMap"):
             make_policy(name, action_map="cubic")
+    # The SMC reads the env's flat layout: another width or a dict observation is named, not an
+    # IndexError from inside its slices.
+    smc = SMCPolicy()
+    for obs, message in (
+        (np.zeros(119), r"obs: expected shape \(120,\) or \(B, 120\), got \(119,\)"),
+        (np.zeros((2, 3, 120)), r"got \(2, 3, 120\)"),
+        ({"node_pos": np.zeros((256, 3))}, "obs: expected the env's flat observation array"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            smc.act(obs)
 
 
 # --- observation builder ---------------------------------------------------------------------
