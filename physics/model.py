@@ -120,6 +120,10 @@ def build_model(
     hooks: HookParams | None = None,
 ) -> Model:
     """Build the static model from parameters and one or more debris shapes."""
+    for key, value, cls in (("net", net, NetParams), ("contact", contact, ContactParams),
+                            ("hooks", hooks, HookParams)):  # fmt: skip
+        if value is not None and not isinstance(value, cls):
+            raise ValueError(f"{key}: must be a physics.{cls.__name__} or None, got {value!r}")
     net = net or NetParams()
     contact = contact or ContactParams()
     hooks = hooks or HookParams()

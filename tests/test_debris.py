@@ -151,6 +151,18 @@ def test_random_debris_rejects_bad_args() -> None:
         random_debris(0, n_points=3)
     with pytest.raises(ValueError, match="sdf_spacing"):
         random_debris(0, sdf_spacing=float("nan"))
+    for seed in (-1, 1.5, True):  # numpy's "expected non-negative integer" before
+        with pytest.raises(ValueError, match="seed: must be an integer >= 0"):
+            random_debris(seed)  # type: ignore[arg-type]
+
+
+def test_build_model_names_parameters_of_the_wrong_type() -> None:
+    from physics import build_model
+
+    shape = random_debris(0)
+    for key, value in (("net", "soft"), ("contact", {"mu_static": 0.3}), ("hooks", 1.0)):
+        with pytest.raises(ValueError, match=f"{key}: must be a physics.[A-Za-z]+Params or None"):
+            build_model(shape, **{key: value})  # an AttributeError from inside before
 
 
 # --------------------------------------------------------------------------------------------

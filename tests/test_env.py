@@ -567,6 +567,9 @@ def test_action_map_cubic_default_and_linear():
         NetCaptureConfig(action_map="quadratic")
     with pytest.raises(ValueError, match="action_limit"):
         NetCaptureConfig(action_limit=0.0)
+    for kwargs, field in (({"limit": True}, "action_limit"), ({"max_thrust": "100"}, "max_thrust")):
+        with pytest.raises(ValueError, match=f"{field}: must be"):  # True read as 1; a TypeError
+            ne.ActionMap(**kwargs)
     # The env applies it: info["thrust"] is the mapped action, and the box is [-10, 10].
     env = make()
     assert env.action_space.high.max() == 10.0 and env.action_space.low.min() == -10.0
