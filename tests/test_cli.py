@@ -234,6 +234,8 @@ def test_an_output_folder_that_cannot_be_made_is_named_before_anything_runs(
         (["demo", "--out", str(afile)], "out: "),
         (["evaluate", "smc", "--out", str(afile)], "out: "),
         (["train", "ppo", "--runs", str(afile)], f"runs: {afile} is a file"),
+        # A resumed run writes into its own folder: --runs is not read, so not checked.
+        (["train", "ppo", "--runs", str(afile), "--resume", str(tmp_path)], "resume: "),
     ):
         assert main(argv) == 2, argv
         assert message in capsys.readouterr().err, argv
@@ -260,3 +262,30 @@ def test_a_scenario_or_policy_given_twice_is_refused(
         assert main([*argv, "--out", str(out), "--no-progress"]) == 2, argv
         assert message in capsys.readouterr().err, argv
         assert not out.exists()
+
+
+def test_ctrl_c_ends_a_command_with_a_line_not_a_traceback(tmp_path: Path) -> None:
+    import signal
+    import sys
+    import time
+
+    from physics_helpers import ROOT
+
+    argv = ["simulate", "--out", str(tmp_path / "o"), "--scenario", "paper-d", "--duration", "600"]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "train.cli", *argv], cwd=ROOT, stderr=subprocess.PIPE, text=True
+    )
+    try:
+        assert proc.stderr is not None
+        # SIGINT once the run shows progress (the bar is on stderr), i.e. inside the physics.
+        seen, deadline = "", time.monotonic() + 120
+        while "simulate:" not in seen and time.monotonic() < deadline:
+            chunk = proc.stderr.read(16)
+            assert chunk, f"the run ended before it was interrupted: {seen}"
+            seen += chunk
+        proc.send_signal(signal.SIGINT)
+        err = seen + proc.stderr.read()
+        assert proc.wait(timeout=60) == 130
+    finally:
+        proc.kill()
+    assert "netcapture simulate: interrupted" in err and "Traceback" not in err

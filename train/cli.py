@@ -987,7 +987,9 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         for name in ("out", "runs"):  # every command's output folder, before anything runs
-            if getattr(args, name, None) is not None:
+            if getattr(args, name, None) is not None and not (
+                name == "runs" and args.resume is not None  # a resumed run writes to its own
+            ):
                 check_out_folder(getattr(args, name), field=name)
         return int(args.func(args))
     except ValueError as exc:
@@ -996,6 +998,9 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:  # writing the results failed all the same (a full disk, say)
         print(f"netcapture: error: {exc}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:  # Ctrl-C: a line and the shell's 128 + SIGINT, not a traceback
+        print(f"netcapture {args.command}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":
