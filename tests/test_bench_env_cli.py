@@ -51,3 +51,22 @@ def test_bench_env_quick_json_has_both_configs_and_speedups():
     assert {r["backend"] for r in rows} == {"batched", "sync", "subproc", "sharded"}
     sharded = {r["B"]: r for r in res["results"] if r["backend"] == "sharded"}
     assert "skipped" in sharded[1] and sharded[2]["workers"] == 2
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--sizes", "0"], "--sizes: each batch size must be at least 1"),
+        (["--scenario", "paper-z"], "the baseline configuration: scenario: must be"),
+        (["--n-shapes", "0"], "n_shapes: must be an integer >= 1"),
+        (["--seed", "-1"], "--seed: must be in [0, 4294967295]"),
+        (["--default-kwargs", '{"foo": 1}'], "the default configuration: NetCapture-v0: unknown"),
+    ],
+)
+def test_bench_env_names_a_bad_argument_before_timing(args, message, capsys):
+    """Each came out as a traceback from inside the first env, after the model was built."""
+    from train.bench_env import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(args)
+    assert exc.value.code == 2 and message in capsys.readouterr().err

@@ -566,6 +566,18 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"--{name.replace('_', '-')}: must be >= {0 if name == 'warmup' else 1}")
     if args.workers < 1:
         parser.error("--workers: must be >= 1")
+    if any(b < 1 for b in args.sizes or []):
+        parser.error("--sizes: each batch size must be at least 1")
+    if not 0 <= args.seed <= 2**32 - 1:
+        parser.error(f"--seed: must be in [0, {2**32 - 1}], got {args.seed}")
+    # Each configuration's env arguments are checked before the first timing, not minutes in.
+    from netcapture_env import NetCaptureConfig
+
+    for name in ("baseline", "default"):
+        try:
+            NetCaptureConfig.from_kwargs(**_config_kwargs(name, args))
+        except (TypeError, ValueError) as exc:
+            parser.error(f"the {name} configuration: {exc}")
     res = bench(args)
     print(json.dumps(res, indent=2) if args.json else report(res))
     return 0
