@@ -456,6 +456,8 @@ def _plots(
         if len(p):
             step = max(1, len(p) // 20000)
             ax.scatter(p[::step, 0], p[::step, 1], p[::step, 2], s=1, alpha=0.3)
+        else:  # a run too short to reach the debris: say so, not an empty 1 m cube
+            ax.text2D(0.5, 0.5, "no contact in this run", transform=ax.transAxes, ha="center")
         ax.set(
             title=f"Contact points on the debris (body frame), {lab}",
             xlabel="x [m]",
