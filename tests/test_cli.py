@@ -289,3 +289,24 @@ def test_ctrl_c_ends_a_command_with_a_line_not_a_traceback(tmp_path: Path) -> No
     finally:
         proc.kill()
     assert "netcapture simulate: interrupted" in err and "Traceback" not in err
+
+
+def test_a_missing_extra_is_named_not_a_traceback(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A bare ``pip install netcapture`` has the env and the physics; ``train`` needs the train
+    extra and the demo's GIF the render extra (both were a ModuleNotFoundError's traceback, the
+    demo's after its runs)."""
+    import sys
+
+    from train.cli import main
+
+    monkeypatch.setitem(sys.modules, "yaml", None)  # `import yaml` raises ModuleNotFoundError
+    assert main(["train", "ppo", "--runs", str(tmp_path / "runs")]) == 1
+    err = capsys.readouterr().err
+    assert "needs the train extra (no module named 'yaml')" in err
+    assert 'pip install "netcapture[train]"' in err
+    monkeypatch.setattr("importlib.util.find_spec", lambda name, *a: None)
+    assert main(["demo", "--out", str(tmp_path / "demo"), "--no-progress"]) == 1
+    assert "needs the render extra (no module named 'imageio')" in capsys.readouterr().err
+    assert not (tmp_path / "demo").exists() and not (tmp_path / "runs").exists()

@@ -537,6 +537,9 @@ def _demo(args: argparse.Namespace) -> int:
     from physics import DEFAULT_DT, build_model, initial_state, paper_scenario
     from train.paper import _net_words, net_params
 
+    if not args.no_plots:  # before the runs: the GIF is written last
+        _need("imageio")
+
     scenario = paper_scenario("paper-a")
     model = build_model(scenario.debris(), net=net_params(args.net))  # checked before any output
     state = initial_state(model, [scenario], [0])
@@ -958,6 +961,25 @@ def _robustness(args: argparse.Namespace) -> int:
     )
 
 
+# The optional modules a command may import, and the extra of pyproject.toml that installs each.
+_EXTRAS = {
+    "yaml": "train",
+    "torch": "train",
+    "stable_baselines3": "train",
+    "tensorboard": "train",
+    "imageio": "render",
+}
+
+
+def _need(module: str) -> None:
+    """A ModuleNotFoundError (which ``main`` turns into the extra to install) unless ``module``
+    is installed."""
+    import importlib.util
+
+    if importlib.util.find_spec(module) is None:
+        raise ModuleNotFoundError(f"No module named {module!r}", name=module)
+
+
 def check_out_folder(path: Path, *, field: str = "out") -> None:
     """A ValueError naming ``field`` unless the folder ``path`` exists or can be made, checked
     before a command runs: a run of minutes used to end in a traceback from ``mkdir`` (a file of
@@ -999,6 +1021,18 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except OSError as exc:  # writing the results failed all the same (a full disk, say)
         print(f"netcapture: error: {exc}", file=sys.stderr)
+        return 1
+    except ModuleNotFoundError as exc:
+        # A bare install (pip install netcapture) has the env and the physics; the training
+        # and the GIF need an extra, which is named rather than a traceback from `import yaml`.
+        extra = _EXTRAS.get((exc.name or "").split(".")[0])
+        if extra is None:
+            raise
+        print(
+            f"netcapture {args.command}: needs the {extra} extra (no module named {exc.name!r}): "
+            f'pip install "netcapture[{extra}]"',
+            file=sys.stderr,
+        )
         return 1
     except KeyboardInterrupt:  # Ctrl-C: a line and the shell's 128 + SIGINT, not a traceback
         print(f"netcapture {args.command}: interrupted", file=sys.stderr)
