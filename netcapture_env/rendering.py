@@ -9,7 +9,6 @@ global state); ``human`` opens a pyplot window.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -17,6 +16,7 @@ from typing import Any
 import numpy as np
 from gymnasium.error import DependencyNotInstalled
 
+from netcapture_env.config import _int, _pos
 from physics import Model
 from physics.rigid import quat_to_matrix
 
@@ -155,17 +155,10 @@ def record_episode(
         raise ValueError(f"path: must end in .gif or one of {', '.join(_VIDEO)}, got {path.name!r}")
     if not path.parent.is_dir():
         raise ValueError(f"path: the folder {path.parent} does not exist")
-    if fps is not None and not (
-        isinstance(fps, int | float)
-        and not isinstance(fps, bool)
-        and math.isfinite(fps)
-        and fps > 0
-    ):
-        raise ValueError(f"fps: must be a finite rate > 0 frames/s, got {fps!r}")
-    if max_steps is not None and (
-        isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1
-    ):
-        raise ValueError(f"max_steps: must be an integer >= 1 or None, got {max_steps!r}")
+    if fps is not None:
+        _pos("fps", fps)
+    if max_steps is not None:
+        _int("max_steps", max_steps, 1)
     obs, info = env.reset(seed=seed)
     frames = [env.render()]
     total, steps = 0.0, 0

@@ -490,9 +490,9 @@ def test_record_episode_gif(tmp_path):
     for path, kwargs, message in (
         ("ep.png", {}, "path: must end in .gif or one of .mp4"),
         ("nodir/ep.gif", {}, "path: the folder .*nodir does not exist"),
-        ("ep.gif", {"fps": 0}, "fps: must be a finite rate > 0"),
-        ("ep.gif", {"fps": float("nan")}, "fps: must be a finite rate > 0"),
-        ("ep.gif", {"max_steps": 0}, "max_steps: must be an integer >= 1 or None"),
+        ("ep.gif", {"fps": 0}, "fps: must be a finite number > 0"),
+        ("ep.gif", {"fps": float("nan")}, "fps: must be a finite number > 0"),
+        ("ep.gif", {"max_steps": 0}, "max_steps: must be an integer >= 1"),
     ):
         with pytest.raises(ValueError, match=message):
             ne.record_episode(env, never, tmp_path / path, seed=0, **kwargs)
