@@ -206,6 +206,16 @@ def test_train_rejects_bad_config(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="residual_speed: must be a number > 0"):
         load_config("ppo", ["residual=trajectory", "residual_speed=0"])
     assert load_config("ppo", ["residual=trajectory"])["residual_speed"] == 0.05
+    # Checked where no residual reads it too (the run's config records it), and what the run is
+    # cannot be --set: `--set algo=sac` wrote a PPO run whose config said SAC.
+    for items, message in (
+        (["residual_speed=-1"], "residual_speed: must be a number > 0"),
+        (["residual_speed=[1, 2]"], "residual_speed: must be a number > 0"),
+        (["algo=sac"], r"--set: algo is the command's \(netcapture train ppo\)"),
+        (["env_id=CartPole-v1"], "--set: env_id is NetCapture-v0, the env this trains"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            load_config("ppo", items)
 
 
 @pytest.mark.parametrize(

@@ -253,6 +253,14 @@ def load_config(algo: str, overrides: list[str] | None = None) -> dict[str, Any]
         if "=" not in item:
             raise ValueError(f"--set: expected key=value, got {item!r}")
         key, text = item.split("=", 1)
+        # What the run is, `train ALGO` on NetCapture-v0: `--set algo=sac` wrote a PPO run whose
+        # config said SAC, and another env_id failed after the run folder was made.
+        if key == "algo":
+            raise ValueError(
+                f"--set: algo is the command's (netcapture train {algo}), got {item!r}"
+            )
+        if key == "env_id":
+            raise ValueError(f"--set: env_id is {cfg['env_id']}, the env this trains, got {item!r}")
         parts = key.split(".")
         node = cfg
         for p in parts[:-1]:
@@ -271,6 +279,7 @@ def load_config(algo: str, overrides: list[str] | None = None) -> dict[str, Any]
         raise ValueError(f"env: must be a mapping of NetCapture-v0 arguments, got {cfg['env']!r}")
     _check_env_kwargs(cfg.get("env") or {}, option="--set env.*")
     residual_of(cfg)
+    residual_speed(cfg)  # checked even where no residual reads it: the run's config records it
     cfg.setdefault("residual_smc", {})  # a new run acts through today's defaults
     # The resolved gains, every field, so that the run's config.yaml says what its residual
     # acts through even if the defaults change later.
