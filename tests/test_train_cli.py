@@ -213,6 +213,12 @@ def test_train_rejects_bad_config(tmp_path: Path) -> None:
         (["residual_speed=[1, 2]"], "residual_speed: must be a number > 0"),
         (["algo=sac"], r"--set: algo is the command's \(netcapture train ppo\)"),
         (["env_id=CartPole-v1"], "--set: env_id is NetCapture-v0, the env this trains"),
+        (["hyperparams.policy=CnnPolicy"], "hyperparams.policy: must be MlpPolicy for env"),
+        (["env.obs_mode=dict"], "hyperparams.policy: must be MultiInputPolicy for env.obs_mode"),
+        (
+            ["env.obs_mode=dict", "hyperparams.policy=MultiInputPolicy", "residual=trajectory"],
+            "residual: the SMC it acts through reads the flat observation",
+        ),
     ):
         with pytest.raises(ValueError, match=message):
             load_config("ppo", items)

@@ -278,7 +278,19 @@ def load_config(algo: str, overrides: list[str] | None = None) -> dict[str, Any]
     if not isinstance(cfg.get("env") or {}, dict):
         raise ValueError(f"env: must be a mapping of NetCapture-v0 arguments, got {cfg['env']!r}")
     _check_env_kwargs(cfg.get("env") or {}, option="--set env.*")
-    residual_of(cfg)
+    # SB3's policy for the env's observation (its own error prints the whole 120-entry Box).
+    obs_mode = (cfg.get("env") or {}).get("obs_mode", "flat")
+    policy = {"flat": "MlpPolicy", "dict": "MultiInputPolicy"}[obs_mode]
+    if cfg["hyperparams"]["policy"] != policy:
+        raise ValueError(
+            f"hyperparams.policy: must be {policy} for env.obs_mode {obs_mode!r}, "
+            f"got {cfg['hyperparams']['policy']!r}"
+        )
+    if residual_of(cfg) is not None and obs_mode != "flat":
+        raise ValueError(
+            "residual: the SMC it acts through reads the flat observation; "
+            f"not with env.obs_mode {obs_mode!r}"
+        )
     residual_speed(cfg)  # checked even where no residual reads it: the run's config records it
     cfg.setdefault("residual_smc", {})  # a new run acts through today's defaults
     # The resolved gains, every field, so that the run's config.yaml says what its residual
