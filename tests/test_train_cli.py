@@ -15,8 +15,10 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 pytest.importorskip("stable_baselines3")
@@ -655,3 +657,32 @@ def test_evaluate_runs_the_papers_scenarios_for_the_papers_run_lengths() -> None
     vec = batched_env("NetCapture-v0", 1, 1, _paper_suite_kwargs("paper-c", {}))
     assert vec.config.episode_steps == 450
     vec.close()
+
+
+def test_a_model_of_the_dict_observation_trains_and_evaluates(tmp_path: Path) -> None:
+    """``env.obs_mode=dict`` with SB3's MultiInputPolicy: ``evaluate`` runs the model on the dict
+    observation it was trained on (it read the flat layout's slices and failed)."""
+    from train.rl import evaluate_command, train_command
+
+    items = [
+        "total_timesteps=16", "n_envs=2", "checkpoint_every=16", "env.max_episode_steps=4",
+        "env.obs_mode=dict", "hyperparams.policy=MultiInputPolicy", "hyperparams.n_steps=8",
+        "hyperparams.batch_size=16", "hyperparams.n_epochs=1",
+    ]  # fmt: skip
+    runs = tmp_path / "runs"
+    assert train_command("ppo", runs=runs, exp=None, seed=0, overrides=items, resume=None) == 0
+    (run,) = runs.iterdir()
+    out = tmp_path / "ev"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the suite's env is the model's own: no mismatch warning
+        evaluate_command(
+            [str(run), "smc"], episodes=1, seed=0, out=out, as_json=True, plots=False,
+            env_kwargs={"max_episode_steps": 4}, progress=False,
+        )  # fmt: skip
+    report = json.loads((out / "evaluation.json").read_text())
+    rows, smc = report["episodes"][run.name], report["episodes"]["smc"]
+    assert len(rows) == 5 and all(np.isfinite(e["residual_spin_rad_s"]) for e in rows)
+    # The same episodes' starts: the initial spins agree between the two observation layouts.
+    assert [e["initial_spin_rad_s"] for e in rows] == pytest.approx(
+        [e["initial_spin_rad_s"] for e in smc], rel=1e-6
+    )

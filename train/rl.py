@@ -908,6 +908,16 @@ def _paper_suite_kwargs(scenario: str, env_kwargs: dict[str, Any]) -> dict[str, 
     return kw
 
 
+def _omega(obs: Any) -> np.ndarray:
+    """The debris' angular velocity, world frame [rad/s], from a flat observation (..., OBS_DIM)
+    or a dict one: shape (..., 3)."""
+    from netcapture_env import OBS_SLICES
+
+    if isinstance(obs, dict):
+        return np.asarray(obs["debris_omega"], dtype=np.float64)
+    return np.asarray(obs, dtype=np.float64)[..., OBS_SLICES["debris_omega"]]
+
+
 def _run_suite(
     actor: tuple, *, episodes: int, seed: int, env_kwargs: dict[str, Any], workers: int = 1
 ) -> EvalResult:
@@ -915,7 +925,6 @@ def _run_suite(
     paper's four scenarios, then ``episodes`` random ones (over up to ``workers`` processes,
     ``netcapture_env.ShardedNetCaptureVectorEnv``: the same episodes, bit for bit)."""
     from agents import SMCPolicy
-    from netcapture_env import OBS_SLICES
 
     name, act, reset, residual, own_map, trained_env = actor
     result = EvalResult(name)
@@ -926,8 +935,11 @@ def _run_suite(
     if episodes:
         suites.append(("random", {}, episodes))
     check_env = trained_env is not None  # a run's model: once, on the first suite's env
+    # A model trained on the dict observation is evaluated on it (the layout changes no physics);
+    # the hand-written policies read the flat one.
+    own_obs = {} if trained_env is None else {"obs_mode": trained_env.get("obs_mode", "flat")}
     for label, kw, n in suites:
-        vec = batched_env("NetCapture-v0", n, min(workers, n), {**env_kwargs, **kw})
+        vec = batched_env("NetCapture-v0", n, min(workers, n), {**own_obs, **env_kwargs, **kw})
         cfg = vec.config
         if check_env:
             check_env = False
@@ -943,7 +955,7 @@ def _run_suite(
         # A trajectory residual's action is a reference velocity, not thrust: no action map.
         traj = residual is not None and residual[0] == "trajectory"
         obs, _ = vec.reset(seed=[seed + i for i in range(n)])
-        spin0 = np.linalg.norm(np.asarray(obs)[:, OBS_SLICES["debris_omega"]], axis=1)
+        spin0 = np.linalg.norm(_omega(obs), axis=-1)
         reset()
         live = np.ones(n, bool)  # only each env's first episode counts
         fuel = np.zeros(n)
@@ -970,7 +982,7 @@ def _run_suite(
             t_env[hit] = _merged(info, done, "time")[hit]
             for i in np.flatnonzero(done & live):
                 fin = info["final_info"]
-                omega = np.asarray(info["final_obs"][i])[OBS_SLICES["debris_omega"]]
+                omega = _omega(info["final_obs"][i])
                 eps[i] = {
                     "suite": label,
                     "episode": label if n == 1 else f"{label}-{seed + i}",
