@@ -344,6 +344,7 @@ def test_set_and_env_read_exponent_floats_and_a_bad_set_writes_nothing(tmp_path:
         (["smc"], {"youngs_modulus": "soft"}, "youngs_modulus"),
         (["smc", str(tmp_path / "nothing.zip")], {}, "policy"),
         (["smc"], {"scenario": "paper-a"}, "--env: scenario is the suite's own"),
+        (["smc"], {"obs_mode": "dict"}, "--env: obs_mode is each policy's own"),
     ]:
         with pytest.raises(ValueError, match=field):
             evaluate_command(

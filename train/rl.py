@@ -1068,6 +1068,12 @@ def evaluate_command(
             "--env: scenario is the suite's own (the paper's four and --episodes random ones); "
             "for one scenario use netcapture paper --scenario or netcapture simulate --scenario"
         )
+    if "obs_mode" in (env_kwargs or {}):
+        # Each policy reads its own: a model the one it was trained on, the others the flat one.
+        raise ValueError(
+            "--env: obs_mode is each policy's own (a model's from its run's config; the flat "
+            "observation for smc, passive and random)"
+        )
     if out.exists() and not out.is_dir():
         raise ValueError(f"out: {out} is a file, not a folder")
     # Every spec loads before the first suite runs: a typo is named at once, not an hour in.
