@@ -104,6 +104,15 @@ class SB3NetCaptureVecEnv(VecEnv):
     """
 
     def __init__(self, venv: Any) -> None:
+        missing = [
+            a for a in ("num_envs", "single_observation_space", "single_action_space", "step")
+            if not hasattr(venv, a)
+        ]  # fmt: skip
+        if missing:  # a single env or anything else: named, not an AttributeError below
+            raise ValueError(
+                f"venv: must be a gymnasium VectorEnv (e.g. netcapture_env.NetCaptureVectorEnv); "
+                f"{type(venv).__name__} has no {', '.join(missing)}"
+            )
         self.venv = venv
         self.autoreset_mode = _autoreset_mode(venv)
         if self.autoreset_mode not in ("NextStep", "SameStep", "Disabled"):
@@ -189,7 +198,7 @@ class SB3NetCaptureVecEnv(VecEnv):
         return envs if isinstance(envs, list | tuple) and len(envs) == self.num_envs else None
 
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        idx = list(self._get_indices(indices))
+        idx = self._checked_indices(indices)
         envs = self._subenvs()
         if envs is not None:
             return [_get(envs[i], attr_name) for i in idx]
@@ -197,7 +206,7 @@ class SB3NetCaptureVecEnv(VecEnv):
         return [val for _ in idx]
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        idx = list(self._get_indices(indices))
+        idx = self._checked_indices(indices)
         envs = self._subenvs()
         if envs is not None:
             for i in idx:
@@ -215,7 +224,7 @@ class SB3NetCaptureVecEnv(VecEnv):
         indices: VecEnvIndices = None,
         **method_kwargs: Any,
     ) -> list[Any]:
-        idx = list(self._get_indices(indices))
+        idx = self._checked_indices(indices)
         envs = self._subenvs()
         if envs is not None:
             return [_get(envs[i], method_name)(*method_args, **method_kwargs) for i in idx]
@@ -223,7 +232,7 @@ class SB3NetCaptureVecEnv(VecEnv):
         return [result for _ in idx]
 
     def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
-        idx = list(self._get_indices(indices))
+        idx = self._checked_indices(indices)
         envs = self._subenvs()
         if envs is None:
             return [False for _ in idx]
@@ -246,8 +255,21 @@ class SB3NetCaptureVecEnv(VecEnv):
         return [int(i) for i in indices]
 
     # --- seeding and rendering ------------------------------------------------------------------
+    def _checked_indices(self, indices: VecEnvIndices) -> list[int]:
+        """``indices`` as a list, each in [0, num_envs): one past the end read env 0's value
+        (the batched env has one value for all) where SB3's own VecEnvs raise."""
+        idx = [int(i) for i in self._get_indices(indices)]
+        bad = [i for i in idx if not -self.num_envs <= i < self.num_envs]
+        if bad:
+            raise IndexError(f"indices: {bad} out of range for {self.num_envs} envs")
+        return idx
+
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
         """Seeds for the next ``reset`` (seed + i for sub-env i), as SB3 does."""
+        if seed is not None and (
+            isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0
+        ):
+            raise ValueError(f"seed: must be an integer >= 0 or None, got {seed!r}")
         if seed is None:
             seed = int(np.random.default_rng().integers(0, 2**31 - 1))
         self._seeds = [seed + i for i in range(self.num_envs)]

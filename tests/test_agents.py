@@ -786,7 +786,19 @@ def test_sb3_vecenv_methods_and_attributes() -> None:
     venv.reset()
     assert venv.env_method("reset", indices=[0])[0][1] == {"reset": True}
     assert venv.reset_infos[0].get("reset")
+    # As SB3's own VecEnvs: an index past the end raises (the batched env has one value for all,
+    # which it returned for any index); a negative seed is named before the reset it would break.
+    for call in (
+        lambda: venv.get_attr("index", indices=[2]),
+        lambda: venv.env_method("reset", indices=5),
+    ):
+        with pytest.raises(IndexError, match="out of range for 2 envs"):
+            call()
+    with pytest.raises(ValueError, match="seed: must be an integer >= 0 or None"):
+        venv.seed(-1)
     venv.close()
+    with pytest.raises(ValueError, match="venv: must be a gymnasium VectorEnv"):
+        SB3NetCaptureVecEnv(gym.make("CartPole-v1"))
 
 
 def test_sb3_vecenv_on_the_batched_netcapture_env() -> None:
