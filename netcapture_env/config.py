@@ -369,6 +369,11 @@ class NetCaptureConfig:
                 f"{sorted(names)}"
             )
         if config is not None:
+            if not isinstance(config, NetCaptureConfig):
+                raise ValueError(
+                    f"config: must be a NetCaptureConfig or None, got {type(config).__name__}"
+                    " (its fields go in as keyword arguments)"
+                )
             return replace(config, **kwargs)
         sc = kwargs.get("scenario")
         if isinstance(sc, str) and sc in PAPER_SCENARIOS:

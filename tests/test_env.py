@@ -110,6 +110,9 @@ def test_config_validation_and_kwargs():
         NetCaptureConfig(thread_solver="cg")
     with pytest.raises(TypeError, match="unknown argument"):
         NetCaptureEnv(not_a_field=1)
+    for bad in ({"substeps": 3}, "paper-a"):  # "replace() should be called on dataclass ..."
+        with pytest.raises(ValueError, match="config: must be a NetCaptureConfig or None"):
+            NetCaptureEnv(config=bad)  # type: ignore[arg-type]
     cfg = NetCaptureConfig.paper("paper-d", control_period=0.1)
     assert cfg.scenario == "paper-d" and cfg.num_substeps == 4 and cfg.episode_steps == 200
     default = NetCaptureConfig()
