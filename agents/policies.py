@@ -99,10 +99,9 @@ class RandomPolicy(Policy):
 
     def seed(self, seed: int | None) -> None:
         """Restart the actions from ``seed`` (an integer >= 0; None: fresh entropy)."""
-        if seed is not None and (
-            isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0
-        ):
-            raise ValueError(f"seed: must be an integer >= 0 or None, got {seed!r}")
+        from physics.params import check_seed  # here: agents imports without the physics
+
+        check_seed("seed", seed, optional=True)
         self._seed = seed
         self.rng = np.random.default_rng(seed)
 

@@ -266,10 +266,9 @@ class SB3NetCaptureVecEnv(VecEnv):
 
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
         """Seeds for the next ``reset`` (seed + i for sub-env i), as SB3 does."""
-        if seed is not None and (
-            isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0
-        ):
-            raise ValueError(f"seed: must be an integer >= 0 or None, got {seed!r}")
+        from physics.params import check_seed  # here: agents imports without the physics
+
+        check_seed("seed", seed, optional=True)
         if seed is None:
             seed = int(np.random.default_rng().integers(0, 2**31 - 1))
         self._seeds = [seed + i for i in range(self.num_envs)]

@@ -19,20 +19,16 @@ actions ask 0.39 N r.m.s. (100 sqrt(15) / 1000) and 14 of 16 episodes ran their 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TypeGuard
 
 import numpy as np
+
+from physics.params import check_positive
 
 __all__ = ["ACTION_MAPS", "DEFAULT_ACTION_LIMIT", "ActionMap"]
 
 ACTION_MAPS = ("cubic", "linear")
 DEFAULT_ACTION_LIMIT = {"cubic": 10.0, "linear": 1.0}
 """The action box's half-width per map when ``action_limit`` is not given."""
-
-
-def _is_number(x: object) -> TypeGuard[float]:
-    """A real number, not a bool (True would read as 1) nor a string."""
-    return isinstance(x, int | float | np.integer | np.floating) and not isinstance(x, bool)
 
 
 @dataclass(frozen=True)
@@ -51,13 +47,8 @@ class ActionMap:
             raise ValueError(f"action_map: must be one of {list(ACTION_MAPS)}, got {self.kind!r}")
         if self.limit is None:
             object.__setattr__(self, "limit", DEFAULT_ACTION_LIMIT[self.kind])
-        lim = self.limit
-        if not (_is_number(lim) and np.isfinite(lim) and lim > 0):
-            raise ValueError(f"action_limit: must be a finite number > 0, got {lim!r}")
-        if not (
-            _is_number(self.max_thrust) and np.isfinite(self.max_thrust) and self.max_thrust > 0
-        ):
-            raise ValueError(f"max_thrust: must be finite and > 0 N, got {self.max_thrust!r}")
+        check_positive("action_limit", self.limit)
+        check_positive("max_thrust", self.max_thrust)  # [N]
 
     @property
     def high(self) -> float:

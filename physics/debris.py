@@ -32,6 +32,8 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
+from physics.params import check_seed
+
 __all__ = [
     "DEFAULT_BOX",
     "DEFAULT_MASS",
@@ -421,8 +423,7 @@ def random_debris(
     spacing = _positive_finite(sdf_spacing, "sdf_spacing", "m")
     if isinstance(n_points, bool) or not isinstance(n_points, (int, np.integer)) or n_points < 4:
         raise ValueError(f"debris_n_points: must be an integer >= 4, got {n_points!r}")
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
-        raise ValueError(f"seed: must be an integer >= 0, got {seed!r}")
+    check_seed("seed", seed)
     rng = np.random.default_rng(seed)
     raw = rng.random((int(n_points), 3))
     lo, hi = raw.min(axis=0), raw.max(axis=0)

@@ -18,17 +18,31 @@ __all__ = [
     "HookParams",
     "NetParams",
     "check_positive",
+    "check_seed",
 ]
 
 
-def check_positive(name: str, value: float, *, allow_zero: bool = False) -> None:
-    """Raise ``ValueError`` unless ``value`` is a finite number > 0 (or >= 0)."""
-    ok = isinstance(value, int | float | np.floating | np.integer) and math.isfinite(float(value))
-    if ok:
-        ok = float(value) >= 0.0 if allow_zero else float(value) > 0.0
+def check_positive(name: str, value: object, *, allow_zero: bool = False) -> None:
+    """Raise ``ValueError`` unless ``value`` is a finite number > 0 (or >= 0); a bool is not
+    one (True would read as 1)."""
+    ok = False
+    if isinstance(value, int | float | np.floating | np.integer) and not isinstance(value, bool):
+        x = float(value)
+        ok = math.isfinite(x) and (x >= 0.0 if allow_zero else x > 0.0)
     if not ok:
         bound = ">= 0" if allow_zero else "> 0"
         raise ValueError(f"{name}: must be a finite number {bound}, got {value!r}")
+
+
+def check_seed(name: str, value: object, *, optional: bool = False) -> None:
+    """Raise ``ValueError`` unless ``value`` is an integer >= 0 (numpy's seeds; a bool is not
+    one), or None where ``optional``: named here rather than by numpy's "expected non-negative
+    integer"."""
+    if optional and value is None:
+        return
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 0:
+        extra = " or None" if optional else ""
+        raise ValueError(f"{name}: must be an integer >= 0{extra}, got {value!r}")
 
 
 def _check_range(name: str, value: float, lo: float, hi: float, *, lo_open: bool = False) -> None:

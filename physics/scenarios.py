@@ -30,6 +30,7 @@ import numpy as np
 
 from physics.debris import DEFAULT_BOX, DebrisShape, random_debris
 from physics.model import Model, State
+from physics.params import check_positive, check_seed
 from physics.rigid import quat_to_matrix
 
 __all__ = [
@@ -86,32 +87,17 @@ class Scenario:
             raise ValueError(f"scenario.name: must be a str, got {self.name!r}")
         for key, size in (("spin", 3), ("offset", 2), ("net_velocity", 3), ("debris_velocity", 3)):
             _check_vector(key, getattr(self, key), (size,))
-        if not (_is_number(self.gap) and np.isfinite(self.gap) and self.gap >= 0):
-            raise ValueError(f"scenario.gap: must be a finite distance >= 0 m, got {self.gap!r}")
+        check_positive("scenario.gap", self.gap, allow_zero=True)  # [m]
         if self.attitude is not None:
             q = _check_vector("attitude", self.attitude, (4,))
             if not np.linalg.norm(q) > 0:
                 raise ValueError("scenario.attitude: must be a non-zero quaternion (w, x, y, z)")
-        if not (
-            isinstance(self.shape_seed, int | np.integer)
-            and not isinstance(self.shape_seed, bool)
-            and self.shape_seed >= 0
-        ):
-            raise ValueError(
-                f"scenario.shape_seed: must be an integer >= 0, got {self.shape_seed!r}"
-            )
-        if not (_is_number(self.duration) and np.isfinite(self.duration) and self.duration > 0):
-            raise ValueError(
-                f"scenario.duration: must be a finite time > 0 s, got {self.duration!r}"
-            )
+        check_seed("scenario.shape_seed", self.shape_seed)
+        check_positive("scenario.duration", self.duration)  # [s]
         _check_vector("targets", self.targets, (4, 3))  # one per actuator
 
     def debris(self) -> DebrisShape:
         return random_debris(self.shape_seed)
-
-
-def _is_number(x: object) -> bool:
-    return isinstance(x, int | float | np.integer | np.floating) and not isinstance(x, bool)
 
 
 def _check_vector(key: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
@@ -198,8 +184,7 @@ def random_scenario(
     rad/s, gap uniform in ``gap_range`` [m] (the paper's 4 and 10 cm), centre offset uniform in a
     disc of radius ``max_offset`` [m], random attitude, and a random shape seed (in
     ``range(n_shapes)`` when given, so that a precomputed library covers it)."""
-    if not (isinstance(seed, int | np.integer) and not isinstance(seed, bool) and seed >= 0):
-        raise ValueError(f"seed: must be an integer >= 0, got {seed!r}")
+    check_seed("seed", seed)
     rng = np.random.default_rng(seed)
     axis = rng.normal(size=3)
     axis /= np.linalg.norm(axis)

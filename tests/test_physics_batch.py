@@ -117,14 +117,14 @@ def test_the_same_seed_gives_the_same_run():
     [
         ({"spin": (float("nan"), 0.0, 0.0)}, "scenario.spin: must be finite"),
         ({"spin": (1.0, 2.0)}, r"scenario.spin: expected shape \(3,\), got \(2,\)"),
-        ({"gap": -0.01}, "scenario.gap: must be a finite distance >= 0 m"),
+        ({"gap": -0.01}, "scenario.gap: must be a finite number >= 0"),
         ({"offset": (0.0, float("inf"))}, "scenario.offset: must be finite"),
         ({"net_velocity": "up"}, "scenario.net_velocity: "),
         ({"debris_velocity": (0.0, 0.0, float("nan"))}, "scenario.debris_velocity: must be finite"),
         ({"attitude": (0.0, 0.0, 0.0, 0.0)}, "scenario.attitude: must be a non-zero quaternion"),
         ({"attitude": (1.0, 0.0, 0.0)}, r"scenario.attitude: expected shape \(4,\)"),
         ({"shape_seed": -2}, "scenario.shape_seed: must be an integer >= 0"),
-        ({"duration": 0.0}, "scenario.duration: must be a finite time > 0 s"),
+        ({"duration": 0.0}, "scenario.duration: must be a finite number > 0"),
         ({"targets": ((0.0, 0.0, 0.45),) * 3}, r"scenario.targets: expected shape \(4, 3\)"),
     ],
 )
