@@ -103,12 +103,20 @@ def reset_mask(
     options: dict[str, Any] | None, num_envs: int, *, started: bool
 ) -> np.ndarray | None:
     """``options["reset_mask"]`` as a (num_envs,) bool array, None if not given; ValueError for
-    another shape, or for a partial mask before the first reset (``started`` False); options it
-    does not read are named in a warning (``check_reset_options``)."""
+    another dtype (env indices are not a mask) or shape, or for a partial mask before the first
+    reset (``started`` False); options it does not read are named in a warning
+    (``check_reset_options``)."""
     check_reset_options(options)
     if not options or "reset_mask" not in options:
         return None
-    mask = np.asarray(options["reset_mask"], dtype=bool)
+    mask = np.asarray(options["reset_mask"])
+    # Gymnasium's own vector envs take a bool mask only; casting would read env indices
+    # ([0, 1]) or a NaN as a mask without a word.
+    if mask.dtype != np.bool_:
+        raise ValueError(
+            f"options['reset_mask']: expected a ({num_envs},) bool array (True resets that env), "
+            f"got dtype {mask.dtype}"
+        )
     if mask.shape != (num_envs,):
         raise ValueError(f"options['reset_mask']: expected shape ({num_envs},), got {mask.shape}")
     if not started and not mask.all():

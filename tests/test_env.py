@@ -759,6 +759,12 @@ def test_vector_reset_mask_resets_only_its_envs() -> None:
     assert info["_scenario"].tolist() == [False, True, False]
     with pytest.raises(ValueError, match="reset_mask"):
         env.reset(options={"reset_mask": np.ones(4, dtype=bool)})
+    # env indices or floats are not a mask (Gymnasium's vector envs take bools only): [0, 1, 1]
+    # cast to bool would reset envs 1 and 2, and a NaN would read as True
+    for not_a_mask in ([0, 1, 1], np.array([0.0, np.nan, 0.0])):
+        with pytest.raises(ValueError, match=r"reset_mask.*bool array.*got dtype"):
+            env.reset(options={"reset_mask": not_a_mask})
+    np.testing.assert_array_equal(env.reset(options={"reset_mask": [False] * 3})[0], part)
 
 
 def test_reset_options_it_does_not_read_are_named_not_silently_dropped() -> None:
