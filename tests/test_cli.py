@@ -39,6 +39,14 @@ def cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
     return run_cli(*args, timeout=timeout)
 
 
+def test_version_is_the_installed_distributions() -> None:
+    from importlib.metadata import version
+
+    out = cli("--version")
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == f"netcapture {version('netcapture')}"
+
+
 def test_simulate_passive_writes_summary(tmp_path: Path) -> None:
     out = tmp_path / "run"
     r = cli(
