@@ -568,8 +568,10 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--workers: must be >= 1")
     if any(b < 1 for b in args.sizes or []):
         parser.error("--sizes: each batch size must be at least 1")
-    if not 0 <= args.seed <= 2**32 - 1:
-        parser.error(f"--seed: must be in [0, {2**32 - 1}], got {args.seed}")
+    from train.rl import SEED_MAX
+
+    if not 0 <= args.seed <= SEED_MAX:
+        parser.error(f"--seed: must be in [0, {SEED_MAX}], got {args.seed}")
     # Each configuration's env arguments are checked before the first timing, not minutes in.
     from netcapture_env import NetCaptureConfig
 

@@ -85,8 +85,10 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit("bench_train: --n-envs must be >= 1 and --steps >= --n-envs")
     if not 1 <= args.workers <= args.n_envs:
         raise SystemExit("bench_train: --workers must be in [1, --n-envs]")
-    if not 0 <= args.seed <= 2**32 - 1:  # SB3 seeds numpy's legacy generator with it
-        raise SystemExit(f"bench_train: --seed must be in [0, {2**32 - 1}], got {args.seed}")
+    from train.rl import SEED_MAX
+
+    if not 0 <= args.seed <= SEED_MAX:  # SB3 seeds numpy's legacy generator with it
+        raise SystemExit(f"bench_train: --seed must be in [0, {SEED_MAX}], got {args.seed}")
     print(f"machine: {machine_info()}")
     print(f"command: {command_line()}")
     rates = {}
