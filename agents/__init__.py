@@ -75,9 +75,10 @@ def make_policy(name: str, *, seed: int | None = 0, action_map: Any = None) -> P
     )
 
 
-def smc_gains(spec: str) -> SMCGains:
-    """``SMCGains`` with the fields of ``spec``, ``"KEY=VALUE,KEY=VALUE"``, changed from the
-    defaults (see :func:`make_policy`)."""
+def smc_gains(spec: str, **options: Any) -> SMCGains:
+    """``SMCGains`` with the fields of ``spec``, ``"KEY=VALUE,KEY=VALUE"``, and ``options``
+    (fields a command sets with options of its own, e.g. ``--trajectory``) changed from the
+    defaults (see :func:`make_policy`); a field in both is refused."""
     fields = {f.name: f for f in dataclasses.fields(SMCGains)}
     changes: dict[str, Any] = {}
     for item in spec.split(","):
@@ -102,7 +103,10 @@ def smc_gains(spec: str) -> SMCGains:
                 changes[key] = float(text)
             except ValueError:
                 raise ValueError(f"policy: smc:{key}: must be a number, got {text!r}") from None
-    return dataclasses.replace(SMCGains(), **changes)  # SMCGains checks each range
+    for key, value in options.items():
+        if key in changes:  # either would have to win silently, and the report would name both
+            raise ValueError(f"{key}: given twice (--{key} {value} and in --smc {spec}); give one")
+    return dataclasses.replace(SMCGains(), **changes, **options)  # SMCGains checks each range
 
 
 def __getattr__(name: str):  # type: ignore[no-untyped-def]

@@ -17,7 +17,8 @@ on the Gymnasium env, its batched vector env and the ``netcapture simulate`` loo
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+import numbers
+from dataclasses import asdict, dataclass, field, fields
 from enum import Enum
 from typing import Any
 
@@ -537,6 +538,21 @@ class SMCGains:
     time [s] from ``despin_start``, so the desired velocity stays continuous."""
 
     def __post_init__(self) -> None:
+        # Types first, so that a string from a config ("abc") is named here and not as numpy's
+        # "ufunc 'isfinite' not supported" in the range checks below.
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.type == "bool":
+                if not isinstance(value, bool | np.bool_):
+                    raise ValueError(f"{f.name}: must be true or false, got {value!r}")
+            elif f.type in ("float", "float | None"):
+                optional = f.type == "float | None"
+                if not (
+                    (optional and value is None)
+                    or (isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_))
+                ):
+                    extra = " (or None)" if optional else ""
+                    raise ValueError(f"{f.name}: must be a number{extra}, got {value!r}")
         for name, kind in (("trajectory", SMCTrajectory), ("despin_axes", DespinAxes)):
             value = getattr(self, name)
             if isinstance(value, kind):

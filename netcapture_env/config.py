@@ -13,6 +13,8 @@ import os
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
+import numpy as np
+
 from netcapture_env.actions import ActionMap
 from physics import DEFAULT_DT, PAPER_SCENARIOS, Integrator, NetParams, Scenario
 from physics.simulate import CaptureThresholds
@@ -235,9 +237,11 @@ class NetCaptureConfig:
         _nonneg("max_spin", self.max_spin)
         _nonneg("max_offset", self.max_offset)
         _nonneg("actuator_collision", self.actuator_collision)
-        lo, hi = self.gap_range
-        if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo <= hi):
-            raise ValueError(f"gap_range: must be (lo, hi) with 0 <= lo <= hi [m], got {lo, hi}")
+        gaps = _finite_numbers(self.gap_range, 2)
+        if gaps is None or not 0 <= gaps[0] <= gaps[1]:
+            raise ValueError(
+                f"gap_range: must be (lo, hi) with 0 <= lo <= hi [m], got {self.gap_range!r}"
+            )
         if not isinstance(self.terminate_on_success, bool):
             raise ValueError(
                 f"terminate_on_success: must be True or False, got {self.terminate_on_success!r}"
@@ -261,15 +265,14 @@ class NetCaptureConfig:
         ActionMap(self.action_map, self.action_limit)  # validates both
         if self.obs_mode not in OBS_MODES:
             raise ValueError(f"obs_mode: must be one of {OBS_MODES}, got {self.obs_mode!r}")
-        if not 0.0 < self.enveloped_threshold <= 1.0:
+        thr = self.enveloped_threshold
+        if not (isinstance(thr, int | float) and 0.0 < thr <= 1.0):
             raise ValueError(
                 f"enveloped_threshold: must be in (0, 1], got {self.enveloped_threshold!r}"
             )
         if self.allowable_tension is not None:
             _pos("allowable_tension", self.allowable_tension)
-        if len(self.drag_target_offset) != 3 or not all(
-            math.isfinite(v) for v in self.drag_target_offset
-        ):
+        if _finite_numbers(self.drag_target_offset, 3) is None:
             raise ValueError(
                 f"drag_target_offset: must be 3 finite numbers [m], got {self.drag_target_offset}"
             )
@@ -380,6 +383,16 @@ class NetCaptureConfig:
             rest = {k: v for k, v in kwargs.items() if k != "scenario"}
             return cls.paper(sc, **rest)
         return cls(**kwargs)
+
+
+def _finite_numbers(value: object, n: int) -> np.ndarray | None:
+    """``value`` as ``n`` finite floats (a tuple, YAML's list, an array), or None if it is not
+    that: (0.04,), None, a string."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        return None
+    return arr if arr.shape == (n,) and np.isfinite(arr).all() else None
 
 
 def _pos(name: str, v: float) -> None:

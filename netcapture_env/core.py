@@ -167,6 +167,10 @@ def check_render_mode(render_mode: str | None) -> str | None:
     return render_mode
 
 
+_DEFAULT_SDF_SPACING = NetCaptureConfig.sdf_spacing
+"""The built-in debris library's grid [m] (``NetCaptureConfig``'s default)."""
+
+
 def get_model(
     n_shapes: int,
     sdf_spacing: float,
@@ -274,8 +278,11 @@ class NetCaptureCore:
         self.contact_count = np.zeros(b)
         self.envelopment = np.zeros(b)
         self.parts: dict[str, np.ndarray] = {}
-        if config.debris_mesh is not None:
-            _ = self.model  # a user's mesh is loaded now, so that a broken file fails at make
+        if config.debris_mesh is not None or config.sdf_spacing != _DEFAULT_SDF_SPACING:
+            # A user's mesh, or a user's grid for the built-in debris, is built now, so that a
+            # broken file or a grid too coarse for the debris fails at make (the default library
+            # is built at the first reset: 2.6 s that a make alone should not cost).
+            _ = self.model
 
     # --- pickling: the model (14 MB of SDF grids) is rebuilt from the cache on demand ---------
     def __getstate__(self) -> dict[str, Any]:

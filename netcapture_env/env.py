@@ -142,7 +142,9 @@ class NetCaptureEnv(Env):
     and ``"success"`` only with ``terminate_on_success``. Truncation after ``max_episode_steps``
     steps (240 = 12 s by default; a paper scenario's preset runs the paper's 20 or 22.5 s, which
     ``gymnasium.make`` needs ``max_episode_steps=400`` or ``450`` for: its registered
-    ``TimeLimit`` of 240 steps ends the episode first otherwise). ``info["is_success"]``: the
+    ``TimeLimit`` of 240 steps ends the episode first otherwise). A step after the env's own
+    end without ``reset()`` warns once (Gymnasium's logger, as CartPole does) and goes on from
+    the last state, outside any episode. ``info["is_success"]``: the
     capture, enveloped (E >= 0.7) with the mouth closed (open area <= ``area_max``) and no
     failure (not escaped, no collision, the net intact); with ``success_radius`` set, also the
     debris within it of the drag target.
@@ -192,6 +194,8 @@ class NetCaptureEnv(Env):
         self.observation_space, self.action_space = make_spaces(self.config)
         self.core = NetCaptureCore(self.config, 1)
         self._renderer: Any = None
+        self._ended = False  # a step of this episode returned terminated or truncated
+        self._warned = False  # of a step after that
 
     def __getstate__(self) -> dict[str, Any]:
         d = self.__dict__.copy()
@@ -210,6 +214,7 @@ class NetCaptureEnv(Env):
         super().reset(seed=seed)
         self.core.rngs[0] = self.np_random
         self.core.reset(np.array([0]))
+        self._ended = self._warned = False
         sc = self.core.scenarios[0]
         assert sc is not None
         if self.render_mode == "human":
@@ -221,6 +226,17 @@ class NetCaptureEnv(Env):
         if a.shape != (12,):
             raise ValueError(f"action: expected shape (12,), got {a.shape}")
         a = self.core.validate_actions(a[None])
+        if self._ended and not self._warned:
+            from gymnasium import logger
+
+            # As Gymnasium's own envs do (CartPole): the steps after an episode's end belong to
+            # no episode, and their rewards and flags mean nothing. Once per episode.
+            logger.warn(
+                "NetCapture-v0: step() after the episode ended (terminated or truncated) "
+                "without reset(); the simulation goes on from its last state, outside any "
+                "episode. Call reset() first."
+            )
+            self._warned = True
         out = self.core.step(a)
         terms = {k: float(v[0]) for k, v in out["reward_terms"].items()}
         reward = float(out["reward"][0])
@@ -239,13 +255,9 @@ class NetCaptureEnv(Env):
         }
         if self.render_mode == "human":
             self.render()
-        return (
-            self._obs(),
-            reward,
-            bool(out["terminated"][0]),
-            bool(out["truncated"][0]),
-            info,
-        )
+        terminated, truncated = bool(out["terminated"][0]), bool(out["truncated"][0])
+        self._ended |= terminated or truncated
+        return self._obs(), reward, terminated, truncated, info
 
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:

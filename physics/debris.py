@@ -356,6 +356,15 @@ def _compute_sdf(mesh: trimesh.Trimesh, spacing: float, *, convex: bool) -> SDFG
     axes = [origin[i] + spacing * np.arange(dims[i]) for i in range(3)]
     points = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     phi = _convex_sdf(points, mesh) if convex else _general_sdf(points, mesh)
+    if not (phi < 0.0).any():
+        # Trilinear interpolation between nodes that are all outside is positive everywhere:
+        # the debris would read as outside and the net would pass through it without a word.
+        raise ValueError(
+            f"sdf_spacing: no node of the signed-distance grid lies inside the debris at "
+            f"{spacing} m (its extent {np.round(hi - lo, 6).tolist()} m): it would read as "
+            f"outside everywhere; use a spacing below its thinnest part (the grid's default is "
+            "0.0025 m)"
+        )
     values = phi.reshape(dims)
     values.setflags(write=False)
     origin.setflags(write=False)

@@ -101,6 +101,27 @@ def test_simulate_random_policy(tmp_path: Path) -> None:
     assert s["control"] == "random" and s["fuel_Ns"] > 0.0
 
 
+def test_simulate_seed_reaches_the_random_scenario_and_policy(tmp_path: Path) -> None:
+    """``--seed`` seeds ``--scenario random`` (as ``random:SEED`` does) and the random policy's
+    thrust; where nothing reads it, or a ``random:SEED`` carries its own, it is refused (the
+    table below)."""
+    from train.cli import main
+
+    def summary(name: str, *args: str) -> dict:
+        out = tmp_path / name
+        assert main(["simulate", "--out", str(out), "--no-progress", *args]) == 0
+        return json.loads((out / "summary.json").read_text())
+
+    quick = ["--duration", "0.1", "--dt", "0.05"]
+    assert summary("s3", "--scenario", "random", "--seed", "3", "--no-control", *quick)[
+        "scenario"
+    ] == "random-3"  # fmt: skip
+    assert summary("s0", "--scenario", "random", "--no-control", *quick)["scenario"] == "random-0"
+    fuel = [summary(f"p{k}", "--policy", "random", "--seed", k, *quick)["fuel_Ns"] for k in "01"]
+    assert fuel[0] != fuel[1]
+    assert summary("pd", "--policy", "random", *quick)["fuel_Ns"] == fuel[0]  # the default, 0
+
+
 def test_simulate_takes_the_smc_with_changed_gains(tmp_path: Path) -> None:
     out = tmp_path / "smc"
     r = cli(
@@ -180,6 +201,9 @@ def test_a_large_mesh_runs_on_a_coarser_sdf_grid(tmp_path: Path) -> None:
         (["--dt", "0.03"], "dt: the control_period of 0.05 s is not a whole number of steps"),
         (["--integrator", "reference", "--threads", "sweeps"], "threads: only with --integrator"),
         (["--no-control", "--policy", "random"], "policy: not with --no-control"),
+        (["--seed", "3"], "seed: only with --scenario random or --policy random"),
+        (["--no-control", "--seed", "3", "--scenario", "paper-d"], "the passive policy is"),
+        (["--scenario", "random:7", "--seed", "3"], "seed: --scenario random:7 carries its own"),
     ],
 )
 def test_bad_arguments_exit_2(tmp_path: Path, args: list[str], field: str) -> None:
@@ -265,6 +289,10 @@ def test_a_scenario_or_policy_given_twice_is_refused(
         (["paper", *twice], "scenario: paper-b is given twice"),
         (["ensemble", *twice], "scenario: paper-b is given twice"),
         (["evaluate", "smc", "passive", "smc"], "policies: smc is given twice"),
+        (
+            ["robustness", "--trajectory", "line", "--smc", "bag_depth=0.3,trajectory=line"],
+            "trajectory: given twice (--trajectory line and in --smc",
+        ),
     ):
         out = tmp_path / argv[0]
         assert main([*argv, "--out", str(out), "--no-progress"]) == 2, argv

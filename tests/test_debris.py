@@ -310,6 +310,13 @@ def test_from_mesh_validation(tmp_path) -> None:
         debris_from_mesh(box, mass=1.0, sdf_spacing=0.0)
     with pytest.raises(ValueError, match="sdf_spacing: grid would have"):
         debris_from_mesh(box.copy().apply_scale(1000.0), mass=1.0)  # a mesh "in millimetres"
+    # A grid with no node inside the body: interpolated, it reads as outside everywhere, and
+    # the net went through the debris without a word (1 m cells on the 10 cm debris).
+    coarse = r"sdf_spacing: no node of the signed-distance grid lies inside the debris at 1.0 m"
+    with pytest.raises(ValueError, match=coarse):
+        debris_from_mesh(box, mass=1.0, sdf_spacing=1.0)
+    with pytest.raises(ValueError, match=coarse):
+        random_debris(0, sdf_spacing=1.0)
     broken = tmp_path / "broken.stl"
     broken.write_bytes(np.random.default_rng(0).bytes(1000))
     with pytest.raises(ValueError, match="debris_mesh: cannot read file"):

@@ -132,6 +132,24 @@ def test_config_validation_and_kwargs():
         NetCaptureConfig(render_width=10**6)
     with pytest.raises(ValueError, match=r"render_height: must be an integer in \[16, 4096\]"):
         NetCaptureConfig(render_height=8)
+    # A grid too coarse for the built-in debris fails at make, as a broken mesh does (it was
+    # built at the first reset, and 1 m cells let the net through the debris).
+    with pytest.raises(ValueError, match="sdf_spacing: no node of the signed-distance grid"):
+        NetCaptureEnv(sdf_spacing=1.0, n_shapes=2, net_nodes=6)
+    # gap_range is named whatever its shape (a 1-tuple raised "not enough values to unpack").
+    for gaps in ((0.04,), (0.04, 0.06, 0.1), None, "0.1", (0.1, 0.04), (0.04, float("nan"))):
+        with pytest.raises(ValueError, match=r"gap_range: must be \(lo, hi\) with 0 <= lo <= hi"):
+            NetCaptureConfig(gap_range=gaps)  # type: ignore[arg-type]
+    assert NetCaptureConfig(gap_range=[0.04, 0.04]).gap_range == [0.04, 0.04]  # YAML's list
+    # So are drag_target_offset and enveloped_threshold of the wrong type (a TypeError of
+    # len() or of '<' before).
+    for off in (-1, None, "abc", (0, 0), (0, 0, float("inf")), {"z": -0.3}):
+        with pytest.raises(ValueError, match=r"drag_target_offset: must be 3 finite numbers"):
+            NetCaptureConfig(drag_target_offset=off)  # type: ignore[arg-type]
+    NetCaptureConfig(drag_target_offset=np.array([0.0, 0.0, -0.3]))  # an array is 3 numbers
+    for thr in ("0.7", None, [0.7], 0.0, 1.5):
+        with pytest.raises(ValueError, match=r"enveloped_threshold: must be in \(0, 1\]"):
+            NetCaptureConfig(enveloped_threshold=thr)  # type: ignore[arg-type]
 
 
 # --- observation layout --------------------------------------------------------------------
@@ -312,6 +330,23 @@ def test_reward_terms_sum_exactly_to_reward():
             terms = np.where(done, info["final_info"]["reward_terms"][k], terms)
         total = total + terms
     assert np.array_equal(total, rew)
+
+
+def test_a_step_after_the_episode_ended_warns_once_until_reset():
+    # As Gymnasium's CartPole does: the steps after terminated or truncated belong to no episode.
+    env = NetCaptureEnv(n_shapes=2, net_nodes=6, max_episode_steps=2)
+    zero = np.zeros(12, np.float32)
+    message = r"step\(\) after the episode ended \(terminated or truncated\) without reset"
+    for _ in range(2):  # a second episode: reset clears it
+        env.reset(seed=0)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # no warning within the episode
+            assert env.step(zero)[3] is False and env.step(zero)[3] is True
+        with pytest.warns(UserWarning, match=message):
+            env.step(zero)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # once per episode
+            env.step(zero)
 
 
 @pytest.mark.parametrize(

@@ -4,7 +4,9 @@ The paper's passive scenario a ends with the four actuators colliding and a zero
 within 6.3 s of first contact. Without thrust, the centre-of-mass kinetic energy of net,
 actuators and debris can only fall (tension-only Kelvin-Voigt threads, damped contacts and
 friction dissipate; their stored elastic energy is negligible), which bounds the actuators'
-closing speed: ``physics.metrics.collision_time_bound``.
+closing speed: ``physics.metrics.collision_time_bound``. Through the same contacts, the momentum of
+the whole system changes by exactly the thrust's impulse (Newton's third law in the contact
+passes and the thread solve).
 """
 
 from __future__ import annotations
@@ -63,3 +65,36 @@ def test_energy_never_rises_without_thrust(dt: float) -> None:
         e_max = np.maximum(e_max, metrics.relative_kinetic_energy(model, state))
     assert np.all(e_max <= e0 * (1.0 + 1e-12))
     assert np.all(metrics.relative_kinetic_energy(model, state) < 0.9 * e0)  # contact dissipated
+
+
+def test_contact_and_threads_pass_momentum_on_thrust_adds_exactly_its_impulse() -> None:
+    # Newton's third law through the contact passes (normal, restitution, both frictions) and
+    # the thread solve: over 4 s of the four paper scenarios at the default step, through first
+    # contact (1.0-2.6 s) and the start of the wrap, the momentum of net, actuators and debris
+    # changes by exactly the thrust's impulse, sum(F) dt per step. The thrust is random and
+    # small (0.2 N per axis r.m.s., the SMC's scale), so that it moves the momentum by an amount
+    # the check must account for. Round-off: each step adds a few ulps of the largest momentum
+    # term per body, as in tests/test_physics_net.py's free net.
+    _, model, state = _paper_batch()
+    rng = np.random.default_rng(0)
+
+    def momentum(s):  # (B, 3) [kg m/s]
+        m = model.mass[None, :, None]
+        return (m * s.v).sum(axis=1) + model.debris.mass[s.shape_id][:, None] * s.debris_vel
+
+    p0 = momentum(state)
+    impulse = np.zeros_like(p0)
+    n_steps = round(4.0 / DEFAULT_DT)
+    touched = np.zeros(4, bool)
+    for _ in range(n_steps):
+        state, info = step(model, state, rng.normal(0.0, 0.2, (4, 4, 3)), DEFAULT_DT)
+        impulse += info.thrust.sum(axis=1) * DEFAULT_DT
+        touched[np.unique(info.contacts.env)] = True
+    assert touched.all(), "every scenario must reach contact"
+    m = model.mass[None, :, None]
+    scale = (m * np.abs(state.v)).sum(axis=(1, 2)) + model.debris.mass[state.shape_id] * np.abs(
+        state.debris_vel
+    ).sum(axis=1)
+    bound = n_steps * (model.num_nodes + 1) * 8 * np.finfo(float).eps * scale
+    assert np.all(np.abs(momentum(state) - p0 - impulse).max(axis=1) <= bound)
+    assert np.all(np.abs(impulse).max(axis=1) > 1e3 * bound)  # the thrust's share is not noise

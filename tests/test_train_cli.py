@@ -3,7 +3,8 @@
 Short PPO and SAC runs (2 envs, a few hundred steps) train, save, resume and load; a run sent
 SIGTERM leaves a loadable checkpoint; ``evaluate`` gives one row per policy per suite and the same
 numbers for the same seed. Those three are in the slow set (about 100 s together); the argument
-checks run by default.
+checks run by default, and so does a check that a seed trains the same PPO weights bit for bit,
+in one process or over two (SAC's form of it is slow).
 """
 
 from __future__ import annotations
@@ -407,6 +408,13 @@ def test_residual_smc_is_recorded_in_the_run_config_and_rebuilt_from_it() -> Non
         (["residual_smc.bag_dept=0.3"], r"residual_smc: unknown field\(s\) \['bag_dept'\]"),
         (["residual_smc.bag_depth=-1"], r"residual_smc\.bag_depth: must be finite and > 0"),
         (["residual_smc=3"], "residual_smc: must be a mapping"),
+        # A wrong type is named too (numpy's "ufunc 'isfinite' not supported" before).
+        (["residual_smc.drag_speed=abc"], r"residual_smc\.drag_speed: must be a number, got 'abc'"),
+        (
+            ["residual_smc.bag_depth=[1, 2]"],
+            r"residual_smc\.bag_depth: must be a number \(or None\)",
+        ),
+        (["residual_smc.cancel_tether=3"], r"residual_smc\.cancel_tether: must be true or false"),
     ):
         with pytest.raises(ValueError, match=match):
             load_config("ppo", bad)
@@ -687,3 +695,49 @@ def test_a_model_of_the_dict_observation_trains_and_evaluates(tmp_path: Path) ->
     assert [e["initial_spin_rad_s"] for e in rows] == pytest.approx(
         [e["initial_spin_rad_s"] for e in smc], rel=1e-6
     )
+
+
+@pytest.mark.parametrize("algo", ["ppo", pytest.param("sac", marks=pytest.mark.slow)])
+def test_seeded_training_is_deterministic_and_workers_change_nothing(
+    tmp_path: Path, algo: str
+) -> None:
+    """The same ``--seed`` trains the same weights bit for bit, also with the batch split over
+    two processes (``workers=2``: the README lets ``workers`` change on ``--resume`` because the
+    episodes are the same); another seed trains others, so the comparison can fail. PPO's
+    update and SAC's random warm-up actions and replay sampling both go through the seed (SAC's
+    form is in the slow set: 14 s against PPO's 12)."""
+    import torch
+    from stable_baselines3 import PPO, SAC
+
+    from train.rl import train_command
+
+    small = {
+        "ppo": ["hyperparams.n_steps=16", "hyperparams.batch_size=32", "hyperparams.n_epochs=2"],
+        "sac": [
+            "hyperparams.batch_size=16", "hyperparams.buffer_size=200",
+            "hyperparams.learning_starts=8",
+        ],
+    }[algo]  # fmt: skip
+    items = [
+        "total_timesteps=64", "n_envs=2", "checkpoint_every=64", "env.max_episode_steps=10",
+        "env.net_nodes=6", *small,
+    ]  # fmt: skip
+
+    def weights(name: str, seed: int, *extra: str) -> dict[str, torch.Tensor]:
+        runs = tmp_path / name
+        assert train_command(
+            algo, runs=runs, exp=None, seed=seed, overrides=[*items, *extra], resume=None,
+            progress=False,
+        ) == 0  # fmt: skip
+        (run,) = runs.iterdir()
+        model = {"ppo": PPO, "sac": SAC}[algo].load(str(run / "model.zip"), device="cpu")
+        assert model.num_timesteps == 64
+        return dict(model.policy.state_dict())
+
+    def same(a: dict[str, torch.Tensor], b: dict[str, torch.Tensor]) -> bool:
+        return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+    first = weights("a", 5)
+    assert same(first, weights("b", 5))
+    assert same(first, weights("w", 5, "workers=2"))
+    assert not same(first, weights("c", 6))

@@ -105,7 +105,11 @@ def _setup(args: argparse.Namespace):  # type: ignore[no-untyped-def]
 
     name, _, seed_text = args.scenario.partition(":")
     if name == "random" and (not seed_text or seed_text.isdigit()):
-        scenario = random_scenario(int(seed_text) if seed_text else args.seed)
+        if seed_text and args.seed is not None:
+            raise ValueError(
+                f"seed: --scenario {args.scenario} carries its own seed; give one of the two"
+            )
+        scenario = random_scenario(int(seed_text) if seed_text else (args.seed or 0))
     elif args.scenario in PAPER_SCENARIOS:
         scenario = paper_scenario(args.scenario)
     else:
@@ -155,6 +159,14 @@ def _simulate(args: argparse.Namespace) -> int:
         raise ValueError("threads: only with --integrator xpbd (the reference has no projection)")
     if args.policy is not None and args.no_control:
         raise ValueError("policy: not with --no-control (a passive run has no controller)")
+    policy = "passive" if args.no_control else (args.policy or "smc")
+    # Only a random scenario (random:SEED is checked in _setup) and the random policy draw from
+    # the seed; a seed that nothing reads would leave the user thinking the run was reseeded.
+    if args.seed is not None and not args.scenario.startswith("random") and policy != "random":
+        raise ValueError(
+            f"seed: only with --scenario random or --policy random (--scenario "
+            f"{args.scenario} with the {policy} policy is deterministic)"
+        )
     scenario, model, state = _setup(args)
     threads = ThreadSolver(args.threads or ThreadSolver.DIRECT.value)
     # The sweeps stretch a thread by T dt^2 / m_node: they are meant for 1 ms, not 25 ms.
@@ -163,10 +175,9 @@ def _simulate(args: argparse.Namespace) -> int:
     if dt is None:
         dt = 0.95 * model.reference_dt_max()
     duration = args.duration if args.duration is not None else scenario.duration
-    policy = "passive" if args.no_control else (args.policy or "smc")
     controller = None
     if not args.no_control:
-        controller = _controller(policy, model, scenario, seed=args.seed)
+        controller = _controller(policy, model, scenario, seed=args.seed or 0)
     rec = run(
         model,
         state,
@@ -625,7 +636,13 @@ def _add_scenario_args(s: argparse.ArgumentParser) -> None:
         help="cell of the mesh's signed-distance grid [m] with --debris-mesh (default 0.0025; "
         "a cube over 0.65 m across needs a coarser one)",
     )
-    s.add_argument("--seed", type=_seed_arg, default=0, help="seed of a random scenario / policy")
+    s.add_argument(
+        "--seed",
+        type=_seed_arg,
+        default=None,
+        help="seed of --scenario random and of --policy random (default 0; refused where "
+        "nothing reads it)",
+    )
 
 
 def _add_paper_scenarios(p: argparse.ArgumentParser) -> None:
@@ -784,7 +801,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--trajectory",
         choices=["close_and_drag", "line"],
         default=None,
-        help="the SMC's desired trajectory (agents.SMCTrajectory; default close_and_drag)",
+        help="the SMC's desired trajectory (agents.SMCTrajectory; default close_and_drag; not "
+        "with trajectory= in --smc as well)",
     )
     _add_smc(r)
     _add_net(r)

@@ -666,15 +666,15 @@ def robustness_command(
     """The SMC over ``rates`` spin rates in [0, max_spin] about each body axis, gaps 4 and 10 cm,
     in one batch of 6 x rates; writes robustness.md / .json and robustness.png into ``out``.
     ``smc``: ``agents.SMCGains`` fields changed from their defaults (``KEY=VALUE,...``);
-    ``trajectory``, if given, overrides its trajectory; ``net`` as in ``paper_command``."""
-    from agents import PolicyController, SMCGains, SMCPolicy, SMCTrajectory, smc_gains
+    ``trajectory``, if given, sets its trajectory (not with ``trajectory`` in ``smc`` too); ``net``
+    as in ``paper_command``."""
+    from agents import PolicyController, SMCGains, SMCPolicy, smc_gains
     from physics import DEFAULT_DT, build_model, initial_state, paper_scenario
     from physics.simulate import run
 
-    gains = smc_gains(smc) if smc else SMCGains()
+    given: dict[str, Any] = {} if trajectory is None else {"trajectory": trajectory}
+    gains = smc_gains(smc, **given) if smc else SMCGains(**given)
     net_p = net_params(net)
-    if trajectory is not None:
-        gains = dataclasses.replace(gains, trajectory=SMCTrajectory(trajectory))
     if rates < 2:
         raise ValueError(f"rates: must be >= 2, got {rates}")
     if not (np.isfinite(max_spin) and max_spin > 0):
