@@ -17,6 +17,7 @@ import numpy as np
 
 from netcapture_env.actions import ActionMap
 from physics import DEFAULT_DT, PAPER_SCENARIOS, Integrator, NetParams, Scenario
+from physics.params import check_positive
 from physics.simulate import CaptureThresholds
 from physics.solvers import ThreadSolver
 
@@ -266,7 +267,7 @@ class NetCaptureConfig:
         if self.obs_mode not in OBS_MODES:
             raise ValueError(f"obs_mode: must be one of {OBS_MODES}, got {self.obs_mode!r}")
         thr = self.enveloped_threshold
-        if not (isinstance(thr, int | float) and 0.0 < thr <= 1.0):
+        if isinstance(thr, bool) or not (isinstance(thr, int | float) and 0.0 < thr <= 1.0):
             raise ValueError(
                 f"enveloped_threshold: must be in (0, 1], got {self.enveloped_threshold!r}"
             )
@@ -396,13 +397,13 @@ def _finite_numbers(value: object, n: int) -> np.ndarray | None:
 
 
 def _pos(name: str, v: float) -> None:
-    if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-        raise ValueError(f"{name}: must be a finite number > 0, got {v!r}")
+    # physics' own check: a bool is refused (YAML reads `on` and `yes` as True, which would
+    # pass as 1), a numpy scalar taken.
+    check_positive(name, v)
 
 
 def _nonneg(name: str, v: float) -> None:
-    if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
-        raise ValueError(f"{name}: must be a finite number >= 0, got {v!r}")
+    check_positive(name, v, allow_zero=True)
 
 
 def _int(name: str, v: int, lo: int, hi: int | None = None) -> None:

@@ -147,9 +147,15 @@ def test_config_validation_and_kwargs():
         with pytest.raises(ValueError, match=r"drag_target_offset: must be 3 finite numbers"):
             NetCaptureConfig(drag_target_offset=off)  # type: ignore[arg-type]
     NetCaptureConfig(drag_target_offset=np.array([0.0, 0.0, -0.3]))  # an array is 3 numbers
-    for thr in ("0.7", None, [0.7], 0.0, 1.5):
+    for thr in ("0.7", None, [0.7], 0.0, 1.5, True):
         with pytest.raises(ValueError, match=r"enveloped_threshold: must be in \(0, 1\]"):
             NetCaptureConfig(enveloped_threshold=thr)  # type: ignore[arg-type]
+    # A bool is not a number (YAML reads `on` and `yes` as True, which passed as 1 before), in
+    # the positive fields and the non-negative ones alike; a numpy scalar is one.
+    for field, bound in (("max_time", "> 0"), ("w_tension", ">= 0"), ("failure_penalty", ">= 0")):
+        with pytest.raises(ValueError, match=f"{field}: must be a finite number {bound}, got True"):
+            NetCaptureConfig(**{field: True})
+    assert NetCaptureConfig(max_time=np.float32(6.0)).episode_steps == 120
 
 
 # --- observation layout --------------------------------------------------------------------
