@@ -17,7 +17,6 @@ on the Gymnasium env, its batched vector env and the ``netcapture simulate`` loo
 
 from __future__ import annotations
 
-import numbers
 from dataclasses import asdict, dataclass, field, fields
 from enum import Enum
 from typing import Any
@@ -538,6 +537,8 @@ class SMCGains:
     time [s] from ``despin_start``, so the desired velocity stays continuous."""
 
     def __post_init__(self) -> None:
+        from physics.params import is_number  # here: agents imports without the physics
+
         # Types first, so that a string from a config ("abc") is named here and not as numpy's
         # "ufunc 'isfinite' not supported" in the range checks below.
         for f in fields(self):
@@ -547,10 +548,7 @@ class SMCGains:
                     raise ValueError(f"{f.name}: must be true or false, got {value!r}")
             elif f.type in ("float", "float | None"):
                 optional = f.type == "float | None"
-                if not (
-                    (optional and value is None)
-                    or (isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_))
-                ):
+                if not ((optional and value is None) or is_number(value)):
                     extra = " (or None)" if optional else ""
                     raise ValueError(f"{f.name}: must be a number{extra}, got {value!r}")
         for name, kind in (("trajectory", SMCTrajectory), ("despin_axes", DespinAxes)):

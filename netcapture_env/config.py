@@ -17,7 +17,7 @@ import numpy as np
 
 from netcapture_env.actions import ActionMap
 from physics import DEFAULT_DT, PAPER_SCENARIOS, Integrator, NetParams, Scenario
-from physics.params import check_positive
+from physics.params import check_positive, is_number
 from physics.simulate import CaptureThresholds
 from physics.solvers import ThreadSolver
 
@@ -267,7 +267,7 @@ class NetCaptureConfig:
         if self.obs_mode not in OBS_MODES:
             raise ValueError(f"obs_mode: must be one of {OBS_MODES}, got {self.obs_mode!r}")
         thr = self.enveloped_threshold
-        if isinstance(thr, bool) or not (isinstance(thr, int | float) and 0.0 < thr <= 1.0):
+        if not (is_number(thr) and 0.0 < thr <= 1.0):
             raise ValueError(
                 f"enveloped_threshold: must be in (0, 1], got {self.enveloped_threshold!r}"
             )
@@ -397,9 +397,7 @@ def _finite_numbers(value: object, n: int) -> np.ndarray | None:
 
 
 def _pos(name: str, v: float) -> None:
-    # physics' own check: a bool is refused (YAML reads `on` and `yes` as True, which would
-    # pass as 1), a numpy scalar taken.
-    check_positive(name, v)
+    check_positive(name, v)  # physics' own check: a bool refused, a numpy scalar taken
 
 
 def _nonneg(name: str, v: float) -> None:

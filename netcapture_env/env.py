@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from gymnasium import Env, spaces
+from gymnasium import Env, logger, spaces
 
 from netcapture_env.config import NetCaptureConfig
 from netcapture_env.core import (
@@ -227,8 +227,6 @@ class NetCaptureEnv(Env):
             raise ValueError(f"action: expected shape (12,), got {a.shape}")
         a = self.core.validate_actions(a[None])
         if self._ended and not self._warned:
-            from gymnasium import logger
-
             # As Gymnasium's own envs do (CartPole): the steps after an episode's end belong to
             # no episode, and their rewards and flags mean nothing. Once per episode.
             logger.warn(
@@ -261,8 +259,6 @@ class NetCaptureEnv(Env):
 
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:
-            from gymnasium import logger
-
             logger.warn(
                 "You are calling render method without specifying any render mode. "
                 'Set render_mode="rgb_array" or "human" when making NetCapture-v0.'

@@ -8,6 +8,7 @@ allowed range, before anything is built.
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -19,15 +20,22 @@ __all__ = [
     "NetParams",
     "check_positive",
     "check_seed",
+    "is_number",
 ]
+
+
+def is_number(value: object) -> bool:
+    """Whether ``value`` is a real number (Python's or numpy's) and not a bool: True would read
+    as 1, and YAML reads ``on`` and ``yes`` as True."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_)
 
 
 def check_positive(name: str, value: object, *, allow_zero: bool = False) -> None:
     """Raise ``ValueError`` unless ``value`` is a finite number > 0 (or >= 0); a bool is not
     one (True would read as 1)."""
     ok = False
-    if isinstance(value, int | float | np.floating | np.integer) and not isinstance(value, bool):
-        x = float(value)
+    if is_number(value):
+        x = float(value)  # type: ignore[arg-type]
         ok = math.isfinite(x) and (x >= 0.0 if allow_zero else x > 0.0)
     if not ok:
         bound = ">= 0" if allow_zero else "> 0"

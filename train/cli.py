@@ -105,10 +105,6 @@ def _setup(args: argparse.Namespace):  # type: ignore[no-untyped-def]
 
     name, _, seed_text = args.scenario.partition(":")
     if name == "random" and (not seed_text or seed_text.isdigit()):
-        if seed_text and args.seed is not None:
-            raise ValueError(
-                f"seed: --scenario {args.scenario} carries its own seed; give one of the two"
-            )
         scenario = random_scenario(int(seed_text) if seed_text else (args.seed or 0))
     elif args.scenario in PAPER_SCENARIOS:
         scenario = paper_scenario(args.scenario)
@@ -160,13 +156,19 @@ def _simulate(args: argparse.Namespace) -> int:
     if args.policy is not None and args.no_control:
         raise ValueError("policy: not with --no-control (a passive run has no controller)")
     policy = "passive" if args.no_control else (args.policy or "smc")
-    # Only a random scenario (random:SEED is checked in _setup) and the random policy draw from
-    # the seed; a seed that nothing reads would leave the user thinking the run was reseeded.
-    if args.seed is not None and not args.scenario.startswith("random") and policy != "random":
-        raise ValueError(
-            f"seed: only with --scenario random or --policy random (--scenario "
-            f"{args.scenario} with the {policy} policy is deterministic)"
-        )
+    # Only --scenario random and the random policy draw from the seed; a seed that nothing reads
+    # (or that random:SEED overrides) would leave the user thinking the run was reseeded.
+    if args.seed is not None:
+        name, _, own_seed = args.scenario.partition(":")
+        if name == "random" and own_seed:
+            raise ValueError(
+                f"seed: --scenario {args.scenario} carries its own seed; give one of the two"
+            )
+        if name != "random" and policy != "random":
+            raise ValueError(
+                f"seed: only with --scenario random or --policy random (--scenario "
+                f"{args.scenario} with the {policy} policy is deterministic)"
+            )
     scenario, model, state = _setup(args)
     threads = ThreadSolver(args.threads or ThreadSolver.DIRECT.value)
     # The sweeps stretch a thread by T dt^2 / m_node: they are meant for 1 ms, not 25 ms.
