@@ -17,7 +17,7 @@ import numpy as np
 
 from netcapture_env.actions import ActionMap
 from physics import DEFAULT_DT, PAPER_SCENARIOS, Integrator, NetParams, Scenario
-from physics.params import check_positive, is_number
+from physics.params import check_int, check_positive, is_number
 from physics.simulate import CaptureThresholds
 from physics.solvers import ThreadSolver
 
@@ -205,9 +205,9 @@ class NetCaptureConfig:
                 )
         elif not isinstance(self.scenario, Scenario):
             raise ValueError(f"scenario: must be a str or Scenario, got {self.scenario!r}")
-        _int("n_shapes", self.n_shapes, 1)
-        _int("net_nodes", self.net_nodes, 4)
-        _pos("youngs_modulus", self.youngs_modulus)
+        check_int("n_shapes", self.n_shapes, 1)
+        check_int("net_nodes", self.net_nodes, 4)
+        check_positive("youngs_modulus", self.youngs_modulus)
         if self.debris_mesh is not None:
             if not isinstance(self.debris_mesh, str) or not os.path.isfile(self.debris_mesh):
                 raise ValueError(f"debris_mesh: no such file: {self.debris_mesh!r}")
@@ -216,7 +216,7 @@ class NetCaptureConfig:
         if self.debris_mass is not None:
             if self.debris_mesh is None:
                 raise ValueError("debris_mass: only with debris_mesh")
-            _pos("debris_mass", self.debris_mass)
+            check_positive("debris_mass", self.debris_mass)
         sc = self.scenario
         if isinstance(sc, Scenario) and not 0 <= sc.shape_seed < self.library_size:
             raise ValueError(
@@ -232,9 +232,9 @@ class NetCaptureConfig:
             "area_min",
             "area_max",
         ):
-            _pos(name, getattr(self, name))
+            check_positive(name, getattr(self, name))
         if self.success_radius is not None:
-            _pos("success_radius", self.success_radius)
+            check_positive("success_radius", self.success_radius)
         _nonneg("max_spin", self.max_spin)
         _nonneg("max_offset", self.max_offset)
         _nonneg("actuator_collision", self.actuator_collision)
@@ -248,11 +248,11 @@ class NetCaptureConfig:
                 f"terminate_on_success: must be True or False, got {self.terminate_on_success!r}"
             )
         if self.substeps is not None:
-            _int("substeps", self.substeps, 1)
+            check_int("substeps", self.substeps, 1)
         if self.max_episode_steps is not None:
-            _int("max_episode_steps", self.max_episode_steps, 1)
+            check_int("max_episode_steps", self.max_episode_steps, 1)
         if self.iterations is not None:
-            _int("iterations", self.iterations, 1)
+            check_int("iterations", self.iterations, 1)
         if self.thread_solver not in [t.value for t in ThreadSolver]:
             raise ValueError(
                 f"thread_solver: must be one of {[t.value for t in ThreadSolver]}, "
@@ -272,7 +272,7 @@ class NetCaptureConfig:
                 f"enveloped_threshold: must be in (0, 1], got {self.enveloped_threshold!r}"
             )
         if self.allowable_tension is not None:
-            _pos("allowable_tension", self.allowable_tension)
+            check_positive("allowable_tension", self.allowable_tension)
         if _finite_numbers(self.drag_target_offset, 3) is None:
             raise ValueError(
                 f"drag_target_offset: must be 3 finite numbers [m], got {self.drag_target_offset}"
@@ -293,8 +293,8 @@ class NetCaptureConfig:
                 f"area_min: must be below area_max ({self.area_max}), got {self.area_min}"
             )
         # 4096 px: a 4K frame; render_width=10**6 drew a 1.4 GB frame without a word.
-        _int("render_width", self.render_width, 16, MAX_RENDER_PX)
-        _int("render_height", self.render_height, 16, MAX_RENDER_PX)
+        check_int("render_width", self.render_width, 16, MAX_RENDER_PX)
+        check_int("render_height", self.render_height, 16, MAX_RENDER_PX)
 
     # --- Derived ----------------------------------------------------------------------------
     @property
@@ -389,22 +389,16 @@ class NetCaptureConfig:
 def _finite_numbers(value: object, n: int) -> np.ndarray | None:
     """``value`` as ``n`` finite floats (a tuple, YAML's list, an array), or None if it is not
     that: (0.04,), None, a string."""
+    if isinstance(value, list | tuple) and not all(is_number(x) for x in value):
+        return None  # a bool (YAML's on/yes) would read as 1.0, a string as its number
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
         return None
+    if np.asarray(value).dtype == bool:
+        return None
     return arr if arr.shape == (n,) and np.isfinite(arr).all() else None
-
-
-def _pos(name: str, v: float) -> None:
-    check_positive(name, v)  # physics' own check: a bool refused, a numpy scalar taken
 
 
 def _nonneg(name: str, v: float) -> None:
     check_positive(name, v, allow_zero=True)
-
-
-def _int(name: str, v: int, lo: int, hi: int | None = None) -> None:
-    if isinstance(v, bool) or not isinstance(v, int) or v < lo or (hi is not None and v > hi):
-        limits = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
-        raise ValueError(f"{name}: must be an integer {limits}, got {v!r}")

@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 from gymnasium.error import DependencyNotInstalled
 
-from netcapture_env.config import _int, _pos
 from physics import Model
+from physics.params import check_int, check_positive
 from physics.rigid import quat_to_matrix
 
 __all__ = ["Renderer", "record_episode"]
@@ -156,9 +156,9 @@ def record_episode(
     if not path.parent.is_dir():
         raise ValueError(f"path: the folder {path.parent} does not exist")
     if fps is not None:
-        _pos("fps", fps)
+        check_positive("fps", fps)
     if max_steps is not None:
-        _int("max_steps", max_steps, 1)
+        check_int("max_steps", max_steps, 1)
     obs, info = env.reset(seed=seed)
     frames = [env.render()]
     total, steps = 0.0, 0

@@ -52,6 +52,7 @@ from netcapture_env.vector import (
     reset_mask,
     set_up_batch,
 )
+from physics.params import check_int
 
 __all__ = ["ShardedNetCaptureVectorEnv", "shard_sizes"]
 
@@ -181,8 +182,8 @@ class ShardedNetCaptureVectorEnv(VectorEnv):
     ):
         set_up_batch(self, num_envs, config, render_mode, kwargs, autoreset_mode)
         self._ended = np.zeros(num_envs, dtype=bool)  # as NetCaptureVectorEnv's
-        if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-            raise ValueError(f"workers: must be an integer >= 1, got {workers!r}")
+        check_int("workers", workers, 1)
+        workers = int(workers)
         if workers > num_envs:
             raise ValueError(f"workers: must be at most num_envs = {num_envs}, got {workers}")
         methods = mp.get_all_start_methods()

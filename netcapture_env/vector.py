@@ -41,6 +41,7 @@ from netcapture_env.core import (
     check_reset_options,
 )
 from netcapture_env.env import make_spaces, render_env
+from physics.params import check_int
 from physics.solvers import as_choice
 
 __all__ = ["NetCaptureVectorEnv"]
@@ -67,11 +68,10 @@ def set_up_batch(
 ) -> None:
     """A batched env's checked ``num_envs``, ``config``, ``render_mode``, ``autoreset_mode``,
     ``metadata`` and spaces (ValueError / TypeError naming the field otherwise)."""
-    if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
-        raise ValueError(f"num_envs: must be an integer >= 1, got {num_envs!r}")
+    check_int("num_envs", num_envs, 1)
     env.autoreset_mode = as_choice(AutoresetMode, autoreset_mode, "autoreset_mode")
     env.config = NetCaptureConfig.from_kwargs(config, **kwargs)
-    env.num_envs = num_envs
+    env.num_envs = int(num_envs)  # a numpy integer taken, stored as Python's
     env.render_mode = check_render_mode(render_mode)
     env.metadata = {
         **type(env).metadata,

@@ -18,6 +18,7 @@ __all__ = [
     "ContactParams",
     "HookParams",
     "NetParams",
+    "check_int",
     "check_positive",
     "check_seed",
     "is_number",
@@ -42,6 +43,15 @@ def check_positive(name: str, value: object, *, allow_zero: bool = False) -> Non
         raise ValueError(f"{name}: must be a finite number {bound}, got {value!r}")
 
 
+def check_int(name: str, value: object, lo: int, hi: int | None = None) -> None:
+    """Raise ``ValueError`` unless ``value`` is an integer (Python's or numpy's; a bool is not
+    one) in ``[lo, hi]`` (``hi=None``: no upper bound)."""
+    ok = isinstance(value, int | np.integer) and not isinstance(value, bool)
+    if not (ok and value >= lo and (hi is None or value <= hi)):  # type: ignore[operator]
+        limits = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
+        raise ValueError(f"{name}: must be an integer {limits}, got {value!r}")
+
+
 def check_seed(name: str, value: object, *, optional: bool = False) -> None:
     """Raise ``ValueError`` unless ``value`` is an integer >= 0 (numpy's seeds; a bool is not
     one), or None where ``optional``: named here rather than by numpy's "expected non-negative
@@ -54,7 +64,7 @@ def check_seed(name: str, value: object, *, optional: bool = False) -> None:
 
 
 def _check_range(name: str, value: float, lo: float, hi: float, *, lo_open: bool = False) -> None:
-    ok = isinstance(value, int | float | np.floating | np.integer) and math.isfinite(float(value))
+    ok = is_number(value) and math.isfinite(float(value))
     if ok:
         v = float(value)
         ok = (v > lo if lo_open else v >= lo) and v <= hi

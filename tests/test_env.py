@@ -156,6 +156,20 @@ def test_config_validation_and_kwargs():
         with pytest.raises(ValueError, match=f"{field}: must be a finite number {bound}, got True"):
             NetCaptureConfig(**{field: True})
     assert NetCaptureConfig(max_time=np.float32(6.0)).episode_steps == 120
+    # Nor inside a tuple (gap_range=[on, 0.1] read as [1.0, 0.1] m), and a string there is not
+    # its number; an integer field takes numpy's integers (a sweep's np.arange) but no bool.
+    for gaps in ((True, 2.0), [0.0, "0.1"], np.array([False, True])):
+        with pytest.raises(ValueError, match=r"gap_range: must be \(lo, hi\)"):
+            NetCaptureConfig(gap_range=gaps)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"drag_target_offset: must be 3 finite numbers"):
+        NetCaptureConfig(drag_target_offset=(0.0, 0.0, True))  # type: ignore[arg-type]
+    assert NetCaptureConfig(gap_range=np.array([0.04, 0.1])).gap_range is not None
+    assert NetCaptureConfig(net_nodes=np.int64(8)).net_nodes == 8
+    for field in ("net_nodes", "n_shapes", "substeps"):
+        with pytest.raises(ValueError, match=f"{field}: must be an integer >= .*, got True"):
+            NetCaptureConfig(**{field: True})
+    with pytest.raises(ValueError, match=r"n_shapes: must be an integer >= 1, got 2.0"):
+        NetCaptureConfig(n_shapes=2.0)  # type: ignore[arg-type]
 
 
 # --- observation layout --------------------------------------------------------------------
@@ -285,6 +299,15 @@ def _compare_vector_to_singles(b: int, n_steps: int, seed: int):
 
 def test_vector_num_envs_1_equals_single_env():
     _compare_vector_to_singles(1, 30, seed=11)
+
+
+def test_vector_num_envs_is_an_integer():
+    for bad in (0, True, 2.0, "2"):
+        with pytest.raises(ValueError, match="num_envs: must be an integer >= 1"):
+            NetCaptureVectorEnv(num_envs=bad, **FAST)  # type: ignore[arg-type]
+    venv = NetCaptureVectorEnv(num_envs=np.int64(2), **FAST)  # numpy's, as from np.arange
+    assert type(venv.num_envs) is int and venv.reset(seed=0)[0].shape[0] == 2
+    venv.close()
 
 
 def test_batch_equals_single_envs():

@@ -177,6 +177,7 @@ def test_xpbd_energy_never_grows_in_a_passive_free_net():
         ({"side": 0.61}, "net.side"),
         ({"damping_ratio": -0.1}, "net.damping_ratio"),
         ({"youngs_modulus": 0.0}, "net.youngs_modulus"),
+        ({"damping_ratio": True}, "net.damping_ratio"),  # a bool is not a ratio (True read 1)
     ],
 )
 def test_invalid_net_parameters_name_the_field(kwargs, field):
@@ -192,6 +193,7 @@ def test_invalid_net_parameters_name_the_field(kwargs, field):
         ({"mu_static": 0.5, "mu_dynamic": 0.8}, "contact.mu_dynamic"),
         ({"samples_per_thread": -1}, "contact.samples_per_thread"),
         ({"v_max": 0.0}, "contact.v_max"),
+        ({"restitution": True}, "contact.restitution"),
     ],
 )
 def test_invalid_contact_parameters_name_the_field(kwargs, field):
