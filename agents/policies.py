@@ -4,6 +4,7 @@ Every policy maps observations to actions with one interface::
 
     action = policy.act(obs)   # obs (120,) -> (12,), or obs (B, 120) -> (B, 12); float32
     policy.reset(mask=None)    # forget per-env state (all envs, or those where mask is True)
+    policy.predict(obs, episode_start=dones)  # stable-baselines3's form: (action, None)
 
 An action is what NetCapture-v0 takes: the thrust of the four actuators, (4, 3) row-major in
 actuator order, in the net's initial frame, through the env's action map
@@ -75,6 +76,37 @@ class Policy:
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         return self.act(obs)
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, None]:
+        """stable-baselines3's policy interface, so that its tools take a scripted policy as
+        they take a trained model (``evaluate_policy(SMCPolicy(), SB3NetCaptureVecEnv(...))``):
+        ``(actions, None)``. The envs where ``episode_start`` is True (shape (B,), SB3's
+        ``dones`` of the step before) are reset first, as an SB3 VecEnv resets them itself (the
+        SMC would also notice the new episode from its clock going back; a subclass's own
+        per-env state need not). ``state`` must be None (no recurrent state) and
+        ``deterministic`` changes nothing (only ``RandomPolicy`` draws, from its own seed)."""
+        if state is not None:
+            raise ValueError(f"state: must be None (no recurrent state), got {type(state)}")
+        o, single = _as_batch(observation)
+        if episode_start is not None:
+            start = np.asarray(episode_start)
+            if start.shape not in ((o.shape[0],), ()) or start.dtype.kind not in "biuf":
+                raise ValueError(
+                    f"episode_start: expected a ({o.shape[0]},) bool array, got {start!r}"
+                )
+            start = np.broadcast_to(start.astype(bool), (o.shape[0],))
+            if start.all():
+                self.reset()
+            elif start.any():
+                self.reset(start)
+        a = self.act(o)
+        return (a[0] if single else a), None
 
 
 class PassivePolicy(Policy):

@@ -829,6 +829,55 @@ def test_sb3_vecenv_on_the_batched_netcapture_env() -> None:
     venv.close()
 
 
+def test_scripted_policies_take_sb3s_predict_and_evaluate_policy() -> None:
+    """``Policy.predict`` is SB3's form: ``evaluate_policy`` runs the SMC on the SB3 wrapper and
+    gets the returns of the plain ``act`` loop on the Gymnasium vector env, bit for bit."""
+    pytest.importorskip("stable_baselines3")
+    ne = pytest.importorskip("netcapture_env")
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    from agents.sb3_vec_env import SB3NetCaptureVecEnv
+
+    kw = {"num_envs": 2, "scenario": "paper-a", "max_episode_steps": 50}  # contact at ~1 s
+    vec = ne.NetCaptureVectorEnv(**kw)
+    smc, obs = SMCPolicy(), vec.reset(seed=0)[0]
+    ret, thrust = np.zeros(2), 0.0
+    for _ in range(50):
+        a = smc.act(obs)
+        thrust = max(thrust, float(np.abs(smc.action_map.thrust(a)).max()))
+        obs, r, *_ = vec.step(a)
+        ret += r.astype(np.float32)  # SB3's VecEnv rewards are float32
+    assert thrust > 0.01  # the SMC acted: the comparison is not of zero actions
+    venv = SB3NetCaptureVecEnv(ne.NetCaptureVectorEnv(**kw))
+    venv.seed(0)
+    rets, lens = evaluate_policy(
+        SMCPolicy(), venv, n_eval_episodes=2, return_episode_rewards=True, warn=False
+    )
+    assert lens == [50, 50] and np.array_equal(np.sort(rets), np.sort(ret))
+    venv.close()
+
+    class Counting(PassivePolicy):  # per-env state that only a reset forgets
+        n = np.zeros(0)
+
+        def reset(self, mask: np.ndarray | None = None) -> None:
+            self.n = np.zeros(2) if mask is None else np.where(mask, 0, self.n)
+
+        def act(self, obs: np.ndarray) -> np.ndarray:
+            self.n = self.n + 1
+            return np.repeat(self.n[:, None], 12, axis=1).astype(np.float32)
+
+    p, o = Counting(), make_obs(2)
+    assert p.predict(o, episode_start=np.ones(2, bool))[0][:, 0].tolist() == [1, 1]
+    assert p.predict(o, episode_start=np.zeros(2, bool))[0][:, 0].tolist() == [2, 2]
+    a, state = p.predict(o, episode_start=np.array([False, True]))
+    assert a[:, 0].tolist() == [3, 1] and state is None
+    assert p.predict(o[0])[0].shape == (12,)  # one observation, no episode_start
+    with pytest.raises(ValueError, match="state: must be None"):
+        p.predict(o, state=(np.zeros(1),))
+    with pytest.raises(ValueError, match=r"episode_start: expected a \(2,\) bool array"):
+        p.predict(o, episode_start=np.ones(3, bool))
+
+
 @pytest.mark.slow
 def test_sb3_ppo_runs_on_the_wrapper() -> None:
     pytest.importorskip("torch")
