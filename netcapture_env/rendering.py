@@ -9,6 +9,7 @@ global state); ``human`` opens a pyplot window.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -148,7 +149,12 @@ def record_episode(
     if getattr(env, "render_mode", None) != "rgb_array":
         raise ValueError(f"env.render_mode: must be 'rgb_array', got {env.render_mode!r}")
     # Checked before the episode runs: each of these used to fail only when the frames were
-    # written (fps=0 was taken as the default in silence).
+    # written (fps=0 was taken as the default in silence), or deep in pathlib where the policy
+    # and the path were given the wrong way round.
+    if not callable(policy_fn):
+        raise ValueError(f"policy_fn: must be a callable obs -> action, got {policy_fn!r}")
+    if not isinstance(path, str | os.PathLike):
+        raise ValueError(f"path: must be a str or a path (.gif, .mp4, ...), got {path!r}")
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in (".gif", *_VIDEO):

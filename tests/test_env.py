@@ -563,6 +563,11 @@ def test_record_episode_gif(tmp_path):
     ):
         with pytest.raises(ValueError, match=message):
             ne.record_episode(env, never, tmp_path / path, seed=0, **kwargs)
+    # The policy and the path the wrong way round (a TypeError from pathlib before).
+    with pytest.raises(ValueError, match="policy_fn: must be a callable obs -> action"):
+        ne.record_episode(env, str(tmp_path / "ep.gif"), never)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"path: must be a str or a path \(.gif"):
+        ne.record_episode(env, never, never)  # type: ignore[arg-type]
 
 
 # --- packaging -----------------------------------------------------------------------------
