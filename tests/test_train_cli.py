@@ -193,8 +193,24 @@ def test_train_rejects_bad_config(tmp_path: Path) -> None:
         _actor(str(tmp_path / "empty"), 0)
     from train.rl import train_command
 
-    with pytest.raises(ValueError, match=r"seed: must be an integer in \[0, 4294967295\]"):
-        train_command("ppo", runs=tmp_path / "r", exp=None, seed=-1, overrides=[], resume=None)
+    for bad in (-1, True, 2**32, 1.0):
+        with pytest.raises(ValueError, match=r"seed: must be an integer in \[0, 4294967295\]"):
+            train_command("ppo", runs=tmp_path / "r", exp=None, seed=bad, overrides=[], resume=None)
+    # evaluate's integers are named before any policy loads (seed=-1 got numpy's "expected
+    # non-negative integer", episodes=True was taken as 1); nothing is written.
+    from train.rl import evaluate_command
+
+    for field, kwargs in (
+        ("episodes", {"episodes": True}),
+        ("episodes", {"episodes": -1}),
+        ("seed", {"seed": -1}),
+        ("seed", {"seed": 0.5}),
+        ("workers", {"workers": 0}),
+    ):
+        args = {"episodes": 0, "seed": 0, "workers": 1, **kwargs}
+        with pytest.raises(ValueError, match=f"{field}: must be an integer"):
+            evaluate_command(["passive"], out=tmp_path / "ev", as_json=True, plots=False, **args)
+    assert not (tmp_path / "ev").exists()
     # The experiment name is one field of one folder name: {env}__{exp}__{seed}__{time}.
     for exp in ("a/b", "../up", "x__y", "", "-x"):
         with pytest.raises(ValueError, match="exp: must be letters, digits"):

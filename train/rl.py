@@ -598,11 +598,12 @@ def train_command(
     import yaml
     from stable_baselines3 import PPO, SAC
 
+    from physics.params import check_int
+
     algos: dict[str, Any] = {"ppo": PPO, "sac": SAC}
-    if seed is not None and (
-        isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= SEED_MAX
-    ):
-        raise ValueError(f"seed: must be an integer in [0, {SEED_MAX}], got {seed!r}")
+    if seed is not None:
+        check_int("seed", seed, 0, SEED_MAX)
+        seed = int(seed)  # numpy's integer taken, written to config.yaml as Python's
     if resume is not None:
         run = Path(resume)
         if not (run / "config.yaml").is_file():
@@ -1057,10 +1058,15 @@ def evaluate_command(
     for k, spec in enumerate(policies):
         if spec in policies[:k]:  # the same suite again: twice the time for a duplicate row
             raise ValueError(f"policies: {spec} is given twice")
-    if episodes < 0:
-        raise ValueError(f"episodes: must be >= 0, got {episodes}")
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"workers: must be an integer >= 1, got {workers!r}")
+    from physics.params import check_int
+
+    # Named here, before any policy loads (seed=-1 got numpy's "expected non-negative
+    # integer", episodes=True was taken as 1); numpy's integers are taken, and written to
+    # evaluation.json as Python's.
+    check_int("episodes", episodes, 0)
+    check_int("seed", seed, 0, SEED_MAX)
+    check_int("workers", workers, 1)
+    episodes, seed, workers = int(episodes), int(seed), int(workers)
     _check_env_kwargs(env_kwargs or {}, option="--env")
     if "scenario" in (env_kwargs or {}):
         # The suite is its scenarios: --env scenario=paper-a ran paper-a as every "random" episode.
