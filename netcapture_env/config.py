@@ -392,11 +392,12 @@ def _finite_numbers(value: object, n: int) -> np.ndarray | None:
     if isinstance(value, list | tuple) and not all(is_number(x) for x in value):
         return None  # a bool (YAML's on/yes) would read as 1.0, a string as its number
     try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
+        arr = np.asarray(value)
+    except ValueError:  # a ragged nesting
         return None
-    if np.asarray(value).dtype == bool:
+    if arr.dtype.kind not in "iuf":  # an array of bools or strings, None, a dict
         return None
+    arr = arr.astype(float)
     return arr if arr.shape == (n,) and np.isfinite(arr).all() else None
 
 

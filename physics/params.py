@@ -43,24 +43,25 @@ def check_positive(name: str, value: object, *, allow_zero: bool = False) -> Non
         raise ValueError(f"{name}: must be a finite number {bound}, got {value!r}")
 
 
-def check_int(name: str, value: object, lo: int, hi: int | None = None) -> None:
+def check_int(
+    name: str, value: object, lo: int, hi: int | None = None, *, optional: bool = False
+) -> None:
     """Raise ``ValueError`` unless ``value`` is an integer (Python's or numpy's; a bool is not
-    one) in ``[lo, hi]`` (``hi=None``: no upper bound)."""
+    one) in ``[lo, hi]`` (``hi=None``: no upper bound), or None where ``optional``."""
+    if optional and value is None:
+        return
     ok = isinstance(value, int | np.integer) and not isinstance(value, bool)
     if not (ok and value >= lo and (hi is None or value <= hi)):  # type: ignore[operator]
         limits = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
-        raise ValueError(f"{name}: must be an integer {limits}, got {value!r}")
+        extra = " or None" if optional else ""
+        raise ValueError(f"{name}: must be an integer {limits}{extra}, got {value!r}")
 
 
 def check_seed(name: str, value: object, *, optional: bool = False) -> None:
     """Raise ``ValueError`` unless ``value`` is an integer >= 0 (numpy's seeds; a bool is not
     one), or None where ``optional``: named here rather than by numpy's "expected non-negative
     integer"."""
-    if optional and value is None:
-        return
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 0:
-        extra = " or None" if optional else ""
-        raise ValueError(f"{name}: must be an integer >= 0{extra}, got {value!r}")
+    check_int(name, value, 0, optional=optional)
 
 
 def _check_range(name: str, value: float, lo: float, hi: float, *, lo_open: bool = False) -> None:

@@ -158,7 +158,7 @@ def test_config_validation_and_kwargs():
     assert NetCaptureConfig(max_time=np.float32(6.0)).episode_steps == 120
     # Nor inside a tuple (gap_range=[on, 0.1] read as [1.0, 0.1] m), and a string there is not
     # its number; an integer field takes numpy's integers (a sweep's np.arange) but no bool.
-    for gaps in ((True, 2.0), [0.0, "0.1"], np.array([False, True])):
+    for gaps in ((True, 2.0), [0.0, "0.1"], np.array([False, True]), np.array(["0", "0.1"])):
         with pytest.raises(ValueError, match=r"gap_range: must be \(lo, hi\)"):
             NetCaptureConfig(gap_range=gaps)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match=r"drag_target_offset: must be 3 finite numbers"):
