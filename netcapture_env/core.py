@@ -241,7 +241,15 @@ def validate_actions(actions: Any, num_envs: int) -> np.ndarray:
     if a.shape != (num_envs, 12):
         raise ValueError(f"action: expected shape {(num_envs, 12)}, got {np.shape(actions)}")
     if not np.isfinite(a).all():
-        raise ValueError("action: must be finite (no NaN or inf)")
+        # Name the first bad entry: in a batch of 64 the user must find which env sent it.
+        bad = np.argwhere(~np.isfinite(a))
+        i, j = (int(k) for k in bad[0])
+        where = f"component {j}" if num_envs == 1 else f"env {i}, component {j}"
+        raise ValueError(
+            f"action: must be finite (no NaN or inf); "
+            f"{'1 entry is' if len(bad) == 1 else f'{len(bad)} entries are'} not, the first "
+            f"{a[i, j]} at {where}"
+        )
     return a
 
 

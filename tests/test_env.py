@@ -413,7 +413,7 @@ def test_vector_bad_action_raises():
         venv.step(np.zeros((3, 12), np.float32))
     bad = np.zeros((2, 12), np.float32)
     bad[1, 4] = np.nan
-    with pytest.raises(ValueError, match="action"):
+    with pytest.raises(ValueError, match=r"1 entry is not, the first nan at env 1, component 4"):
         venv.step(bad)
     assert np.array_equal(venv.core.state.x, x)
 

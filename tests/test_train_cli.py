@@ -757,3 +757,25 @@ def test_seeded_training_is_deterministic_and_workers_change_nothing(
     assert same(first, weights("b", 5))
     assert same(first, weights("w", 5, "workers=2"))
     assert not same(first, weights("c", 6))
+
+
+def test_train_says_why_it_stops_past_total_timesteps(tmp_path: Path, capsys) -> None:
+    """SB3's PPO checks ``total_timesteps`` only between rollouts of ``n_steps x n_envs``: 40
+    asked with rollouts of 2 x 16 = 32 ends at 64, and the closing line says why."""
+    from stable_baselines3 import PPO
+
+    from train.rl import train_command
+
+    items = [
+        "total_timesteps=40", "n_envs=2", "checkpoint_every=64", "env.max_episode_steps=10",
+        "env.net_nodes=6", "hyperparams.n_steps=16", "hyperparams.batch_size=32",
+        "hyperparams.n_epochs=1",
+    ]  # fmt: skip
+    code = train_command(
+        "ppo", runs=tmp_path, exp=None, seed=0, overrides=items, resume=None, progress=False
+    )
+    assert code == 0
+    (run,) = tmp_path.iterdir()
+    assert PPO.load(str(run / "model.zip"), device="cpu").num_timesteps == 64
+    err = capsys.readouterr().err
+    assert "done at 64 steps (total_timesteps 40: PPO collects n_steps x n_envs = 32 steps" in err

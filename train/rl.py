@@ -688,7 +688,16 @@ def train_command(
     venv.close()
     learning_curve(run)
     state = "stopped" if stop["now"] else "done"
-    print(f"train: {state} at {model.num_timesteps} steps; run folder {run}", file=sys.stderr)
+    past = ""
+    if model.num_timesteps > total and model.num_timesteps > start:
+        # SB3 checks total_timesteps only between rollouts: say why the count is past it.
+        unit = (
+            f"PPO collects n_steps x n_envs = {model.n_steps * venv.num_envs} steps a rollout"
+            if algo == "ppo"
+            else f"{algo.upper()} collects whole rollouts of {venv.num_envs} envs"
+        )
+        past = f" (total_timesteps {total}: {unit})"
+    print(f"train: {state} at {model.num_timesteps} steps{past}; run folder {run}", file=sys.stderr)
     print(str(run))
     return 0
 
