@@ -197,6 +197,8 @@ class ShardedNetCaptureVectorEnv(VectorEnv):
         self._procs: list[Any] = []
         self._closed_workers = False
         self._started = False  # whether every env has been reset once
+        self._start_method = start_method
+        self._starting = True  # a worker lost now is most often a script without a main guard
         ctx: Any = mp.get_context(start_method)
         try:
             for size in self.sizes:
@@ -214,6 +216,7 @@ class ShardedNetCaptureVectorEnv(VectorEnv):
         except BaseException:
             self._stop_workers()
             raise
+        self._starting = False
 
     # --- plumbing ------------------------------------------------------------------------------
     def _slices(self) -> list[slice]:
@@ -224,9 +227,20 @@ class ShardedNetCaptureVectorEnv(VectorEnv):
         try:
             status, data = self._remotes[k].recv()
         except EOFError:
+            proc = self._procs[k]
+            proc.join(timeout=1.0)  # its exit code, where it has one
+            hint = ""
+            if self._starting and self._start_method != "fork":
+                # A script that makes the env at its top level makes it again in each worker,
+                # which imports the main module; Python refuses that child's own workers.
+                hint = (
+                    f". With the {self._start_method!r} start method each worker imports the "
+                    "main module: in a script, make the env under "
+                    "'if __name__ == \"__main__\":' (Python's error above, if any, says so)"
+                )
             raise RuntimeError(
-                f"ShardedNetCaptureVectorEnv: worker {k} (pid {self._procs[k].pid}) ended "
-                f"unexpectedly (exit code {self._procs[k].exitcode})"
+                f"ShardedNetCaptureVectorEnv: worker {k} (pid {proc.pid}) ended "
+                f"unexpectedly (exit code {proc.exitcode}){hint}"
             ) from None
         if status == "error":
             raise data from RuntimeError(

@@ -203,3 +203,32 @@ def test_training_config_workers() -> None:
     finally:
         two.close()
         one.close()
+
+
+def test_a_script_without_a_main_guard_is_told_to_add_one(tmp_path: Path) -> None:
+    """The README's snippet run as a script: with ``forkserver`` (or ``spawn``) each worker
+    imports the main module, so a script that makes the env at its top level makes it again in
+    every worker, which Python refuses. The error names the cause and the fix; the same script
+    under ``if __name__ == "__main__":`` runs."""
+    import subprocess
+    import sys
+
+    body = (
+        "import netcapture_env\n"
+        "venv = netcapture_env.ShardedNetCaptureVectorEnv(num_envs=2, workers=2, net_nodes=6, "
+        "n_shapes=1)\n"
+        "print(venv.reset(seed=0)[0].shape)\n"
+        "venv.close()\n"
+    )
+    bare = tmp_path / "bare.py"
+    bare.write_text(body)
+    r = subprocess.run([sys.executable, str(bare)], capture_output=True, text=True, timeout=120)
+    assert r.returncode != 0
+    assert "ended unexpectedly" in r.stderr
+    assert "make the env under 'if __name__ == \"__main__\":'" in r.stderr
+    guarded = tmp_path / "guarded.py"
+    indented = "".join(f"    {line}\n" for line in body.splitlines()[1:])
+    guarded.write_text(f"import netcapture_env\nif __name__ == '__main__':\n{indented}")
+    r = subprocess.run([sys.executable, str(guarded)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "(2, 120)" in r.stdout
