@@ -546,6 +546,33 @@ def test_evaluate_summary_reports_the_largest_spin_captured() -> None:
     assert "largest spin captured [rad/s]" in table and "| 3 |" in table
 
 
+def test_evaluation_plot_shows_a_zero_rate_and_a_missing_figure() -> None:
+    """A success rate of 0 and no time to envelop (NaN in every episode: none enveloped) drew
+    no bar on an axis of [-0.05, 0.05]: the rate keeps its [0, 1] axis and the missing figure
+    says "none"."""
+    from train.rl import FIGURES, EvalResult, _eval_figure, _summary
+
+    def ep(policy: str) -> dict[str, object]:
+        return {
+            "suite": "random", "success": False, "initial_spin_rad_s": 1.0,
+            "time_to_envelop_s": float("nan"), "max_tension_N": 2.0, "max_contact_force_N": 1.0,
+            "final_open_area_cm2": 3000.0, "residual_spin_rad_s": 1.0, "fuel_Ns": 3.0,
+            "ended": "time_limit",
+        }  # fmt: skip
+
+    rows = []
+    for name in ("smc", "passive"):
+        row = _summary(EvalResult(name, [ep(name), ep(name)]), "random")
+        row["policy"] = name
+        rows.append(row)
+    keys = [k for k, _ in FIGURES]
+    axs = _eval_figure(rows, ["random"]).axes
+    assert axs[keys.index("success")].get_ylim() == (0.0, 1.05)
+    texts = [t.get_text() for t in axs[keys.index("time_to_envelop_s")].texts]
+    assert texts == ["none", "none"]
+    assert len(axs[keys.index("max_tension_N")].texts) == 0
+
+
 @pytest.mark.slow  # loads torch and runs ten short episodes (about 15 s)
 def test_the_shipped_policy_loads_and_evaluates(tmp_path: Path) -> None:
     from train.rl import SHIPPED

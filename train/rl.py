@@ -1154,14 +1154,18 @@ def _eval_table(rows: list[dict[str, Any]]) -> str:
 
 
 def _eval_plots(out: Path, rows: list[dict[str, Any]], suites: list[str]) -> None:
-    import matplotlib
+    fig = _eval_figure(rows, suites)
+    fig.savefig(out / "evaluation.png", dpi=100)
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    fig, axs = plt.subplots(
-        len(suites), len(FIGURES), figsize=(3.0 * len(FIGURES), 3.2 * len(suites)), squeeze=False
-    )
+def _eval_figure(rows: list[dict[str, Any]], suites: list[str]) -> Any:
+    """One bar chart per figure and suite (a matplotlib ``Figure``, drawn on the Agg canvas)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(3.0 * len(FIGURES), 3.2 * len(suites)))
+    FigureCanvasAgg(fig)
+    axs = fig.subplots(len(suites), len(FIGURES), squeeze=False)
     for si, suite in enumerate(suites):
         sub = [r for r in rows if r["suite"] == suite]
         names = [r["policy"] for r in sub]
@@ -1175,7 +1179,17 @@ def _eval_plots(out: Path, rows: list[dict[str, Any]], suites: list[str]) -> Non
             err = np.nan_to_num(np.stack([np.minimum(sd, m), np.minimum(sd, top - m)]))
             ax.bar(range(len(sub)), m, yerr=err, color=[f"C{i}" for i in range(len(sub))])
             ax.set_xticks(range(len(sub)), names, rotation=30, ha="right", fontsize=7)
+            # A rate of 0 or a figure with no value (no episode enveloped: no time to envelop)
+            # drew no bar, on an axis of [-0.05, 0.05], which read as a plotting failure.
+            if key == "success":
+                ax.set_ylim(0.0, 1.05)
+            elif np.isnan(m).all():
+                ax.set_ylim(0.0, 1.0)
+                ax.set_yticks([])
+            ax.set_xlim(-0.6, len(sub) - 0.4)  # the bars' place, also where none is drawn
+            for i in np.flatnonzero(np.isnan(m)):
+                ax.text(i, 0.0, "none" if key == "time_to_envelop_s" else "-", ha="center",
+                        va="bottom", fontsize=8)  # fmt: skip
             ax.set_title(f"{label}\n({suite})", fontsize=8)
     fig.tight_layout()
-    fig.savefig(out / "evaluation.png", dpi=100)
-    plt.close(fig)
+    return fig
