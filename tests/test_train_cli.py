@@ -806,3 +806,32 @@ def test_train_says_why_it_stops_past_total_timesteps(tmp_path: Path, capsys) ->
     assert PPO.load(str(run / "model.zip"), device="cpu").num_timesteps == 64
     err = capsys.readouterr().err
     assert "done at 64 steps (total_timesteps 40: PPO collects n_steps x n_envs = 32 steps" in err
+
+
+def test_learning_curve_of_one_rollout_draws_its_point(tmp_path: Path) -> None:
+    """``learning_curve`` reads a run's TensorBoard events into its CSV and plot. A run of one
+    rollout has one point per tag, which a bare line did not draw: each panel shows a marker,
+    and the success rate keeps its [0, 1] axis."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    from train.rl import CURVE_TAGS, _curve_figure, learning_curve
+
+    run = tmp_path / "NetCapture-v0__ppo__0__1"
+    writer = SummaryWriter(str(run / "tb_0"))
+    # float32 in the events: values that it holds exactly
+    values = {"rollout/ep_rew_mean": -63.0, "env/success": 0.0, "env/envelopment": 0.5}
+    for tag, value in values.items():
+        writer.add_scalar(tag, value, 4096)
+    writer.close()
+    assert learning_curve(run) == ["learning_curve.csv", "learning_curve.png"]
+    rows = (run / "learning_curve.csv").read_text().splitlines()
+    assert rows[0] == "tag,step,value"
+    assert sorted(rows[1:]) == sorted(f"{t},4096,{v}" for t, v in values.items())
+    assert (run / "learning_curve.png").stat().st_size > 0
+    tags = [(t, label) for t, label in CURVE_TAGS if t in values]
+    fig = _curve_figure({t: [(4096, v)] for t, v in values.items()}, tags, run.name)
+    for ax, (tag, _) in zip(fig.axes, tags, strict=True):
+        (line,) = ax.get_lines()
+        assert line.get_marker() == "o", tag
+        if tag == "env/success":
+            assert ax.get_ylim() == (-0.03, 1.03)

@@ -732,23 +732,33 @@ def learning_curve(run: Path) -> list[str]:
         for tag, pts in series.items():
             for step, value in sorted(pts):
                 w.writerow([tag, step, value])
-    import matplotlib
+    _curve_figure(series, tags, run.name).savefig(run / "learning_curve.png", dpi=100)
+    return ["learning_curve.csv", "learning_curve.png"]
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    fig, axs = plt.subplots(1, len(tags), figsize=(4.0 * len(tags), 3.2), squeeze=False)
+def _curve_figure(
+    series: dict[str, list[tuple[int, float]]], tags: list[tuple[str, str]], title: str
+) -> Any:
+    """One panel per tag of (env steps, value) points (a matplotlib ``Figure``, Agg canvas)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(4.0 * len(tags), 3.2))
+    FigureCanvasAgg(fig)
+    axs = fig.subplots(1, len(tags), squeeze=False)
     for ax, (tag, label) in zip(axs[0], tags, strict=True):
         pts = sorted(series[tag])
-        if pts:
-            ax.plot([p[0] for p in pts], [p[1] for p in pts])
+        # Markers on short runs: a run of one rollout has one point, which a bare line does
+        # not draw (its panels were empty).
+        style = {"marker": "o", "markersize": 3} if len(pts) < 50 else {}
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], **style)
+        if tag == "env/success":
+            ax.set_ylim(-0.03, 1.03)
         ax.set(xlabel="env steps", title=label)
         ax.grid(alpha=0.3)
-    fig.suptitle(run.name, fontsize=9)
+    fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    fig.savefig(run / "learning_curve.png", dpi=100)
-    plt.close(fig)
-    return ["learning_curve.csv", "learning_curve.png"]
+    return fig
 
 
 def _last_model(run: Path, field: str = "resume") -> Path:
