@@ -357,8 +357,13 @@ def _markdown_table(rows: list[list[str]]) -> str:
 
 
 def _plots(
-    out: Path, series: dict[str, dict[str, np.ndarray]], points: dict[str, np.ndarray]
+    out: Path,
+    series: dict[str, dict[str, np.ndarray]],
+    points: dict[str, np.ndarray],
+    debris: Any = None,
 ) -> list[str]:
+    """The critical variables' plots of one scenario (SMC and no control) in ``out``; ``debris``
+    (a ``physics.DebrisShape``) is drawn under the contact points, in its body frame."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -466,9 +471,19 @@ def _plots(
     for n, (k, lab) in enumerate(runs.items()):
         ax = fig.add_subplot(1, 2, n + 1, projection="3d")
         p = points[k]
+        if debris is not None:
+            # The debris itself, faint, on its own scale: a few contact points alone drew
+            # 1-pixel dots on axes a few millimetres wide, with nothing to place them on.
+            v, f = np.asarray(debris.vertices), np.asarray(debris.mesh.faces)
+            ax.plot_trisurf(v[:, 0], v[:, 1], v[:, 2], triangles=f, color="0.7", alpha=0.15)
+            lo, hi = v.min(axis=0), v.max(axis=0)
+            ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), zlim=(lo[2], hi[2]))
+            ax.set_box_aspect(tuple(hi - lo))
+            ax.locator_params(nbins=4)  # the thin axis of a flat shape crowded its ticks
         if len(p):
             step = max(1, len(p) // 20000)
-            ax.scatter(p[::step, 0], p[::step, 1], p[::step, 2], s=1, alpha=0.3)
+            q = p[::step]
+            ax.scatter(q[:, 0], q[:, 1], q[:, 2], s=1 if len(q) > 2000 else 6, alpha=0.4, c="C3")
         else:  # a run too short to reach the debris: say so, not an empty 1 m cube
             ax.text2D(0.5, 0.5, "no contact in this run", transform=ax.transAxes, ha="center")
         ax.set(
@@ -611,7 +626,7 @@ def _demo(args: argparse.Namespace) -> int:
     )
     written = ["summary.md", "summary.json", "timeseries.npz"]
     if not args.no_plots:
-        written += _plots(out, series, points)
+        written += _plots(out, series, points, model.debris.shapes[0])
         written.append(_animation(out, model, frames, progress))
     print(table)
     print(f"demo: wrote {', '.join(written)} to {out}")

@@ -448,7 +448,8 @@ def paper_command(
         np.savez_compressed(d / "timeseries.npz", **arrays)
         written.append(f"{n}/timeseries.npz")
         if plots:
-            written += [f"{n}/{f}" for f in _plots(d, series[n], points[n])]
+            # a-d share the paper's debris (shape seed 0), the one shape of each run's model
+            written += [f"{n}/{f}" for f in _plots(d, series[n], points[n], model.debris.shapes[0])]
     print(smc_table)
     print()
     print(crit_table)
