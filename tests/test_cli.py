@@ -307,9 +307,20 @@ def test_ctrl_c_ends_a_command_with_a_line_not_a_traceback(tmp_path: Path) -> No
 
     from physics_helpers import ROOT
 
+    def default_sigint() -> None:
+        # A shell's background job (`cmd &` without job control, as CI may be started) runs
+        # with SIGINT ignored, which its children inherit, and Python then installs no
+        # KeyboardInterrupt handler: the run went on to its end. The child gets the default
+        # disposition of a command run in a terminal.
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
     argv = ["simulate", "--out", str(tmp_path / "o"), "--scenario", "paper-d", "--duration", "600"]
     proc = subprocess.Popen(
-        [sys.executable, "-m", "train.cli", *argv], cwd=ROOT, stderr=subprocess.PIPE, text=True
+        [sys.executable, "-m", "train.cli", *argv],
+        cwd=ROOT,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=default_sigint,
     )
     try:
         assert proc.stderr is not None
