@@ -315,26 +315,31 @@ def test_ctrl_c_ends_a_command_with_a_line_not_a_traceback(tmp_path: Path) -> No
         signal.signal(signal.SIGINT, signal.SIG_DFL)
 
     argv = ["simulate", "--out", str(tmp_path / "o"), "--scenario", "paper-d", "--duration", "600"]
-    proc = subprocess.Popen(
+    with subprocess.Popen(
         [sys.executable, "-m", "train.cli", *argv],
         cwd=ROOT,
         stderr=subprocess.PIPE,
         text=True,
         preexec_fn=default_sigint,
-    )
-    try:
-        assert proc.stderr is not None
-        # SIGINT once the run shows progress (the bar is on stderr), i.e. inside the physics.
-        seen, deadline = "", time.monotonic() + 120
-        while "simulate:" not in seen and time.monotonic() < deadline:
-            chunk = proc.stderr.read(16)
-            assert chunk, f"the run ended before it was interrupted: {seen}"
-            seen += chunk
-        proc.send_signal(signal.SIGINT)
-        err = seen + proc.stderr.read()
-        assert proc.wait(timeout=60) == 130
-    finally:
-        proc.kill()
+    ) as proc:  # the pipe closed and the child reaped on the way out
+        try:
+            assert proc.stderr is not None
+            # SIGINT once the run shows progress (the bar is on stderr), inside the physics.
+            seen, deadline = "", time.monotonic() + 120
+            while "simulate:" not in seen and time.monotonic() < deadline:
+                chunk = proc.stderr.read(16)
+                assert chunk, f"the run ended before it was interrupted: {seen}"
+                seen += chunk
+            proc.send_signal(signal.SIGINT)
+            try:  # bounded: a SIGINT that does nothing failed only when the 600 s run ended
+                rest = proc.communicate(timeout=60)[1]
+            except subprocess.TimeoutExpired:
+                pytest.fail("SIGINT did not end the run within 60 s")
+            err = seen + rest
+            assert proc.returncode == 130
+        finally:
+            if proc.poll() is None:
+                proc.kill()
     assert "netcapture simulate: interrupted" in err and "Traceback" not in err
 
 
