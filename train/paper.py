@@ -646,7 +646,8 @@ def _ensemble_plot(out: Path, results: dict[str, Any], policy: str) -> str:
         ylabel="residual spin at the end [rad/s]",
         title=f"{policy}: each member (open: not captured), bars the medians",
     )
-    ax.legend(fontsize=8, loc="upper left", ncols=2)
+    # Beside the axes: inside, at the top, it hid the members of a debris still spinning fast.
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.savefig(out / "ensemble.png", dpi=110, bbox_inches="tight")
     plt.close(fig)
     return "ensemble.png"
