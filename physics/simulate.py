@@ -63,6 +63,8 @@ class Recording:
     summary: list[dict[str, Any]] = field(default_factory=list)
     contact_points: list[np.ndarray] = field(default_factory=list)
     """Per record: contact points in the debris body frame [m], (C_b, 3), of simulation 0."""
+    final_state: State | None = None
+    """The state at the end of the run (the state passed in is not changed)."""
 
 
 def _sample_nodes(n: int) -> np.ndarray:
@@ -289,7 +291,9 @@ def run(
                 "nonfinite_at_s": _opt(failed_at[b]),
             }
         )
-    return Recording(series=series, summary=summaries, contact_points=contact_points)
+    return Recording(
+        series=series, summary=summaries, contact_points=contact_points, final_state=state
+    )
 
 
 def _opt(v: float) -> float | None:

@@ -6,6 +6,7 @@ import json
 import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
 from physics_helpers import run_cli
 
@@ -362,3 +363,23 @@ def test_a_missing_extra_is_named_not_a_traceback(
     assert main(["demo", "--out", str(tmp_path / "demo"), "--no-progress"]) == 1
     assert "needs the render extra (no module named 'imageio')" in capsys.readouterr().err
     assert not (tmp_path / "demo").exists() and not (tmp_path / "runs").exists()
+
+
+def test_the_demo_animation_ends_on_the_runs_final_state() -> None:
+    """The GIF's frames were snapshots at control ticks, so it stopped up to a snapshot interval
+    before the end of the run its table describes; the last frame is now the final state
+    (``physics.simulate.Recording.final_state``), and ``frames`` bounds the count."""
+    from physics import build_model, initial_state, paper_scenario
+    from train.cli import _demo_run
+
+    sc = paper_scenario("paper-a")
+    model = build_model(sc.debris(), net=None)
+    state = initial_state(model, [sc], [0])
+    x0 = state.x.copy()
+    for frames, times in ((3, [0.0, 0.15, 0.3]), (4, [0.0, 0.1, 0.2, 0.3]), (1, [0.0])):
+        rec, snaps = _demo_run(model, sc, state, None, 0.3, frames, False)
+        assert snaps.t == pytest.approx(times, abs=1e-9), frames
+        assert len(snaps.x) == len(snaps.debris_quat) == len(times)
+    assert rec.final_state is not None
+    assert float(rec.final_state.t[0]) == pytest.approx(0.3, abs=1e-9)
+    assert np.array_equal(snaps.x[0], x0[0]) and np.array_equal(state.x, x0)  # input unchanged

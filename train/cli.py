@@ -225,12 +225,15 @@ class _Frames:
     debris_quat: list[np.ndarray] = field(default_factory=list)
     calls: int = 0
 
+    def snap(self, state) -> None:  # type: ignore[no-untyped-def]
+        self.t.append(float(state.t[0]))
+        self.x.append(state.x[0].copy())
+        self.debris_pos.append(state.debris_pos[0].copy())
+        self.debris_quat.append(state.debris_quat[0].copy())
+
     def __call__(self, state, info, first_contact):  # type: ignore[no-untyped-def]
         if self.calls % self.every == 0:
-            self.t.append(float(state.t[0]))
-            self.x.append(state.x[0].copy())
-            self.debris_pos.append(state.debris_pos[0].copy())
-            self.debris_quat.append(state.debris_quat[0].copy())
+            self.snap(state)
         self.calls += 1
         if self.inner is None:
             return np.zeros((state.batch_size, 4, 3))
@@ -245,7 +248,10 @@ def _demo_run(
     control_period = 0.05
     ticks = max(1, round(duration / control_period))
     inner = None if policy is None else _controller(policy, model, scenario)
-    rec_frames = _Frames(inner, every=max(1, math.ceil(ticks / frames)))
+    # Snapshots at the control ticks, then the final state: the animation ends where the run
+    # and its table do (it stopped up to a snapshot interval short), within ``frames`` in all.
+    every = max(1, math.ceil(ticks / max(frames - 1, 1)))
+    rec_frames = _Frames(inner, every=every)
     rec = run(
         model,
         state.copy(),
@@ -254,6 +260,9 @@ def _demo_run(
         control_period=control_period,
         progress=progress,
     )
+    end = rec.final_state
+    if frames > 1 and end is not None and float(end.t[0]) > rec_frames.t[-1] + 1e-9:
+        rec_frames.snap(end)
     return rec, rec_frames
 
 
@@ -552,7 +561,8 @@ def _animation(out: Path, model, frames: dict[str, _Frames], progress: bool) -> 
             ax.view_init(elev=18, azim=-60)
             ax.set_title(f"{lab}, t = {f.t[k]:.1f} s", fontsize=9)
             ax.tick_params(labelsize=6)
-        fig.subplots_adjust(left=0.0, right=1.0, bottom=0.02, top=0.95, wspace=0.0)
+            ax.locator_params(axis="z", nbins=3)  # a short axis (the bag): labels ran together
+        fig.subplots_adjust(left=0.0, right=0.95, bottom=0.02, top=0.95, wspace=0.12)
         fig.canvas.draw()
         images.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())  # type: ignore[attr-defined]
     plt.close(fig)
