@@ -694,7 +694,7 @@ def train_command(
         unit = (
             f"PPO collects n_steps x n_envs = {model.n_steps * venv.num_envs} steps a rollout"
             if algo == "ppo"
-            else f"{algo.upper()} collects whole rollouts of {venv.num_envs} envs"
+            else f"{algo.upper()} steps its {venv.num_envs} envs together"
         )
         past = f" (total_timesteps {total}: {unit})"
     print(f"train: {state} at {model.num_timesteps} steps{past}; run folder {run}", file=sys.stderr)
