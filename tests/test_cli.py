@@ -383,3 +383,21 @@ def test_the_demo_animation_ends_on_the_runs_final_state() -> None:
     assert rec.final_state is not None
     assert float(rec.final_state.t[0]) == pytest.approx(0.3, abs=1e-9)
     assert np.array_equal(snaps.x[0], x0[0]) and np.array_equal(state.x, x0)  # input unchanged
+
+
+def test_simulate_plots_its_run_on_request(tmp_path: Path) -> None:
+    """``--plots`` writes the critical variables' plots of the one run (as ``paper`` does for
+    each scenario); without it only the summary and the time series."""
+    from train.cli import main
+
+    plots = {
+        "tension_area.png", "actuators.png", "nodes.png", "debris_motion.png",
+        "contact_forces.png", "contact_points.png", "control_forces.png",
+    }  # fmt: skip
+    for args, expect in (([], set()), (["--plots"], plots)):
+        out = tmp_path / ("p" if args else "n")
+        argv = ["simulate", "--out", str(out), "--duration", "0.3", "--no-progress", *args]
+        assert main(argv) == 0
+        names = {p.name for p in out.iterdir()}
+        assert names == {"summary.json", "timeseries.npz"} | expect
+        assert all((out / n).stat().st_size > 1000 for n in expect)

@@ -208,6 +208,16 @@ def _simulate(args: argparse.Namespace) -> int:
     np.savez_compressed(
         out / "timeseries.npz", contact_points_body_m=pts, contact_counts=counts, **arrays
     )
+    if args.plots:
+        label = "no control" if controller is None else ("SMC" if policy == "smc" else policy)
+        _plots(
+            out,
+            {"run": arrays},
+            {"run": pts},
+            model.debris.shapes[int(state.shape_id[0])],
+            runs={"run": label},
+            paper_area=scenario.name == "paper-a",
+        )
     print(json.dumps(summary, indent=2))
     return 0
 
@@ -370,17 +380,24 @@ def _plots(
     series: dict[str, dict[str, np.ndarray]],
     points: dict[str, np.ndarray],
     debris: Any = None,
+    *,
+    runs: dict[str, str] | None = None,
+    paper_area: bool = True,
 ) -> list[str]:
-    """The critical variables' plots of one scenario (SMC and no control) in ``out``; ``debris``
-    (a ``physics.DebrisShape``) is drawn under the contact points, in its body frame."""
+    """The critical variables' plots of one scenario in ``out``: ``runs`` maps the keys of
+    ``series`` and ``points`` to their labels (default: SMC and no control; the first is drawn
+    solid, its thrust in control_forces.png). ``debris`` (a ``physics.DebrisShape``) is drawn
+    under the contact points, in its body frame; ``paper_area`` adds the paper's final opening
+    area (scenario a, SMC)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     written: list[str] = []
-    runs = {"smc": "SMC", "passive": "no control"}
-    styles = {"smc": "-", "passive": "--"}
+    runs = runs or {"smc": "SMC", "passive": "no control"}
+    styles = {k: "-" if i == 0 else "--" for i, k in enumerate(runs)}
+    first, first_label = next(iter(runs.items()))
     act_names = ["A1 (-x,-y)", "A2 (+x,-y)", "A3 (+x,+y)", "A4 (-x,+y)"]
     axis_names = "xyz"
 
@@ -412,7 +429,8 @@ def _plots(
             ("open_area_cm2", "opening area [cm$^2$]", "Opening area"),
         ]
     )
-    axs[1].axhline(839.2552, color="gray", lw=0.8, ls=":", label="paper final (SMC)")
+    if paper_area:
+        axs[1].axhline(839.2552, color="gray", lw=0.8, ls=":", label="paper final (SMC)")
     finish(fig, axs, "tension_area.png")
 
     # 3-4. actuator and node position / velocity
@@ -476,9 +494,9 @@ def _plots(
     finish(fig, axs, "contact_forces.png")
 
     # 7. contact points on the debris, body frame
-    fig = plt.figure(figsize=(11, 5))
+    fig = plt.figure(figsize=(5.5 * len(runs), 5))
     for n, (k, lab) in enumerate(runs.items()):
-        ax = fig.add_subplot(1, 2, n + 1, projection="3d")
+        ax = fig.add_subplot(1, len(runs), n + 1, projection="3d")
         p = points[k]
         if debris is not None:
             # The debris itself, faint, on its own scale: a few contact points alone drew
@@ -505,11 +523,11 @@ def _plots(
 
     # 8. control forces
     fig, axs = plt.subplots(1, 3, figsize=(13, 4), sharey=True)
-    s = series["smc"]
+    s = series[first]
     for j in range(3):
         for i in range(4):
             axs[j].plot(s["t"], s["thrust_N"][:, i, j], color=f"C{i}", label=act_names[i])
-        axs[j].set(xlabel="t [s]", title=f"SMC thrust {axis_names[j]}", ylabel="[N]")
+        axs[j].set(xlabel="t [s]", title=f"{first_label} thrust {axis_names[j]}", ylabel="[N]")
         axs[j].grid(alpha=0.3)
     axs[0].legend(fontsize=7)
     save(fig, "control_forces.png")
@@ -755,6 +773,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="controller when control is on: smc, the paper's sliding-mode controller (default), "
         "passive (zero thrust), random (uniform random thrust), or smc:KEY=VALUE,... (the SMC "
         "with those agents.SMCGains fields changed, e.g. smc:drag_speed=0.06)",
+    )
+    s.add_argument(
+        "--plots",
+        action="store_true",
+        help="also plot the run's critical variables into --out (thread tension, opening area, "
+        "actuator and node motion, debris spin and velocity, contact forces and points, thrust), "
+        "as netcapture paper does",
     )
     s.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     s.set_defaults(func=_simulate)
