@@ -566,7 +566,10 @@ def test_evaluation_plot_shows_a_zero_rate_and_a_missing_figure() -> None:
         row["policy"] = name
         rows.append(row)
     keys = [k for k, _ in FIGURES]
-    axs = _eval_figure(rows, ["random"]).axes
+    fig = _eval_figure(rows, ["random"])
+    axs = fig.axes
+    # The policies in one legend (long specs as tick labels squeezed the panels).
+    assert [t.get_text() for t in fig.legends[0].get_texts()] == ["smc", "passive"]
     assert axs[keys.index("success")].get_ylim() == (0.0, 1.05)
     texts = [t.get_text() for t in axs[keys.index("time_to_envelop_s")].texts]
     assert texts == ["none", "none"]

@@ -1172,13 +1172,18 @@ def _eval_figure(rows: list[dict[str, Any]], suites: list[str]) -> Any:
     """One bar chart per figure and suite (a matplotlib ``Figure``, drawn on the Agg canvas)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+    from matplotlib.patches import Patch
 
-    fig = Figure(figsize=(3.0 * len(FIGURES), 3.2 * len(suites)))
+    names = list(dict.fromkeys(r["policy"] for r in rows))  # one colour per policy, in order
+    legend_rows = -(-len(names) // 3)
+    legend_h = 0.3 * legend_rows + 0.2  # [in]
+    fig = Figure(figsize=(3.0 * len(FIGURES), 3.0 * len(suites) + legend_h))
     FigureCanvasAgg(fig)
     axs = fig.subplots(len(suites), len(FIGURES), squeeze=False)
     for si, suite in enumerate(suites):
-        sub = [r for r in rows if r["suite"] == suite]
-        names = [r["policy"] for r in sub]
+        sub = sorted(
+            (r for r in rows if r["suite"] == suite), key=lambda r: names.index(r["policy"])
+        )
         for fi, (key, label) in enumerate(FIGURES):
             ax = axs[si, fi]
             m = np.array([np.nan if r[key] is None else r[key] for r in sub], dtype=float)
@@ -1187,8 +1192,11 @@ def _eval_figure(rows: list[dict[str, Any]], suites: list[str]) -> Any:
             # a bar's whisker below zero read as a negative spin or force.
             top = 1.0 if key == "success" else np.inf
             err = np.nan_to_num(np.stack([np.minimum(sd, m), np.minimum(sd, top - m)]))
-            ax.bar(range(len(sub)), m, yerr=err, color=[f"C{i}" for i in range(len(sub))])
-            ax.set_xticks(range(len(sub)), names, rotation=30, ha="right", fontsize=7)
+            colors = [f"C{names.index(r['policy']) % 10}" for r in sub]
+            ax.bar(range(len(sub)), m, yerr=err, color=colors)
+            # The policies in one legend below, not as tick labels: long specs such as
+            # smc:bag_depth=none,despin_gain=none,drag_speed=0.06 squeezed the panels.
+            ax.set_xticks([])
             # A rate of 0 or a figure with no value (no episode enveloped: no time to envelop)
             # drew no bar, on an axis of [-0.05, 0.05], which read as a plotting failure.
             if key == "success":
@@ -1201,5 +1209,7 @@ def _eval_figure(rows: list[dict[str, Any]], suites: list[str]) -> Any:
                 ax.text(i, 0.0, "none" if key == "time_to_envelop_s" else "-", ha="center",
                         va="bottom", fontsize=8)  # fmt: skip
             ax.set_title(f"{label}\n({suite})", fontsize=8)
-    fig.tight_layout()
+    handles = [Patch(color=f"C{i % 10}", label=n) for i, n in enumerate(names)]
+    fig.legend(handles=handles, loc="lower center", ncols=min(3, len(names)), fontsize=8)
+    fig.tight_layout(rect=(0.0, legend_h / fig.get_figheight(), 1.0, 1.0))
     return fig
