@@ -1181,9 +1181,7 @@ def _eval_figure(rows: list[dict[str, Any]], suites: list[str]) -> Any:
     FigureCanvasAgg(fig)
     axs = fig.subplots(len(suites), len(FIGURES), squeeze=False)
     for si, suite in enumerate(suites):
-        sub = sorted(
-            (r for r in rows if r["suite"] == suite), key=lambda r: names.index(r["policy"])
-        )
+        sub = [r for r in rows if r["suite"] == suite]
         for fi, (key, label) in enumerate(FIGURES):
             ax = axs[si, fi]
             m = np.array([np.nan if r[key] is None else r[key] for r in sub], dtype=float)
