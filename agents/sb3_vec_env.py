@@ -100,7 +100,11 @@ class SB3NetCaptureVecEnv(VecEnv):
 
     ``get_attr`` / ``set_attr`` / ``env_method`` / ``env_is_wrapped`` go to the sub-envs when the
     vector env has them (``venv.envs``, as ``SyncVectorEnv``); a batched env has none, so they
-    act on the vector env itself and the answer is repeated for every index.
+    act on the vector env itself and the answer is repeated for every index. ``set_attr`` and
+    ``env_method`` then take every index or none (``indices=None``): a partial set raises a
+    ValueError, because the call would act on the whole batch (``env_method("reset",
+    indices=[0])`` would reset every env; a partial reset is the vector env's
+    ``reset(options={"reset_mask": mask})``).
     """
 
     def __init__(self, venv: Any) -> None:
@@ -215,6 +219,7 @@ class SB3NetCaptureVecEnv(VecEnv):
                 else:
                     setattr(envs[i], attr_name, value)
             return
+        self._whole_batch("set_attr", idx)
         setattr(self.venv, attr_name, value)
 
     def env_method(
@@ -228,6 +233,7 @@ class SB3NetCaptureVecEnv(VecEnv):
         envs = self._subenvs()
         if envs is not None:
             return [_get(envs[i], method_name)(*method_args, **method_kwargs) for i in idx]
+        self._whole_batch("env_method", idx)
         result = getattr(self.venv, method_name)(*method_args, **method_kwargs)
         return [result for _ in idx]
 
@@ -246,6 +252,17 @@ class SB3NetCaptureVecEnv(VecEnv):
                 env = getattr(env, "env", None)
             out.append(found)
         return out
+
+    def _whole_batch(self, call: str, idx: list[int]) -> None:
+        """A ValueError unless ``idx`` names every env: without sub-envs, ``call`` acts on the
+        whole batch, which SB3's contract (only the envs of ``indices``) does not allow for less."""
+        if {i % self.num_envs for i in idx} != set(range(self.num_envs)):
+            raise ValueError(
+                f"indices: {type(self.venv).__name__} is one batched env with no sub-envs, so "
+                f"{call} acts on all {self.num_envs} envs at once; pass indices=None (every env), "
+                "not a part of them (to reset some envs: "
+                "venv.reset(options={'reset_mask': mask}))"
+            )
 
     def _get_indices(self, indices: VecEnvIndices) -> Iterable[int]:
         if indices is None:

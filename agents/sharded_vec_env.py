@@ -31,7 +31,8 @@ class ShardedVecEnv(SB3NetCaptureVecEnv):
         start_method: multiprocessing start method (None: ``forkserver`` where available).
 
     ``get_attr`` / ``set_attr`` / ``env_method`` act on the sharded vector env in this process
-    (its ``config``, ``sizes``, ...), the answer repeated for every index.
+    (its ``config``, ``sizes``, ...), the answer repeated for every index; ``set_attr`` and
+    ``env_method`` take every index or none (``SB3NetCaptureVecEnv``).
     """
 
     def __init__(

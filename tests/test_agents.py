@@ -826,6 +826,21 @@ def test_sb3_vecenv_on_the_batched_netcapture_env() -> None:
     np.testing.assert_allclose(obs[:, SL["time"]], 0.0)  # already reset
     assert venv.get_attr("num_envs") == [3, 3, 3]
     assert venv.env_is_wrapped(gym.Wrapper) == [False] * 3
+    # No sub-envs: a partial index set would act on the whole batch (a reset of env 0 would
+    # reset all three), so it raises and changes nothing; every index, or None, is the batch.
+    before = inner.core.state.x.copy()
+    for call in (
+        lambda: venv.env_method("reset", indices=[0]),
+        lambda: venv.env_method("reset", indices=0),
+        lambda: venv.set_attr("render_mode", "rgb_array", indices=[1, 2]),
+    ):
+        with pytest.raises(ValueError, match="one batched env with no sub-envs"):
+            call()
+    np.testing.assert_array_equal(inner.core.state.x, before)
+    assert inner.render_mode is None
+    venv.set_attr("render_mode", "rgb_array", indices=[0, 1, -1])
+    assert venv.get_attr("render_mode") == ["rgb_array"] * 3
+    assert len(venv.env_method("reset", indices=None)) == 3
     venv.close()
 
 
