@@ -41,7 +41,9 @@ class NetCaptureConfig:
     ``"paper-a"`` ... ``"paper-d"``: the paper's scenario every episode; or a ``Scenario``."""
     n_shapes: int = 8
     """Size of the debris shape library: shape ``i`` is ``physics.random_debris(i)``. Random
-    scenarios draw their shape from it; a fixed scenario needs ``shape_seed < n_shapes``."""
+    scenarios draw their shape from it; a fixed scenario needs ``shape_seed < n_shapes``. Each
+    shape costs about 0.3-0.4 s to build and 1.75 MB (2-core VM); from
+    ``netcapture_env.core.LIBRARY_PROGRESS_MIN`` shapes on the build shows a progress bar."""
     sdf_spacing: float = 0.0025
     """Cell size of the debris signed distance grids [m]."""
     debris_mesh: str | None = None

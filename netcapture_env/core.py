@@ -35,6 +35,7 @@ from physics import (
 from physics.rigid import quat_to_matrix
 
 __all__ = [
+    "LIBRARY_PROGRESS_MIN",
     "OBS_DIM",
     "OBS_SLICES",
     "REWARD_TERMS",
@@ -170,6 +171,25 @@ def check_render_mode(render_mode: str | None) -> str | None:
 _DEFAULT_SDF_SPACING = NetCaptureConfig.sdf_spacing
 """The built-in debris library's grid [m] (``NetCaptureConfig``'s default)."""
 
+LIBRARY_PROGRESS_MIN = 16
+"""A debris library of at least this many shapes shows a progress bar while it is built (on
+stderr, in the main process only: a sharded env's workers build theirs silently beside it).
+Why: each shape is a mesh and its signed distance grid, about 0.3-0.4 s and 1.75 MB on the
+2-core VM, so ``n_shapes=100`` makes the env's constructor take most of a minute."""
+
+
+def _library(n_shapes: int, sdf_spacing: float) -> list[Any]:
+    """``[random_debris(i) for i in range(n_shapes)]``, with a progress bar from
+    ``LIBRARY_PROGRESS_MIN`` shapes on (in the main process)."""
+    import multiprocessing
+
+    from tqdm.auto import tqdm
+
+    quiet = n_shapes < LIBRARY_PROGRESS_MIN or multiprocessing.parent_process() is not None
+    shapes = range(n_shapes)
+    bar = tqdm(shapes, desc="debris library", unit="shape", disable=quiet, leave=False)
+    return [random_debris(i, sdf_spacing=sdf_spacing) for i in bar]
+
 
 def get_model(
     n_shapes: int,
@@ -199,7 +219,7 @@ def get_model(
                 raise ValueError("debris_mass: required with debris_mesh (a mass > 0 kg)")
             shapes = [debris_from_mesh(debris_mesh, mass=debris_mass, sdf_spacing=sdf_spacing)]
         else:
-            shapes = [random_debris(i, sdf_spacing=sdf_spacing) for i in range(n_shapes)]
+            shapes = _library(int(n_shapes), sdf_spacing)
         net = NetParams(
             rest_length=NetParams().side / (int(net_nodes) - 1),
             youngs_modulus=float(youngs_modulus),

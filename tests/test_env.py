@@ -857,3 +857,24 @@ def test_reset_options_it_does_not_read_are_named_not_silently_dropped() -> None
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         sync.reset(options={"reset_mask": np.array([False, True])})
+
+
+def test_a_large_debris_library_shows_its_build_progress(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """From ``LIBRARY_PROGRESS_MIN`` shapes on the library's build shows a bar on stderr (a
+    hundred shapes take most of a minute); below it, nothing. The threshold is lowered here so
+    that two coarse shapes stand for a large library; grids of their own keep the cache out."""
+    from netcapture_env import core
+
+    monkeypatch.setattr(core, "LIBRARY_PROGRESS_MIN", 2)
+    keys = set(core._MODEL_CACHE)
+    try:
+        core.get_model(1, 0.0041)
+        assert "debris library" not in capsys.readouterr().err
+        model = core.get_model(2, 0.0042)
+        assert "debris library" in capsys.readouterr().err
+        assert model.debris.mass.shape == (2,)
+    finally:
+        for k in set(core._MODEL_CACHE) - keys:
+            del core._MODEL_CACHE[k]
