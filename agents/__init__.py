@@ -84,9 +84,12 @@ def smc_gains(spec: str, **options: Any) -> SMCGains:
     for item in spec.split(","):
         key, eq, text = (part.strip() for part in item.partition("="))
         if not eq or key not in fields:
+            from physics.params import did_you_mean
+
+            guess = did_you_mean(key, fields) if eq else ""
             raise ValueError(
                 f"policy: smc:{spec}: {item.strip()!r} is not KEY=VALUE with KEY one of "
-                f"{sorted(fields)}"
+                f"{sorted(fields)}" + (f" ({guess})" if guess else "")
             )
         if key in changes:  # the spec is the policy's label in every table: it must read one way
             raise ValueError(f"policy: smc:{spec}: {key} is given twice")

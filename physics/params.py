@@ -7,9 +7,10 @@ allowed range, before anything is built.
 
 from __future__ import annotations
 
+import difflib
 import math
 import numbers
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,8 +22,22 @@ __all__ = [
     "check_int",
     "check_positive",
     "check_seed",
+    "did_you_mean",
     "is_number",
 ]
+
+
+def did_you_mean(name: str, names: Iterable[str]) -> str:
+    """For an error message about an unknown ``name``: ``did you mean 'a' or 'b'?`` naming
+    the ``names`` that hold every word of it (``max_steps``: ``max_episode_steps``), else its
+    nearest spellings (``n_shape``: ``n_shapes``; at most three either way), or "" if none is
+    near. Why: a misspelt or shortened field is the usual cause of an unknown one, and a list of
+    thirty fields does not show which was meant."""
+    choices = sorted(set(names))
+    words = set(name.split("_"))
+    near = [n for n in choices if words <= set(n.split("_"))]
+    near = near or difflib.get_close_matches(name, choices, n=2, cutoff=0.6)
+    return f"did you mean {' or '.join(map(repr, near[:3]))}?" if near else ""
 
 
 def is_number(value: object) -> bool:

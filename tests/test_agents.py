@@ -648,6 +648,8 @@ def test_make_policy_takes_smc_gains_by_name() -> None:
     )
     for spec, field in (
         ("smc:drag=0.06", "is not KEY=VALUE"),
+        ("smc:drag=0.06", r"\(did you mean 'drag_speed'\?\)"),
+        ("smc:despin_gian=0.5", r"\(did you mean 'despin_gain' or"),
         ("smc:", "is not KEY=VALUE"),
         ("smc:drag_speed=fast", "drag_speed: must be a number"),
         ("smc:drag_speed=-0.01", "drag_speed: must be finite and >= 0"),

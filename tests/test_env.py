@@ -108,8 +108,17 @@ def test_config_validation_and_kwargs():
         NetCaptureConfig(obs_mode="image")
     with pytest.raises(ValueError, match="thread_solver"):
         NetCaptureConfig(thread_solver="cg")
-    with pytest.raises(TypeError, match="unknown argument"):
+    with pytest.raises(TypeError, match="unknown argument") as err:
         NetCaptureEnv(not_a_field=1)
+    assert "did you mean" not in str(err.value)  # nothing near: no guess
+    # A misspelt or shortened field is named with the fields it may mean.
+    for kwargs, hint in (
+        ({"n_shape": 4}, "'n_shape': did you mean 'n_shapes'"),
+        ({"max_steps": 4}, "'max_steps': did you mean 'max_episode_steps'"),
+        ({"observation_mode": "dict"}, "'observation_mode': did you mean 'obs_mode'"),
+    ):
+        with pytest.raises(TypeError, match=f"{hint}\\?"):
+            NetCaptureEnv(**kwargs)
     for bad in ({"substeps": 3}, "paper-a"):  # "replace() should be called on dataclass ..."
         with pytest.raises(ValueError, match="config: must be a NetCaptureConfig or None"):
             NetCaptureEnv(config=bad)  # type: ignore[arg-type]

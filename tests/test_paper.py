@@ -301,6 +301,7 @@ def test_the_net_option_changes_the_threads_and_names_what_it_rejects(tmp_path: 
         ("side=1", "net: side is the paper's net geometry"),
         ("rest_length=0.02", "net: rest_length is the paper's net geometry"),
         ("foo=1", "'foo=1' is not KEY=VALUE with KEY one of"),
+        ("youngs=3.6e9", r"\(did you mean 'youngs_modulus'\?\)"),
         ("youngs_modulus", "is not KEY=VALUE"),
         ("youngs_modulus=abc", "net.youngs_modulus: must be a number, got 'abc'"),
         ("youngs_modulus=0", "net.youngs_modulus: must be a finite number > 0"),

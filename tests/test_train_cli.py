@@ -231,6 +231,7 @@ def test_train_rejects_bad_config(tmp_path: Path) -> None:
         (["residual_speed=-1"], "residual_speed: must be a number > 0"),
         (["residual_speed=[1, 2]"], "residual_speed: must be a number > 0"),
         (["algo=sac"], r"--set: algo is the command's \(netcapture train ppo\)"),
+        (["total_steps=10"], r"--set: unknown key 'total_steps' \(did you mean 'total_timesteps'"),
         (["env_id=CartPole-v1"], "--set: env_id is NetCapture-v0, the env this trains"),
         (["hyperparams.policy=CnnPolicy"], "hyperparams.policy: must be MlpPolicy for env"),
         (["env.obs_mode=dict"], "hyperparams.policy: must be MultiInputPolicy for env.obs_mode"),
@@ -422,6 +423,7 @@ def test_residual_smc_is_recorded_in_the_run_config_and_rebuilt_from_it() -> Non
     venv.close()
     for bad, match in (
         (["residual_smc.bag_dept=0.3"], r"residual_smc: unknown field\(s\) \['bag_dept'\]"),
+        (["residual_smc.bag_dept=0.3"], r"\('bag_dept': did you mean 'bag_depth'\?\)"),
         (["residual_smc.bag_depth=-1"], r"residual_smc\.bag_depth: must be finite and > 0"),
         (["residual_smc=3"], "residual_smc: must be a mapping"),
         # A wrong type is named too (numpy's "ufunc 'isfinite' not supported" before).

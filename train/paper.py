@@ -178,7 +178,13 @@ def net_params(spec: str = "") -> Any:
                 f"cannot be changed here; KEY is one of {fields}"
             )
         if not eq or key not in fields:
-            raise ValueError(f"net: {item.strip()!r} is not KEY=VALUE with KEY one of {fields}")
+            from physics.params import did_you_mean
+
+            guess = did_you_mean(key, fields) if eq else ""
+            raise ValueError(
+                f"net: {item.strip()!r} is not KEY=VALUE with KEY one of {fields}"
+                + (f" ({guess})" if guess else "")
+            )
         if key in changes:  # the spec names the net in every report: it must read one way
             raise ValueError(f"net: {key} is given twice")
         try:

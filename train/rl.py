@@ -268,9 +268,12 @@ def load_config(algo: str, overrides: list[str] | None = None) -> dict[str, Any]
             if not isinstance(node, dict):
                 raise ValueError(f"--set: {key!r} goes through a value that is not a mapping")
         if parts[-1] not in node and len(parts) == 1:
+            from physics.params import did_you_mean
+
+            guess = did_you_mean(key, cfg)
             raise ValueError(
-                f"--set: unknown key {key!r}; top-level keys are {sorted(cfg)} "
-                "(hyperparameters go under hyperparams.)"
+                f"--set: unknown key {key!r}{f' ({guess})' if guess else ''}; top-level keys "
+                f"are {sorted(cfg)} (hyperparameters go under hyperparams.)"
             )
         node[parts[-1]] = load_yaml(text)
     _check_counts(cfg)
@@ -338,7 +341,11 @@ def residual_gains(cfg: dict[str, Any]) -> Any:
         raise ValueError(f"residual_smc: must be a mapping of agents.SMCGains fields, got {raw!r}")
     unknown = sorted(set(raw) - set(names))
     if unknown:
-        raise ValueError(f"residual_smc: unknown field(s) {unknown}; the fields are {names}")
+        from physics.params import did_you_mean
+
+        guesses = {u: did_you_mean(u, names) for u in unknown}
+        hint = "".join(f" ({u!r}: {g})" for u, g in guesses.items() if g)
+        raise ValueError(f"residual_smc: unknown field(s) {unknown}{hint}; the fields are {names}")
     try:
         return dataclasses.replace(SMCGains(), **raw)
     except (TypeError, ValueError) as err:
