@@ -54,7 +54,8 @@ __all__ = [
 
 
 def make_policy(name: str, *, seed: int | None = 0, action_map: Any = None) -> Policy:
-    """``smc``, ``passive`` or ``random``, acting through ``action_map`` (a
+    """``smc``, ``passive``, ``random`` or ``random:sigma=S`` (normal actions, ``RandomPolicy``),
+    acting through ``action_map`` (a
     ``netcapture_env.ActionMap``; None: the env's default); ValueError names the choices
     otherwise.
 
@@ -70,8 +71,24 @@ def make_policy(name: str, *, seed: int | None = 0, action_map: Any = None) -> P
         return PassivePolicy(action_map)
     if name == "random":
         return RandomPolicy(seed, action_map)
+    if name.startswith("random:"):
+        key, eq, text = (part.strip() for part in name[len("random:") :].partition("="))
+        try:
+            sigma = float(text) if key == "sigma" and eq else None
+        except ValueError:
+            sigma = None
+        if sigma is None:
+            raise ValueError(
+                f"policy: {name!r}: expected random:sigma=S (S > 0, the actions' standard "
+                "deviation in action units)"
+            )
+        try:
+            return RandomPolicy(seed, action_map, sigma=sigma)
+        except ValueError as e:
+            raise ValueError(f"policy: {name}: {e}") from None
     raise ValueError(
-        f"policy: must be one of ['passive', 'random', 'smc'] or smc:KEY=VALUE,..., got {name!r}"
+        "policy: must be one of ['passive', 'random', 'smc'], random:sigma=S or "
+        f"smc:KEY=VALUE,..., got {name!r}"
     )
 
 

@@ -122,11 +122,24 @@ class PassivePolicy(Policy):
 
 
 class RandomPolicy(Policy):
-    """Uniform random actions over the action map's box ([-10, 10]^12 by default: thrusts of up
-    to 100 N), reproducible from ``seed``."""
+    """Random actions, reproducible from ``seed``: uniform over the action map's box ([-10, 10]^12
+    by default: thrusts of up to 100 N), or with ``sigma`` normal with that standard deviation
+    [action units] about zero, clipped to the box.
 
-    def __init__(self, seed: int | None = 0, action_map: Any = None) -> None:
+    Why the normal form: it is what an untrained SB3 policy sends. PPO's Gaussian policy starts
+    at a standard deviation of exp(log_std_init) = 1 action unit (SB3's default), about zero, and
+    SB3 clips its actions to the box; on the default cubic map 1 unit is 0.1 N and 3 units
+    2.7 N. ``make_policy("random:sigma=1")`` builds it."""
+
+    def __init__(
+        self, seed: int | None = 0, action_map: Any = None, *, sigma: float | None = None
+    ) -> None:
+        from physics.params import check_positive  # here: agents imports without the physics
+
         self.action_map = _action_map(action_map)
+        if sigma is not None:
+            check_positive("sigma", sigma)
+        self.sigma = None if sigma is None else float(sigma)
         self.seed(seed)
 
     def seed(self, seed: int | None) -> None:
@@ -140,7 +153,11 @@ class RandomPolicy(Policy):
     def act(self, obs: np.ndarray) -> np.ndarray:
         o, single = _as_batch(obs)
         h = self.action_map.high
-        a = self.rng.uniform(-h, h, size=(o.shape[0], ACTION_DIM)).astype(np.float32)
+        size = (o.shape[0], ACTION_DIM)
+        if self.sigma is None:
+            a = self.rng.uniform(-h, h, size=size).astype(np.float32)
+        else:
+            a = np.clip(self.rng.normal(0.0, self.sigma, size=size), -h, h).astype(np.float32)
         return a[0] if single else a
 
 

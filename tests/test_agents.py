@@ -662,6 +662,31 @@ def test_make_policy_takes_smc_gains_by_name() -> None:
 
 
 # --- baselines -----------------------------------------------------------------------------------
+def test_random_with_sigma_is_normal_about_zero_clipped_to_the_box() -> None:
+    """random:sigma=S: what an untrained SB3 PPO policy sends (normal, S action units, clipped)."""
+    obs = make_obs(4000)
+    for sigma in (0.5, 1.0):
+        a = make_policy(f"random:sigma={sigma}", seed=3).act(obs).astype(float)
+        assert a.shape == (4000, 12)
+        # 48000 draws: the sample's standard deviation is within 1 % of sigma at about 3 of its
+        # standard errors (sigma / sqrt(2 n) = 0.32 %), its mean within 3 sigma / sqrt(n).
+        assert a.std() == pytest.approx(sigma, rel=0.01)
+        assert abs(a.mean()) < 3 * sigma / np.sqrt(a.size)
+        np.testing.assert_array_equal(a, RandomPolicy(3, sigma=sigma).act(obs))
+    wide = make_policy("random:sigma=20", seed=0).act(obs)
+    h = RandomPolicy().action_map.high
+    assert np.abs(wide).max() == pytest.approx(h) and np.mean(np.abs(wide) == h) > 0.5
+    for spec, message in (
+        ("random:sigma=0", "policy: random:sigma=0: sigma: must be a finite number > 0"),
+        ("random:sigma=nan", "sigma: must be a finite number > 0"),
+        ("random:sigma=big", "expected random:sigma=S"),
+        ("random:scale=1", "expected random:sigma=S"),
+        ("random:", "expected random:sigma=S"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            make_policy(spec)
+
+
 def test_passive_and_random() -> None:
     obs1, obsb = make_obs(1)[0], make_obs(7)
     p = PassivePolicy()
@@ -681,7 +706,7 @@ def test_passive_and_random() -> None:
     for seed in (-1, 1.5, True):
         with pytest.raises(ValueError, match="seed: must be an integer >= 0 or None"):
             RandomPolicy(seed)  # type: ignore[arg-type]
-    for name in ("smc", "passive", "random"):
+    for name in ("smc", "passive", "random", "random:sigma=1"):
         with pytest.raises(ValueError, match=r"action_map: must be a netcapture_env\.ActionMap"):
             make_policy(name, action_map="cubic")
     # The SMC reads the env's flat layout: another width or a dict observation is named, not an

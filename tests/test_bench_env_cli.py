@@ -61,6 +61,8 @@ def test_bench_env_quick_json_has_both_configs_and_speedups():
         (["--n-shapes", "0"], "n_shapes: must be an integer >= 1"),
         (["--seed", "-1"], "--seed: must be in [0, 4294967295]"),
         (["--default-kwargs", '{"foo": 1}'], "the default configuration: NetCapture-v0: unknown"),
+        (["--policies", "pid"], "must be one of ['smc', 'random'] or random:sigma=S"),
+        (["--policies", "random:sigma=-1"], "sigma: must be a finite number > 0"),
     ],
 )
 def test_bench_env_names_a_bad_argument_before_timing(args, message, capsys):

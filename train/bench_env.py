@@ -27,11 +27,14 @@ driven, not only on the size of the thrust. The SMC is zero until first contact,
 0.1-0.6 N of the 100 N per axis that the env's action box reaches, smoothly, so that the net closes
 gently around the debris; uniform noise of that scale would have no structure
 (it would not close the net, and it is white, so it shakes the light nodes at every control
-tick). A trained policy ought to drive the net like the SMC; random 100 N thrusts, what an
-untrained policy sends, load the threads with hundreds of newtons and are another workload:
-the ``random`` rows (actions uniform over the env's box, [-10, 10] through the cubic map: 25 N
-mean thrust per axis, up to 100 N) show it, as context, and no speed-up is read
-from them as the headline.
+tick). A trained policy ought to drive the net like the SMC; random 100 N thrusts (what SB3's
+SAC sends in its uniform warm-up) load the threads with hundreds of newtons and are another
+workload: the ``random`` rows (actions uniform over the env's box, [-10, 10] through the cubic
+map: 25 N mean thrust per axis, up to 100 N) show it, as context, and no speed-up is read
+from them as the headline. ``--policies random:sigma=S`` adds rows of normal actions of
+standard deviation S action units, clipped to the box (``agents.RandomPolicy``), timed as the
+random rows are: at S = 1 what an untrained SB3 PPO policy sends (SB3's ``log_std_init`` 0),
+0.1 N per unit of action, 2.7 N at three units, white from one control tick to the next.
 
 Scenarios and timing. Random scenarios (the env's default ``scenario="random"``), seeded with
 ``reset(seed=--seed)`` (env i gets seed + i), the same for both configurations. With the SMC,
@@ -88,10 +91,27 @@ QUICK = (1, 2)
 BASELINE_KWARGS: dict[str, Any] = {"thread_solver": "direct", "substeps": 50}
 """The baseline: the direct thread solve at 50 x 1 ms per 50 ms control period."""
 POLICIES = ("smc", "random")
+"""The default ``--policies``; ``random:sigma=S`` (normal actions, ``agents.RandomPolicy``) may
+be added, timed as the random rows are."""
 SPEEDUP_TARGET = 20.0
 """The project's target: the default simulates this many times faster than the baseline."""
 
 Step = Callable[[np.ndarray], tuple[Any, ...]]
+
+
+def _policy(text: str) -> str:
+    """``--policies``: smc, random or random:sigma=S (checked by ``agents.make_policy``)."""
+    from agents import make_policy
+
+    if text not in POLICIES and not text.startswith("random:"):
+        raise argparse.ArgumentTypeError(
+            f"must be one of {list(POLICIES)} or random:sigma=S, got {text!r}"
+        )
+    try:
+        make_policy(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return text
 
 
 def _config_kwargs(name: str, args: argparse.Namespace) -> dict[str, Any]:
@@ -388,21 +408,22 @@ def _x(v: float | None) -> str:
 
 
 def _table(res: dict[str, Any]) -> str:
+    pw = max([7] + [len(r["policy"]) for r in res["results"]])
     head = (
-        f"{'policy':<7} {'config':<9} {'backend':<8} {'B':>4} {'steps':>5} {'env steps/s':>12} "
+        f"{'policy':<{pw}} {'config':<9} {'backend':<8} {'B':>4} {'steps':>5} {'env steps/s':>12} "
         f"{'ms/batch step':>14} {'policy ms':>10} {'touched':>8} {'touching':>9} {'speed-up':>9}"
     )
     lines = [head]
     for r in res["results"]:
         if "skipped" in r:
             lines.append(
-                f"{r['policy']:<7} {r['config']:<9} {r['backend']:<8} {r['B']:>4d}  "
+                f"{r['policy']:<{pw}} {r['config']:<9} {r['backend']:<8} {r['B']:>4d}  "
                 f"skipped ({r['skipped']})"
             )
             continue
         up = r.get("speedup")
         lines.append(
-            f"{r['policy']:<7} {r['config']:<9} {r['backend']:<8} {r['B']:>4d} {r['steps']:>5d} "
+            f"{r['policy']:<{pw}} {r['config']:<9} {r['backend']:<8} {r['B']:>4d} {r['steps']:>5d} "
             f"{r['env_steps_per_s']:>12.1f} {r['ms_per_batch_step']:>14.1f} "
             f"{r['policy_ms_per_step']:>10.2f} {r['touched']:>8.2f} {r['touching']:>9.2f} "
             f"{_x(up):>9}"
@@ -460,7 +481,8 @@ def report(res: dict[str, Any]) -> str:
         )
     lines += [
         f"settings: random scenarios, reset(seed={s['seed']}); smc: {s['warmup']} untimed env "
-        f"steps then {s['steps']} timed; random (uniform over the action box): 1 untimed then "
+        f"steps then {s['steps']} timed; random (uniform over the action box) and "
+        f"random:sigma=S (normal): 1 untimed then "
         f"{s['random_steps']} timed; env time only (the policy's is the 'policy ms' column)"
         + ("; --quick: a smoke test, not a measurement" if s["quick"] else ""),
         "",
@@ -470,7 +492,9 @@ def report(res: dict[str, Any]) -> str:
         f"s ratio, this run; target {SPEEDUP_TARGET:g}x):",
     ]
     for sp in res["speedups"]:
-        label = "SMC actions" if sp["policy"] == "smc" else "random actions (context)"
+        label = {"smc": "SMC actions", "random": "random actions (context)"}.get(
+            sp["policy"], f"{sp['policy']} (context)"
+        )
         lines.append(f"  B = {sp['B']:>3d}, {label}: {_x(sp['speedup'])}")
     ctx = _context(res)
     if ctx:
@@ -512,9 +536,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--policies",
         nargs="+",
-        choices=list(POLICIES),
+        type=_policy,
         default=list(POLICIES),
-        help="actions: smc (the main rows) and random (context)",
+        help="actions: smc (the main rows), random (uniform over the box: context) and "
+        "random:sigma=S (normal actions of standard deviation S action units, what an untrained "
+        "SB3 policy sends at S = 1; timed as random is)",
     )
     p.add_argument(
         "--context",

@@ -164,7 +164,7 @@ def _simulate(args: argparse.Namespace) -> int:
             raise ValueError(
                 f"seed: --scenario {args.scenario} carries its own seed; give one of the two"
             )
-        if name != "random" and policy != "random":
+        if name != "random" and policy.partition(":")[0] != "random":
             raise ValueError(
                 f"seed: only with --scenario random or --policy random (--scenario "
                 f"{args.scenario} with the {policy} policy is deterministic)"
@@ -771,8 +771,10 @@ def build_parser() -> argparse.ArgumentParser:
         type=_policy_spec,
         default=None,
         help="controller when control is on: smc, the paper's sliding-mode controller (default), "
-        "passive (zero thrust), random (uniform random thrust), or smc:KEY=VALUE,... (the SMC "
-        "with those agents.SMCGains fields changed, e.g. smc:drag_speed=0.06)",
+        "passive (zero thrust), random (uniform random thrust), random:sigma=S (normal actions "
+        "of standard deviation S action units, as an untrained SB3 policy sends), or "
+        "smc:KEY=VALUE,... (the SMC with those agents.SMCGains fields changed, e.g. "
+        "smc:drag_speed=0.06)",
     )
     s.add_argument(
         "--plots",
@@ -923,9 +925,10 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument(
         "policies",
         nargs="+",
-        help="smc, passive, random, shipped (the packaged PPO trajectory-residual policy), a run "
-        "folder / model .zip (trained with netcapture train), or smc:KEY=VALUE,... (the SMC "
-        "with those agents.SMCGains fields changed, e.g. smc:drag_speed=0.06)",
+        help="smc, passive, random, random:sigma=S (normal actions of standard deviation S), "
+        "shipped (the packaged PPO trajectory-residual policy), a run folder / model .zip "
+        "(trained with netcapture train), or smc:KEY=VALUE,... (the SMC with those "
+        "agents.SMCGains fields changed, e.g. smc:drag_speed=0.06)",
     )
     e.add_argument(
         "--episodes", type=int, default=16, help="random episodes besides the paper's four"

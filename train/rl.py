@@ -853,7 +853,7 @@ def _actor(spec: str, seed: int):  # type: ignore[no-untyped-def]
     from agents import make_policy
     from netcapture_env import ActionMap, NetCaptureConfig
 
-    if spec in ("smc", "passive", "random") or spec.startswith("smc:"):
+    if spec in ("smc", "passive", "random") or spec.startswith(("smc:", "random:")):
         pol = make_policy(spec, seed=seed)
         return spec, pol.act, pol.reset, None, None, None
     path = SHIPPED if spec == "shipped" else Path(spec)
@@ -868,7 +868,8 @@ def _actor(spec: str, seed: int):  # type: ignore[no-untyped-def]
         path = path / "model.zip" if (path / "model.zip").is_file() else _last_model(path, "policy")
     if not path.is_file():
         raise ValueError(
-            f"policy: {spec!r} is neither smc, passive, random, smc:KEY=VALUE,... nor a saved model"
+            f"policy: {spec!r} is neither smc, passive, random, random:sigma=S, smc:KEY=VALUE,... "
+            "nor a saved model"
         )
     algo, residual = None, None
     env_cfg: dict[str, Any] = {}
