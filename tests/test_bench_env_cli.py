@@ -22,6 +22,10 @@ def test_bench_env_quick_json_has_both_configs_and_speedups():
             "--sizes",
             "1",
             "2",
+            "--policies",
+            "smc",
+            "random",
+            "random:sigma=1",
             "--json",
         ],
         capture_output=True,
@@ -41,12 +45,16 @@ def test_bench_env_quick_json_has_both_configs_and_speedups():
     for r in rows:
         assert r["env_steps_per_s"] > 0 and r["ms_per_batch_step"] > 0
     batched = {(r["config"], r["policy"], r["B"]) for r in rows if r["backend"] == "batched"}
+    policies = ("smc", "random", "random:sigma=1")
     for b in (1, 2):
-        for policy in ("smc", "random"):
+        for policy in policies:
             assert {("baseline", policy, b), ("default", policy, b)} <= batched
     assert {(s["policy"], s["B"]) for s in res["speedups"]} == {
-        (p, b) for p in ("smc", "random") for b in (1, 2)
+        (p, b) for p in policies for b in (1, 2)
     }
+    # The normal rows are timed as the uniform ones are (not the SMC's warm-up and steps).
+    steps = {r["policy"]: r["steps"] for r in rows if r["backend"] == "batched"}
+    assert steps["random:sigma=1"] == steps["random"] == res["settings"]["random_steps"]
     assert all(s["speedup"] > 0 for s in res["speedups"])
     assert {r["backend"] for r in rows} == {"batched", "sync", "subproc", "sharded"}
     sharded = {r["B"]: r for r in res["results"] if r["backend"] == "sharded"}
