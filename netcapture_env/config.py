@@ -17,7 +17,7 @@ import numpy as np
 
 from netcapture_env.actions import ActionMap
 from physics import DEFAULT_DT, PAPER_SCENARIOS, Integrator, NetParams, Scenario
-from physics.params import check_int, check_positive, did_you_mean, is_number
+from physics.params import check_int, check_positive, did_you_mean_each, is_number
 from physics.simulate import CaptureThresholds
 from physics.solvers import ThreadSolver
 
@@ -371,8 +371,7 @@ class NetCaptureConfig:
                     " modes)"
                 )
             # A misspelt or shortened field is the usual cause: name the fields it may mean.
-            guesses = {u: did_you_mean(u, names) for u in unknown}
-            hint += "".join(f" ({u!r}: {g})" for u, g in guesses.items() if g)
+            hint += did_you_mean_each(unknown, names)
             raise TypeError(
                 f"NetCapture-v0: unknown argument(s) {unknown}{hint}; config fields are "
                 f"{sorted(names)}"

@@ -186,8 +186,7 @@ def _library(n_shapes: int, sdf_spacing: float) -> list[Any]:
     from tqdm.auto import tqdm
 
     quiet = n_shapes < LIBRARY_PROGRESS_MIN or multiprocessing.parent_process() is not None
-    shapes = range(n_shapes)
-    bar = tqdm(shapes, desc="debris library", unit="shape", disable=quiet, leave=False)
+    bar = tqdm(range(n_shapes), desc="debris library", unit="shape", disable=quiet, leave=False)
     return [random_debris(i, sdf_spacing=sdf_spacing) for i in bar]
 
 

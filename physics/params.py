@@ -23,6 +23,7 @@ __all__ = [
     "check_positive",
     "check_seed",
     "did_you_mean",
+    "did_you_mean_each",
     "is_number",
 ]
 
@@ -38,6 +39,14 @@ def did_you_mean(name: str, names: Iterable[str]) -> str:
     near = [n for n in choices if words <= set(n.split("_"))]
     near = near or difflib.get_close_matches(name, choices, n=2, cutoff=0.6)
     return f"did you mean {' or '.join(map(repr, near[:3]))}?" if near else ""
+
+
+def did_you_mean_each(unknown: Iterable[str], names: Iterable[str]) -> str:
+    """`` ('a': did you mean 'b'?)`` for each of several ``unknown`` names that has a guess
+    (:func:`did_you_mean`), "" if none has."""
+    choices = sorted(set(names))
+    guesses = ((u, did_you_mean(u, choices)) for u in unknown)
+    return "".join(f" ({u!r}: {g})" for u, g in guesses if g)
 
 
 def is_number(value: object) -> bool:

@@ -341,10 +341,9 @@ def residual_gains(cfg: dict[str, Any]) -> Any:
         raise ValueError(f"residual_smc: must be a mapping of agents.SMCGains fields, got {raw!r}")
     unknown = sorted(set(raw) - set(names))
     if unknown:
-        from physics.params import did_you_mean
+        from physics.params import did_you_mean_each
 
-        guesses = {u: did_you_mean(u, names) for u in unknown}
-        hint = "".join(f" ({u!r}: {g})" for u, g in guesses.items() if g)
+        hint = did_you_mean_each(unknown, names)
         raise ValueError(f"residual_smc: unknown field(s) {unknown}{hint}; the fields are {names}")
     try:
         return dataclasses.replace(SMCGains(), **raw)
