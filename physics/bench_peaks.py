@@ -445,7 +445,11 @@ def report(results: list[CaseResult], machine: dict, command: str) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m physics.bench_peaks", description=__doc__)
+    parser = argparse.ArgumentParser(
+        prog="python -m physics.bench_peaks",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument("--json", action="store_true", help="print JSON rows instead of a table")
     args = parser.parse_args(argv)
     machine, command = machine_info(), command_line()

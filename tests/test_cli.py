@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import subprocess
 from pathlib import Path
@@ -401,3 +402,18 @@ def test_simulate_plots_its_run_on_request(tmp_path: Path) -> None:
         names = {p.name for p in out.iterdir()}
         assert names == {"summary.json", "timeseries.npz"} | expect
         assert all((out / n).stat().st_size > 1000 for n in expect)
+
+
+def test_help_names_every_subcommand() -> None:
+    """The module docstring's list and the parser's subcommands agree, and ``--help`` prints
+    plain text (argparse shows the description as is: no RST markup)."""
+    import train.cli
+
+    parser = train.cli.build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    doc = train.cli.__doc__ or ""
+    entries = doc.split("Subcommands:")[1].splitlines()
+    # An entry starts at the list's indent; its continuation lines are indented further.
+    listed = {e.split()[0] for e in entries if e.startswith(" " * 4) and e[4:5] != " "}
+    assert listed == set(sub.choices)
+    assert "``" not in parser.format_help()

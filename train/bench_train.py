@@ -70,7 +70,11 @@ def _measure(kind: str, n_envs: int, steps: int, seed: int, workers: int) -> flo
 def main(argv: list[str] | None = None) -> int:
     from physics.bench import command_line, machine_info
 
-    p = argparse.ArgumentParser(prog="python -m train.bench_train", description=__doc__)
+    p = argparse.ArgumentParser(
+        prog="python -m train.bench_train",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--n-envs", type=int, default=16, help="envs in both (default 16)")
     p.add_argument("--steps", type=int, default=4096, help="env steps per measurement")
     p.add_argument("--seed", type=int, default=0)

@@ -6,6 +6,7 @@ Subcommands:
     paper      the paper's scenarios a-d with SMC and without control: tables beside the paper's,
                the energy bound on passive collision, plots of the critical variables
     robustness the SMC over spin rates 0-12.57 rad/s about each body axis at 4 and 10 cm gaps
+    ensemble   the paper's scenarios as ensembles of SMC captures (copies 0.5 mm apart)
     train      PPO or SAC (stable-baselines3) on the batched env: YAML config, TensorBoard,
                checkpoints, --resume, residual option
     evaluate   SMC, passive, random and saved models on one seeded suite: table, CSV, JSON, plots
@@ -26,6 +27,13 @@ import numpy as np
 __all__ = ["build_parser", "check_out_folder", "main"]
 
 POLICIES = ("smc", "passive", "random")
+
+DESCRIPTION = (
+    "Net capture of tumbling space debris (Ru et al., Aerospace 2022): simulate the paper's "
+    "scenarios, compare the sliding-mode controller with learned policies, train PPO or SAC. "
+    "The README says what each command writes."
+)
+"""``netcapture --help``'s description (the module docstring is RST)."""
 
 
 # --- shared --------------------------------------------------------------------------------------
@@ -734,7 +742,7 @@ def _version() -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="netcapture", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="netcapture", description=DESCRIPTION)
     p.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = p.add_subparsers(dest="command", required=True)
     s = sub.add_parser("simulate", help="run one capture scenario")
