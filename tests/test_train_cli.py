@@ -264,6 +264,11 @@ def test_train_rejects_bad_config(tmp_path: Path) -> None:
         ("sac", "hyperparams.train_freq=[1, epoch]", "train_freq: must be an integer >= 1 or"),
         ("sac", "hyperparams.train_freq=[1, episode]", r"\[N, 'episode'\] needs n_envs = 1"),
         ("sac", "hyperparams=3", "hyperparams: must be a mapping with a policy"),
+        # Unknown names: SB3 named only the first, without a guess.
+        ("ppo", "hyperparams.learning_rat=1e-4", r"'learning_rat': did you mean 'learning_rate'"),
+        ("sac", "hyperparams.buffer=10", r"\['buffer'\] are not SAC's arguments \('buffer': did"),
+        ("sac", "hyperparams.seed=3", r"hyperparams.seed: netcapture train sets it \(--seed\)"),
+        ("ppo", "hyperparams.device=cuda", "hyperparams.device: netcapture train sets it"),
     ],
 )
 def test_hyperparameters_out_of_range_are_named_before_sb3_sees_them(

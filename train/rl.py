@@ -175,8 +175,9 @@ _HP_BOOLS = ("use_sde", "normalize_advantage", "optimize_memory_usage", "use_sde
 def _check_hyperparams(algo: str, hp: Any, n_envs: int) -> None:
     """The hyperparameters of ``hp`` that SB3's PPO and SAC share or have alone, checked against
     their types and ranges before SB3 sees them: a ValueError naming ``hyperparams.KEY`` and the
-    range. Keys not listed here (``policy``, ``policy_kwargs``, ...) are left to SB3, which rejects
-    an unknown one when the model is made."""
+    range; a key that is not an argument of the algorithm at all is named with a guess
+    (``_check_argument_names``). Keys not listed here (``policy``, ``policy_kwargs``, ...) are
+    left to SB3."""
 
     def is_int(v: Any) -> bool:
         return isinstance(v, int) and not isinstance(v, bool)
@@ -189,6 +190,7 @@ def _check_hyperparams(algo: str, hp: Any, n_envs: int) -> None:
 
     if not isinstance(hp, dict) or "policy" not in hp:
         raise ValueError(f"hyperparams: must be a mapping with a policy, got {hp!r}")
+    _check_argument_names(algo, hp)
     for key, v in hp.items():
         name = f"hyperparams.{key}"
         if key in _HP_INTS and not (is_int(v) and v >= _HP_INTS[key]):
@@ -322,6 +324,54 @@ SMC_BEFORE_RESIDUAL_SMC: dict[str, Any] = {
 """The SMC gains (every ``agents.SMCGains`` field) of the runs trained before their config
 recorded ``residual_smc``: the defaults of that time, written out so that a later change of the
 defaults does not change what those runs' policies act through."""
+
+
+_SET_BY_TRAIN = {
+    "policy": "hyperparams.policy",
+    "env": "the batched NetCapture-v0 of env and n_envs",
+    "seed": "--seed",
+    "device": "torch's cpu device",
+    "tensorboard_log": "the run folder",
+}
+"""``cls.__init__``'s arguments that ``train`` sets itself, and from what."""
+
+
+def _arguments(cls: Any) -> list[str]:
+    """The keyword arguments an SB3 algorithm takes from ``hyperparams``, sorted (not its private
+    ones, which it also takes)."""
+    import inspect
+
+    params = inspect.signature(cls.__init__).parameters
+    return sorted(p for p in params if p[0] != "_" and p != "self" and p not in _SET_BY_TRAIN)
+
+
+def _check_argument_names(algo: str, hp: dict[str, Any]) -> None:
+    """A ValueError naming the keys of ``hp`` that the SB3 algorithm's ``__init__`` does not
+    take, each with a guess, before the env is built (SB3's own TypeError names only the first,
+    without one); nothing if it takes ``**kwargs``."""
+    import inspect
+
+    from stable_baselines3 import PPO, SAC
+
+    cls: Any = {"ppo": PPO, "sac": SAC}[algo]
+    params = inspect.signature(cls.__init__).parameters
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
+        return
+    for key in hp:
+        if key in _SET_BY_TRAIN and key != "policy":
+            raise ValueError(
+                f"hyperparams.{key}: netcapture train sets it ({_SET_BY_TRAIN[key]}), "
+                f"got {hp[key]!r}"
+            )
+    unknown = sorted(k for k in hp if k not in params or k == "self")
+    if unknown:
+        from physics.params import did_you_mean_each
+
+        names = _arguments(cls)
+        raise ValueError(
+            f"hyperparams: {unknown} are not {algo.upper()}'s arguments"
+            f"{did_you_mean_each(unknown, names)}; its arguments are {names}"
+        )
 
 
 def residual_gains(cfg: dict[str, Any]) -> Any:
