@@ -269,6 +269,12 @@ def test_train_rejects_bad_config(tmp_path: Path) -> None:
         ("sac", "hyperparams.buffer=10", r"\['buffer'\] are not SAC's arguments \('buffer': did"),
         ("sac", "hyperparams.seed=3", r"hyperparams.seed: netcapture train sets it \(--seed\)"),
         ("ppo", "hyperparams.device=cuda", "hyperparams.device: netcapture train sets it"),
+        (
+            "ppo",
+            "hyperparams.policy_kwargs.log_std_int=-1",
+            r"policy_kwargs: \['log_std_int'\] are not ActorCriticPolicy's arguments \('log_std_",
+        ),
+        ("sac", "hyperparams.policy_kwargs.netarch=[64]", r"'netarch': did you mean 'net_arch'"),
     ],
 )
 def test_hyperparameters_out_of_range_are_named_before_sb3_sees_them(

@@ -347,8 +347,9 @@ def _arguments(cls: Any) -> list[str]:
 
 def _check_argument_names(algo: str, hp: dict[str, Any]) -> None:
     """A ValueError naming the keys of ``hp`` that the SB3 algorithm's ``__init__`` does not
-    take, each with a guess, before the env is built (SB3's own TypeError names only the first,
-    without one); nothing if it takes ``**kwargs``."""
+    take, and those of ``hp["policy_kwargs"]`` that its policy does not, each with a guess,
+    before the env is built (SB3's own TypeError names only the first, without one); nothing
+    for a callable that takes ``**kwargs``."""
     import inspect
 
     from stable_baselines3 import PPO, SAC
@@ -372,6 +373,23 @@ def _check_argument_names(algo: str, hp: dict[str, Any]) -> None:
             f"hyperparams: {unknown} are not {algo.upper()}'s arguments"
             f"{did_you_mean_each(unknown, names)}; its arguments are {names}"
         )
+    kwargs = hp.get("policy_kwargs")
+    policy = cls.policy_aliases.get(hp["policy"]) if isinstance(hp["policy"], str) else None
+    if isinstance(kwargs, dict) and policy is not None:
+        params = inspect.signature(policy.__init__).parameters
+        if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
+            return
+        # What SB3 passes the policy itself.
+        own = ("self", "observation_space", "action_space", "lr_schedule")
+        unknown = sorted(k for k in kwargs if k not in params or k in own)
+        if unknown:
+            from physics.params import did_you_mean_each
+
+            names = sorted(p for p in params if p not in own)
+            raise ValueError(
+                f"hyperparams.policy_kwargs: {unknown} are not {policy.__name__}'s arguments"
+                f"{did_you_mean_each(unknown, names)}; its arguments are {names}"
+            )
 
 
 def residual_gains(cfg: dict[str, Any]) -> Any:
