@@ -41,6 +41,7 @@ from multiprocessing.connection import Connection
 from typing import Any
 
 import numpy as np
+from gymnasium.error import ClosedEnvironmentError
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 from netcapture_env.config import NetCaptureConfig
@@ -48,6 +49,7 @@ from netcapture_env.core import validate_actions
 from netcapture_env.vector import (
     NetCaptureVectorEnv,
     batch_seeds,
+    check_open,
     ended_before,
     reset_mask,
     set_up_batch,
@@ -266,7 +268,7 @@ class ShardedNetCaptureVectorEnv(VectorEnv):
 
     def _send_all(self, cmd: str, data: list[Any]) -> list[Any]:
         if self._closed_workers:
-            raise RuntimeError("ShardedNetCaptureVectorEnv: the env is closed")
+            raise ClosedEnvironmentError("ShardedNetCaptureVectorEnv: its workers are stopped")
         for remote, d in zip(self._remotes, data, strict=True):
             remote.send((cmd, d))
         return self._gather(range(len(self._remotes)))
@@ -280,6 +282,7 @@ class ShardedNetCaptureVectorEnv(VectorEnv):
     ) -> tuple[Any, dict[str, Any]]:
         """Reset every env (or those of ``options["reset_mask"]``, a (B,) bool array); env i
         gets seed + i (i over the whole batch), a list seeds each env."""
+        check_open(self, "reset")
         seeds = batch_seeds(self, seed)
         # Checked here, so that no worker resets when another would refuse.
         mask = reset_mask(options, self.num_envs, started=self._started)
@@ -295,6 +298,7 @@ class ShardedNetCaptureVectorEnv(VectorEnv):
         return obs, merge_infos([a[1] for a in answers], self.sizes)
 
     def step(self, actions: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict]:
+        check_open(self, "step")
         a = validate_actions(actions, self.num_envs)  # before any worker steps
         ended_before(self, self.autoreset_mode)  # likewise
         answers = self._send_all("step", [a[sl] for sl in self._slices()])
@@ -307,6 +311,7 @@ class ShardedNetCaptureVectorEnv(VectorEnv):
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         """``rgb_array``: a tuple of (H, W, 3) uint8 frames, one per env; ``human``: env 0."""
+        check_open(self, "render")
         if self.render_mode is None:
             return None
         if self.render_mode == "human":

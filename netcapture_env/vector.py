@@ -30,6 +30,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from gymnasium.error import ClosedEnvironmentError
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
@@ -122,6 +123,14 @@ def reset_mask(
     if not started and not mask.all():
         raise ValueError("options['reset_mask']: the first reset must reset every env")
     return mask
+
+
+def check_open(env: VectorEnv, call: str) -> None:
+    """Gymnasium's ``ClosedEnvironmentError`` (as its ``AsyncVectorEnv`` raises) for ``call`` on
+    a vector env after ``close()``: the sharded env's workers are gone by then, and the
+    one-process env answers alike rather than step on as if it were open."""
+    if env.closed:
+        raise ClosedEnvironmentError(f"{type(env).__name__}: {call}() after close()")
 
 
 def ended_before(env: Any, mode: AutoresetMode) -> None:
@@ -217,6 +226,7 @@ class NetCaptureVectorEnv(VectorEnv):
         options: dict[str, Any] | None = None,
     ) -> tuple[Any, dict[str, Any]]:
         """Reset every env (or those of ``options["reset_mask"]``, a (B,) bool array)."""
+        check_open(self, "reset")
         b = self.num_envs
         seeds = batch_seeds(self, seed)
         mask = reset_mask(options, b, started=self.core.state is not None)
@@ -231,6 +241,7 @@ class NetCaptureVectorEnv(VectorEnv):
         return self._obs(), self._reset_info(idx)
 
     def step(self, actions: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict]:
+        check_open(self, "step")
         a = self.core.validate_actions(actions)
         mode = self.autoreset_mode
         ended_before(self, mode)
@@ -288,6 +299,7 @@ class NetCaptureVectorEnv(VectorEnv):
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         """``rgb_array``: a tuple of (H, W, 3) uint8 frames, one per env; ``human``: env 0."""
+        check_open(self, "render")
         if self.render_mode is None:
             return None
         if self.render_mode == "human":

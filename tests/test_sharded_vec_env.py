@@ -162,6 +162,33 @@ def test_bad_arguments_fail_before_any_worker_starts() -> None:
         ShardedVecEnv(N, 2, env_kwargs=KW, start_method="teleport")
 
 
+@pytest.mark.parametrize("sharded", [False, True], ids=["one-process", "sharded"])
+def test_a_closed_vector_env_refuses_to_go_on(sharded: bool) -> None:
+    """Gymnasium's ClosedEnvironmentError, as its AsyncVectorEnv raises, from both forms alike:
+    the one-process env stepped on after close() (and its renderer was gone), the sharded one
+    raised a RuntimeError. close() twice is fine."""
+    from gymnasium.error import ClosedEnvironmentError
+
+    kw = {**KW, "render_mode": "rgb_array"}
+    env = (
+        ShardedNetCaptureVectorEnv(num_envs=2, workers=2, **kw)
+        if sharded
+        else NetCaptureVectorEnv(num_envs=2, **kw)
+    )
+    env.reset(seed=0)
+    env.step(np.zeros((2, 12), dtype=np.float32))
+    env.close()
+    name = type(env).__name__
+    for call, run in (
+        ("step", lambda: env.step(np.zeros((2, 12), dtype=np.float32))),
+        ("reset", lambda: env.reset(seed=0)),
+        ("render", env.render),
+    ):
+        with pytest.raises(ClosedEnvironmentError, match=rf"{name}: {call}\(\) after close\(\)"):
+            run()
+    env.close()
+
+
 def test_ppo_trains_on_the_sharded_env() -> None:
     from stable_baselines3 import PPO
 
