@@ -336,60 +336,48 @@ _SET_BY_TRAIN = {
 """``cls.__init__``'s arguments that ``train`` sets itself, and from what."""
 
 
-def _arguments(cls: Any) -> list[str]:
-    """The keyword arguments an SB3 algorithm takes from ``hyperparams``, sorted (not its private
-    ones, which it also takes)."""
+def _check_names(what: str, owner: str, fn: Any, keys: Any, passed: tuple[str, ...]) -> None:
+    """A ValueError naming the ``keys`` that ``fn`` does not take as arguments, or that are among
+    ``passed`` (what its caller sets itself), each with a guess, and listing those it takes (not
+    its private ones); nothing if it takes ``**kwargs``. SB3's own TypeError names only the
+    first unknown key, without a guess."""
     import inspect
 
-    params = inspect.signature(cls.__init__).parameters
-    return sorted(p for p in params if p[0] != "_" and p != "self" and p not in _SET_BY_TRAIN)
+    params = inspect.signature(fn).parameters
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
+        return
+    unknown = sorted(k for k in keys if k not in params or k in passed)
+    if unknown:
+        from physics.params import did_you_mean_each
+
+        names = sorted(p for p in params if p[0] != "_" and p not in passed)
+        raise ValueError(
+            f"{what}: {unknown} are not {owner}'s arguments"
+            f"{did_you_mean_each(unknown, names)}; its arguments are {names}"
+        )
 
 
 def _check_argument_names(algo: str, hp: dict[str, Any]) -> None:
-    """A ValueError naming the keys of ``hp`` that the SB3 algorithm's ``__init__`` does not
-    take, and those of ``hp["policy_kwargs"]`` that its policy does not, each with a guess,
-    before the env is built (SB3's own TypeError names only the first, without one); nothing
-    for a callable that takes ``**kwargs``."""
-    import inspect
-
+    """A ValueError, before the env is built, for a key of ``hp`` that ``netcapture train`` sets
+    itself (``_SET_BY_TRAIN``), one that the SB3 algorithm does not take, or one of
+    ``hp["policy_kwargs"]`` that its policy does not take (``_check_names``)."""
     from stable_baselines3 import PPO, SAC
 
-    cls: Any = {"ppo": PPO, "sac": SAC}[algo]
-    params = inspect.signature(cls.__init__).parameters
-    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
-        return
     for key in hp:
         if key in _SET_BY_TRAIN and key != "policy":
             raise ValueError(
                 f"hyperparams.{key}: netcapture train sets it ({_SET_BY_TRAIN[key]}), "
                 f"got {hp[key]!r}"
             )
-    unknown = sorted(k for k in hp if k not in params or k == "self")
-    if unknown:
-        from physics.params import did_you_mean_each
-
-        names = _arguments(cls)
-        raise ValueError(
-            f"hyperparams: {unknown} are not {algo.upper()}'s arguments"
-            f"{did_you_mean_each(unknown, names)}; its arguments are {names}"
-        )
+    cls: Any = {"ppo": PPO, "sac": SAC}[algo]
+    passed = ("self", *(k for k in _SET_BY_TRAIN if k != "policy"))
+    _check_names("hyperparams", algo.upper(), cls.__init__, hp, passed)
     kwargs = hp.get("policy_kwargs")
     policy = cls.policy_aliases.get(hp["policy"]) if isinstance(hp["policy"], str) else None
     if isinstance(kwargs, dict) and policy is not None:
-        params = inspect.signature(policy.__init__).parameters
-        if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
-            return
         # What SB3 passes the policy itself.
         own = ("self", "observation_space", "action_space", "lr_schedule")
-        unknown = sorted(k for k in kwargs if k not in params or k in own)
-        if unknown:
-            from physics.params import did_you_mean_each
-
-            names = sorted(p for p in params if p not in own)
-            raise ValueError(
-                f"hyperparams.policy_kwargs: {unknown} are not {policy.__name__}'s arguments"
-                f"{did_you_mean_each(unknown, names)}; its arguments are {names}"
-            )
+        _check_names("hyperparams.policy_kwargs", policy.__name__, policy.__init__, kwargs, own)
 
 
 def residual_gains(cfg: dict[str, Any]) -> Any:
