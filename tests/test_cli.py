@@ -360,6 +360,7 @@ def test_a_missing_extra_is_named_not_a_traceback(
     err = capsys.readouterr().err
     assert "needs the train extra (no module named 'yaml')" in err
     assert 'pip install "netcapture[train]"' in err
+    assert "https://download.pytorch.org/whl/cpu" in err  # torch's CPU build, not its CUDA one
     monkeypatch.setattr("importlib.util.find_spec", lambda name, *a: None)
     assert main(["demo", "--out", str(tmp_path / "demo"), "--no-progress"]) == 1
     assert "needs the render extra (no module named 'imageio')" in capsys.readouterr().err

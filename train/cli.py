@@ -1121,9 +1121,17 @@ def main(argv: list[str] | None = None) -> int:
         extra = _EXTRAS.get((exc.name or "").split(".")[0])
         if extra is None:
             raise
+        # The train extra pulls torch, whose default wheel on Linux is a CUDA build of
+        # gigabytes: say how to take the CPU one first, as scripts/test does with its pin.
+        torch = (
+            " (it pulls torch; for a CPU-only build install it first: pip install torch "
+            "--index-url https://download.pytorch.org/whl/cpu)"
+            if extra == "train"
+            else ""
+        )
         print(
             f"netcapture {args.command}: needs the {extra} extra (no module named {exc.name!r}): "
-            f'pip install "netcapture[{extra}]"',
+            f'pip install "netcapture[{extra}]"{torch}',
             file=sys.stderr,
         )
         return 1
