@@ -101,12 +101,11 @@ def smc_gains(spec: str, **options: Any) -> SMCGains:
     for item in spec.split(","):
         key, eq, text = (part.strip() for part in item.partition("="))
         if not eq or key not in fields:
-            from physics.params import did_you_mean
+            from physics.params import did_you_mean_suffix
 
-            guess = did_you_mean(key, fields) if eq else ""
             raise ValueError(
                 f"policy: smc:{spec}: {item.strip()!r} is not KEY=VALUE with KEY one of "
-                f"{sorted(fields)}" + (f" ({guess})" if guess else "")
+                f"{sorted(fields)}" + (did_you_mean_suffix(key, fields) if eq else "")
             )
         if key in changes:  # the spec is the policy's label in every table: it must read one way
             raise ValueError(f"policy: smc:{spec}: {key} is given twice")

@@ -24,14 +24,15 @@ __all__ = [
     "check_seed",
     "did_you_mean",
     "did_you_mean_each",
+    "did_you_mean_suffix",
     "is_number",
 ]
 
 
 def did_you_mean(name: str, names: Iterable[str]) -> str:
     """For an error message about an unknown ``name``: ``did you mean 'a' or 'b'?`` naming
-    the ``names`` that hold every word of it (``max_steps``: ``max_episode_steps``), else its
-    nearest spellings (``n_shape``: ``n_shapes``; at most three either way), or "" if none is
+    the ``names`` that hold every word of it (``max_steps``: ``max_episode_steps``; at most
+    three), else its nearest spellings (``n_shape``: ``n_shapes``; at most two), or "" if none is
     near. Why: a misspelt or shortened field is the usual cause of an unknown one, and a list of
     thirty fields does not show which was meant."""
     choices = sorted(set(names))
@@ -39,6 +40,13 @@ def did_you_mean(name: str, names: Iterable[str]) -> str:
     near = [n for n in choices if words <= set(n.split("_"))]
     near = near or difflib.get_close_matches(name, choices, n=2, cutoff=0.6)
     return f"did you mean {' or '.join(map(repr, near[:3]))}?" if near else ""
+
+
+def did_you_mean_suffix(name: str, names: Iterable[str]) -> str:
+    """`` (did you mean 'b'?)`` for an error message about one unknown ``name``
+    (:func:`did_you_mean`), "" if nothing is near."""
+    guess = did_you_mean(name, names)
+    return f" ({guess})" if guess else ""
 
 
 def did_you_mean_each(unknown: Iterable[str], names: Iterable[str]) -> str:

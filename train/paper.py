@@ -178,12 +178,11 @@ def net_params(spec: str = "") -> Any:
                 f"cannot be changed here; KEY is one of {fields}"
             )
         if not eq or key not in fields:
-            from physics.params import did_you_mean
+            from physics.params import did_you_mean_suffix
 
-            guess = did_you_mean(key, fields) if eq else ""
             raise ValueError(
                 f"net: {item.strip()!r} is not KEY=VALUE with KEY one of {fields}"
-                + (f" ({guess})" if guess else "")
+                + (did_you_mean_suffix(key, fields) if eq else "")
             )
         if key in changes:  # the spec names the net in every report: it must read one way
             raise ValueError(f"net: {key} is given twice")

@@ -270,11 +270,10 @@ def load_config(algo: str, overrides: list[str] | None = None) -> dict[str, Any]
             if not isinstance(node, dict):
                 raise ValueError(f"--set: {key!r} goes through a value that is not a mapping")
         if parts[-1] not in node and len(parts) == 1:
-            from physics.params import did_you_mean
+            from physics.params import did_you_mean_suffix
 
-            guess = did_you_mean(key, cfg)
             raise ValueError(
-                f"--set: unknown key {key!r}{f' ({guess})' if guess else ''}; top-level keys "
+                f"--set: unknown key {key!r}{did_you_mean_suffix(key, cfg)}; top-level keys "
                 f"are {sorted(cfg)} (hyperparameters go under hyperparams.)"
             )
         node[parts[-1]] = load_yaml(text)
