@@ -23,6 +23,7 @@ from physics import (
     Scenario,
     State,
     ThreadSolver,
+    UntestedStepWarning,
     build_model,
     debris_from_mesh,
     initial_state,
@@ -31,6 +32,7 @@ from physics import (
     random_debris,
     random_scenario,
     step,
+    untested_step,
 )
 from physics.rigid import quat_to_matrix
 
@@ -156,6 +158,23 @@ def check_reset_options(options: Any) -> None:
             f"reset: options {unused} are not NetCapture-v0's and are ignored (its vector envs "
             "take 'reset_mask'); the scenario and the rest are env arguments, e.g. "
             "gym.make('NetCapture-v0', scenario='paper-a')"
+        )
+
+
+def warn_untested_step(config: NetCaptureConfig) -> None:
+    """A warning (Gymnasium's logger, ``physics.UntestedStepWarning``) where the config's physics
+    step lies outside the range its figures were measured in (``physics.untested_step``):
+    ``substeps=1`` takes 50 ms steps, ``thread_solver="sweeps"`` at the default 25 ms stretches
+    the threads 625 times more than at the 1 ms the sweeps are kept for. A warning, not an error:
+    a coarse look is a user's choice."""
+    msg = untested_step(config.dt, integrator=config.integrator, threads=config.thread_solver)
+    if msg:
+        from gymnasium import logger
+
+        logger.warn(
+            f"{msg} (control_period={config.control_period:g}, substeps="
+            f"{config.num_substeps}, thread_solver={config.thread_solver!r})",
+            category=UntestedStepWarning,
         )
 
 

@@ -17,6 +17,7 @@ from netcapture_env.core import (
     check_render_mode,
     check_reset_options,
     dict_shapes,
+    warn_untested_step,
 )
 
 __all__ = ["NetCaptureEnv", "make_spaces"]
@@ -161,6 +162,9 @@ class NetCaptureEnv(Env):
     plus ``render_mode`` ("rgb_array" or "human"). ``scenario="paper-a"`` starts from the preset
     ``NetCaptureConfig.paper("paper-a")``. The batched form:
     ``gymnasium.make_vec("NetCapture-v0", num_envs=64, vectorization_mode="vector_entry_point")``.
+    A bad field raises a ValueError naming it; a physics step outside the range its figures were
+    measured in (above ``physics.DEFAULT_DT`` with the direct threads, above 1 ms with the
+    sweeps) builds with a ``physics.UntestedStepWarning``.
 
     ## Version History
 
@@ -196,6 +200,7 @@ class NetCaptureEnv(Env):
         self._renderer: Any = None
         self._ended = False  # a step of this episode returned terminated or truncated
         self._warned = False  # of a step after that
+        warn_untested_step(self.config)
 
     def __getstate__(self) -> dict[str, Any]:
         d = self.__dict__.copy()

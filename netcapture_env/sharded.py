@@ -37,6 +37,7 @@ import multiprocessing as mp
 import pickle
 import signal
 import traceback
+import warnings
 from multiprocessing.connection import Connection
 from typing import Any
 
@@ -55,6 +56,7 @@ from netcapture_env.vector import (
     set_up_batch,
 )
 from physics.params import check_int
+from physics.solvers import UntestedStepWarning
 
 __all__ = ["ShardedNetCaptureVectorEnv", "shard_sizes"]
 
@@ -89,9 +91,15 @@ def _serve(
     ``("ok", result)`` or ``("error", exception)``, until ``close`` or until the parent is gone."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when to stop
     try:
-        env = NetCaptureVectorEnv(
-            num_envs=num_envs, config=config, render_mode=render_mode, autoreset_mode=autoreset_mode
-        )
+        with warnings.catch_warnings():
+            # The parent has warned of the config's step (set_up_batch): not once per worker.
+            warnings.simplefilter("ignore", UntestedStepWarning)
+            env = NetCaptureVectorEnv(
+                num_envs=num_envs,
+                config=config,
+                render_mode=render_mode,
+                autoreset_mode=autoreset_mode,
+            )
     except Exception as e:
         remote.send(("error", _portable(e)))
         remote.close()

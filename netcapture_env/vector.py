@@ -40,6 +40,7 @@ from netcapture_env.core import (
     NetCaptureCore,
     check_render_mode,
     check_reset_options,
+    warn_untested_step,
 )
 from netcapture_env.env import make_spaces, render_env
 from physics.params import check_int
@@ -68,7 +69,8 @@ def set_up_batch(
     autoreset_mode: Any = AutoresetMode.SAME_STEP,
 ) -> None:
     """A batched env's checked ``num_envs``, ``config``, ``render_mode``, ``autoreset_mode``,
-    ``metadata`` and spaces (ValueError / TypeError naming the field otherwise)."""
+    ``metadata`` and spaces (ValueError / TypeError naming the field otherwise), and the warning
+    of a physics step outside its measured range (``warn_untested_step``)."""
     check_int("num_envs", num_envs, 1)
     env.autoreset_mode = as_choice(AutoresetMode, autoreset_mode, "autoreset_mode")
     env.config = NetCaptureConfig.from_kwargs(config, **kwargs)
@@ -82,6 +84,7 @@ def set_up_batch(
     env.single_observation_space, env.single_action_space = make_spaces(env.config)
     env.observation_space = batch_space(env.single_observation_space, num_envs)
     env.action_space = batch_space(env.single_action_space, num_envs)
+    warn_untested_step(env.config)
 
 
 def batch_seeds(env: VectorEnv, seed: int | list[int | None] | None) -> list[int | None]:

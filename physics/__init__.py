@@ -33,8 +33,10 @@ from physics.solvers import (
     Integrator,
     StepInfo,
     ThreadSolver,
+    UntestedStepWarning,
     clip_thrust,
     step,
+    untested_step,
 )
 
 __all__ = [
@@ -56,6 +58,7 @@ __all__ = [
     "State",
     "StepInfo",
     "ThreadSolver",
+    "UntestedStepWarning",
     "box_debris",
     "build_model",
     "clip_thrust",
@@ -67,4 +70,5 @@ __all__ = [
     "random_debris",
     "random_scenario",
     "step",
+    "untested_step",
 ]

@@ -8,6 +8,7 @@ controller for thrust every ``control_period``, and records a time series every
 from __future__ import annotations
 
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -18,7 +19,16 @@ from tqdm.auto import tqdm
 from physics import metrics
 from physics.model import Model, State
 from physics.rigid import quat_to_matrix
-from physics.solvers import DEFAULT_DT, Integrator, StepInfo, ThreadSolver, as_choice, step
+from physics.solvers import (
+    DEFAULT_DT,
+    Integrator,
+    StepInfo,
+    ThreadSolver,
+    UntestedStepWarning,
+    as_choice,
+    step,
+    untested_step,
+)
 
 __all__ = ["CaptureThresholds", "Controller", "Recording", "run"]
 
@@ -105,7 +115,9 @@ def run(
     pulse for its contact force, one without only the load of the points resting on the debris.
 
     Stops early for a simulation whose state goes non-finite (its summary says so); the others go
-    on. Raises ValueError for a non-positive duration, dt or period.
+    on. Raises ValueError for a non-positive duration, dt or period; warns
+    (``UntestedStepWarning``) for a step above the range its figures were measured in
+    (``physics.solvers.untested_step``).
     """
     integrator = as_choice(Integrator, integrator, "integrator")
     threads = as_choice(ThreadSolver, threads, "threads")
@@ -133,6 +145,9 @@ def run(
                 f"dt: the {name} of {period:g} s is not a whole number of steps of {dt:g} s (it "
                 f"would be {every * dt:g} s); take dt = {period:g} s / k for an integer k"
             )
+    untested = untested_step(dt, integrator=integrator, threads=threads)
+    if untested:
+        warnings.warn(untested, UntestedStepWarning, stacklevel=2)
     samples = _sample_nodes(model.n)
     act = model.actuators
     lib = model.debris

@@ -83,9 +83,11 @@ __all__ = [
     "Integrator",
     "StepInfo",
     "ThreadSolver",
+    "UntestedStepWarning",
     "clip_thrust",
     "shake_tension_limit",
     "step",
+    "untested_step",
 ]
 
 DEFAULT_DT = 0.025
@@ -218,6 +220,48 @@ def as_choice(cls: type[_E], value: object, name: str) -> _E:
     raise ValueError(
         f"{name}: must be one of {choices} or a member of {cls.__name__}, got {value!r}"
     )
+
+
+class UntestedStepWarning(UserWarning):
+    """A step outside the range its figures were measured in (``untested_step``'s message)."""
+
+
+def untested_step(
+    dt: float,
+    *,
+    integrator: Integrator | str = Integrator.XPBD,
+    threads: ThreadSolver | str = ThreadSolver.DIRECT,
+) -> str | None:
+    """Why a step of ``dt`` [s] lies outside the range its figures were measured in, or None.
+
+    ``step`` takes any XPBD step (it is stable at any), so this is a warning for the callers
+    that pick one (``physics.simulate.run``, the env), not an error: a user may want a coarse
+    look. ``ThreadSolver.DIRECT`` holds the capture's figures within the tolerances of
+    ``tests/test_step_independence.py`` up to ``DEFAULT_DT``, the largest step measured to (at
+    50 ms 7 of its 14 checks failed: docs/speed.md, "Tried and dropped"). ``ThreadSolver.SWEEPS``
+    stretch a thread by T dt^2 / m_node, 5.7e-3 strain at 0.03 N at ``BASELINE_DT``, the step
+    they are kept for. The reference integrator refuses a step above its stability limit itself.
+    """
+    integrator = as_choice(Integrator, integrator, "integrator")
+    threads = as_choice(ThreadSolver, threads, "threads")
+    if integrator is not Integrator.XPBD:
+        return None
+    # The slack keeps in a step that is DEFAULT_DT up to rounding (an env's control_period / k).
+    if threads is ThreadSolver.DIRECT and dt > DEFAULT_DT * (1 + 1e-9):
+        return (
+            f"dt: {dt:g} s is above physics.DEFAULT_DT ({DEFAULT_DT:g} s), the largest XPBD step "
+            "measured to keep the capture's figures (envelopment, spin, opening area, fuel, "
+            "peak forces) within the step-independence tolerances; at 0.05 s 7 of their 14 "
+            "checks failed, so results may depend on the step"
+        )
+    if threads is ThreadSolver.SWEEPS and dt > BASELINE_DT * (1 + 1e-9):
+        return (
+            f"dt: {dt:g} s with the sweeps, which stretch each thread by T dt^2 / m_node: "
+            f"{(dt / BASELINE_DT) ** 2:.3g} times their strain at the {BASELINE_DT:g} s step "
+            "they are kept for; the direct thread solve keeps the threads at their physical "
+            "strain at any step"
+        )
+    return None
 
 
 def step(

@@ -80,8 +80,19 @@ def test_simulate_steps_at_the_default_dt_and_the_sweeps_at_1_ms(tmp_path: Path)
         args = ["--threads", threads, "--no-control", "--duration", "0.1", "--no-progress"]
         r = cli("simulate", "--scenario", "paper-a", "--out", str(out), *args)
         assert r.returncode == 0, r.stderr
+        assert "UntestedStepWarning" not in r.stderr
         s = json.loads((out / "summary.json").read_text())
         assert s["threads"] == threads and s["dt_s"] == dt
+
+
+def test_simulate_warns_of_a_step_above_the_measured_range_and_runs_it(tmp_path: Path) -> None:
+    """50 ms failed 7 of the 14 step-independence checks (``physics.untested_step``); a user may
+    still take a coarse look, told so on stderr."""
+    args = ["--no-control", "--duration", "0.1", "--no-progress", "--out", str(tmp_path)]
+    r = cli("simulate", "--scenario", "paper-a", "--dt", "0.05", *args)
+    assert r.returncode == 0, r.stderr
+    assert "UntestedStepWarning: dt: 0.05 s is above physics.DEFAULT_DT (0.025 s)" in r.stderr
+    assert json.loads((tmp_path / "summary.json").read_text())["dt_s"] == 0.05
 
 
 def test_simulate_runs_the_smc_by_default(tmp_path: Path) -> None:
@@ -114,7 +125,7 @@ def test_simulate_seed_reaches_the_random_scenario_and_policy(tmp_path: Path) ->
         assert main(["simulate", "--out", str(out), "--no-progress", *args]) == 0
         return json.loads((out / "summary.json").read_text())
 
-    quick = ["--duration", "0.1", "--dt", "0.05"]
+    quick = ["--duration", "0.1"]
     assert summary("s3", "--scenario", "random", "--seed", "3", "--no-control", *quick)[
         "scenario"
     ] == "random-3"  # fmt: skip

@@ -18,7 +18,7 @@ from netcapture_env import (
     NetCaptureEnv,
     NetCaptureVectorEnv,
 )
-from physics import DEFAULT_DT
+from physics import DEFAULT_DT, UntestedStepWarning
 
 # Short, cheap episodes: the default physics (two 25 ms steps per 50 ms env step), a two-shape
 # library.
@@ -618,7 +618,15 @@ def test_thread_solver_option_reaches_the_physics():
 
     strain = {}
     for solver in ("direct", "sweeps"):
-        env = gym.make("NetCapture-v0", scenario="paper-a", thread_solver=solver)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            env = gym.make("NetCapture-v0", scenario="paper-a", thread_solver=solver)
+        untested = [w for w in caught if issubclass(w.category, UntestedStepWarning)]
+        # The sweeps at the default 25 ms step: (25 ms / 1 ms)^2 their strain at 1 ms.
+        assert len(untested) == (solver == "sweeps"), [str(w.message) for w in untested]
+        if untested:
+            assert "dt: 0.025 s with the sweeps" in str(untested[0].message)
+            assert "625 times their strain" in str(untested[0].message)
         env.reset(seed=0)
         for _ in range(24):  # 1.2 s: first contact of paper-a comes at 1.0 s
             _, _, term, trunc, _ = env.step(np.zeros(12, np.float32))

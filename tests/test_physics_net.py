@@ -230,6 +230,36 @@ def test_run_names_a_bad_time(kwargs, match):
         run(model, state, **{"duration": 0.1, "progress": False, **kwargs})
 
 
+def test_run_warns_of_a_step_above_the_measured_range_and_only_there():
+    """``untested_step``: the direct solve is measured up to ``DEFAULT_DT`` (the
+    step-independence tolerances), the sweeps at ``BASELINE_DT`` (their strain grows as dt^2);
+    ``run`` warns of a step beyond and runs it, and stays silent at the defaults."""
+    import warnings
+
+    from physics import BASELINE_DT, DEFAULT_DT, UntestedStepWarning, untested_step
+    from physics.simulate import run
+
+    for dt in (BASELINE_DT, 0.01, DEFAULT_DT, 0.05 / 2, 0.075 / 3):
+        assert untested_step(dt) is None, dt
+    assert untested_step(BASELINE_DT, threads="sweeps") is None
+    assert untested_step(1e-6, integrator="reference") is None  # step() refuses its own
+    msg = untested_step(0.05)
+    assert msg is not None and msg.startswith("dt: 0.05 s is above physics.DEFAULT_DT (0.025 s)")
+    msg = untested_step(DEFAULT_DT, threads=ThreadSolver.SWEEPS)
+    assert msg is not None and "625 times their strain at the 0.001 s step" in msg  # (25 / 1)^2
+    with pytest.raises(ValueError, match="threads: must be one of"):
+        untested_step(0.05, threads="cg")
+
+    model, state = _free_net(4)
+    with pytest.warns(UntestedStepWarning, match=r"dt: 0.05 s is above physics.DEFAULT_DT"):
+        rec = run(model, state, duration=0.1, dt=0.05, progress=False)
+    assert rec.summary[0]["dt_s"] == 0.05
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UntestedStepWarning)
+        run(model, state, duration=0.05, progress=False)
+        run(model, state, duration=0.01, dt=BASELINE_DT, threads="sweeps", progress=False)
+
+
 @pytest.mark.parametrize(
     ("thrust", "match"),
     [

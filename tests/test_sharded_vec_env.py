@@ -259,3 +259,26 @@ def test_a_script_without_a_main_guard_is_told_to_add_one(tmp_path: Path) -> Non
     r = subprocess.run([sys.executable, str(guarded)], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert "(2, 120)" in r.stdout
+
+
+def test_a_step_outside_the_measured_range_is_warned_of_once(tmp_path: Path) -> None:
+    """``substeps=1`` takes 50 ms steps (``physics.untested_step``): the sharded env warns in
+    this process, as the one-process env does, and its workers, which build the same config,
+    do not repeat it (their stderr is this process's: a script run shows what a user sees)."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "coarse.py"
+    script.write_text(
+        "import netcapture_env\n"
+        "if __name__ == '__main__':\n"
+        "    venv = netcapture_env.ShardedNetCaptureVectorEnv(num_envs=2, workers=2, "
+        "net_nodes=6, n_shapes=1, substeps=1)\n"
+        "    venv.reset(seed=0)\n"
+        "    venv.close()\n"
+        "    netcapture_env.NetCaptureVectorEnv(num_envs=2, net_nodes=6, n_shapes=1).close()\n"
+    )
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stderr.count("dt: 0.05 s is above physics.DEFAULT_DT") == 1, r.stderr
+    assert "UntestedStepWarning" in r.stderr

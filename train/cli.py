@@ -762,8 +762,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--dt",
         type=_positive("dt"),
         default=None,
-        help="physics step [s] (default physics.DEFAULT_DT, 0.025, for xpbd; 1e-3 with "
-        "--threads sweeps; 0.95 of the stable limit for reference)",
+        help="physics step [s] (default physics.DEFAULT_DT, 0.025, for xpbd, the largest "
+        "measured to hold the step-independence tolerances; 1e-3 with --threads sweeps; 0.95 "
+        "of the stable limit for reference); a larger xpbd step runs with a warning",
     )
     s.add_argument(
         "--duration",
