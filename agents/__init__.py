@@ -92,11 +92,16 @@ def make_policy(name: str, *, seed: int | None = 0, action_map: Any = None) -> P
     )
 
 
-def smc_gains(spec: str, **options: Any) -> SMCGains:
+def smc_gains(spec: str, *, field: str = "policy", **options: Any) -> SMCGains:
     """``SMCGains`` with the fields of ``spec``, ``"KEY=VALUE,KEY=VALUE"``, and ``options``
     (fields a command sets with options of its own, e.g. ``--trajectory``) changed from the
-    defaults (see :func:`make_policy`); a field in both is refused."""
+    defaults (see :func:`make_policy`); a field in both is refused. ``field`` names the option
+    in the errors: ``"policy"`` for a policy ``smc:KEY=VALUE,...`` (``policy: smc:drag: ...``),
+    ``"smc"`` for a command's ``--smc KEY=VALUE,...`` (``smc: ...``, ``smc.drag_speed: ...``, as
+    ``--net`` names ``net.youngs_modulus``)."""
     fields = {f.name: f for f in dataclasses.fields(SMCGains)}
+    policy = field == "policy"
+    whole = f"policy: smc:{spec}" if policy else field  # an error of the whole spec
     changes: dict[str, Any] = {}
     for item in spec.split(","):
         key, eq, text = (part.strip() for part in item.partition("="))
@@ -104,28 +109,37 @@ def smc_gains(spec: str, **options: Any) -> SMCGains:
             from physics.params import did_you_mean_suffix
 
             raise ValueError(
-                f"policy: smc:{spec}: {item.strip()!r} is not KEY=VALUE with KEY one of "
+                f"{whole}: {item.strip()!r} is not KEY=VALUE with KEY one of "
                 f"{sorted(fields)}" + (did_you_mean_suffix(key, fields) if eq else "")
             )
         if key in changes:  # the spec is the policy's label in every table: it must read one way
-            raise ValueError(f"policy: smc:{spec}: {key} is given twice")
+            raise ValueError(f"{whole}: {key} is given twice")
+        named = f"policy: smc:{key}" if policy else f"{field}.{key}"  # an error of one value
         if key in ("trajectory", "despin_axes"):
             changes[key] = text
         elif "None" in str(fields[key].type) and text.lower() == "none":
             changes[key] = None
         elif key == "cancel_tether":
             if text.lower() not in ("true", "false"):
-                raise ValueError(f"policy: smc:{key}: must be true or false, got {text!r}")
+                raise ValueError(f"{named}: must be true or false, got {text!r}")
             changes[key] = text.lower() == "true"
         else:
             try:
                 changes[key] = float(text)
             except ValueError:
-                raise ValueError(f"policy: smc:{key}: must be a number, got {text!r}") from None
+                raise ValueError(f"{named}: must be a number, got {text!r}") from None
     for key, value in options.items():
         if key in changes:  # either would have to win silently, and the report would name both
             raise ValueError(f"{key}: given twice (--{key} {value} and in --smc {spec}); give one")
-    return dataclasses.replace(SMCGains(), **changes, **options)  # SMCGains checks each range
+    try:
+        return dataclasses.replace(SMCGains(), **changes, **options)  # SMCGains checks each range
+    except ValueError as e:
+        # SMCGains names the field ("drag_speed: must be ..."); a value from the spec is named as
+        # the spec's others are (smc.drag_speed), one from a command's own option as it is.
+        key = str(e).partition(":")[0]
+        if key not in changes:
+            raise
+        raise ValueError(f"policy: smc:{e}" if policy else f"{field}.{e}") from None
 
 
 def __getattr__(name: str):  # type: ignore[no-untyped-def]

@@ -313,6 +313,31 @@ def test_a_scenario_or_policy_given_twice_is_refused(
         assert not out.exists()
 
 
+def test_the_smc_option_is_named_as_the_user_gave_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A bad ``--smc`` is named ``smc`` (``smc.KEY`` for one value, as ``--net`` names
+    ``net.KEY``), a bad ``smc:...`` policy ``policy``, before anything runs or is written."""
+    from train.cli import main
+
+    for argv, message in (
+        (["robustness", "--smc", "drag=1"], "smc: 'drag=1' is not KEY=VALUE with KEY one of"),
+        (["robustness", "--smc", "drag=1"], "(did you mean 'drag_speed'?)"),
+        (["paper", "--smc", "drag_speed=fast"], "smc.drag_speed: must be a number, got 'fast'"),
+        (["ensemble", "--smc", "drag_speed=-1"], "smc.drag_speed: must be finite and >= 0"),
+        (["paper", "--smc", "despin_axes=foo"], "smc.despin_axes: must be one of"),
+        (["ensemble", "--smc", "xi=1,xi=2"], "smc: xi is given twice"),
+        (["evaluate", "smc:drag=1"], "policy: smc:drag=1: 'drag=1' is not KEY=VALUE"),
+        (["evaluate", "smc:drag_speed=-1"], "policy: smc:drag_speed: must be finite and >= 0"),
+    ):
+        out = tmp_path / argv[0]
+        assert main([*argv, "--out", str(out), "--no-progress"]) == 2, argv
+        err = capsys.readouterr().err
+        assert message in err, (argv, err)
+        assert "policy" not in err or argv[0] == "evaluate", (argv, err)
+        assert not out.exists()
+
+
 def test_ctrl_c_ends_a_command_with_a_line_not_a_traceback(tmp_path: Path) -> None:
     import signal
     import sys

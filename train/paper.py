@@ -289,7 +289,7 @@ def paper_command(
     from physics.simulate import CaptureThresholds
     from train.cli import _plots
 
-    gains = smc_gains(smc) if smc else None  # checked before anything is written
+    gains = smc_gains(smc, field="smc") if smc else None  # checked before anything is written
     net_p = net_params(net)
     policy_name = f"smc:{smc}" if smc else "smc"
     step = _checked_run(scenarios, dt)
@@ -496,7 +496,7 @@ def ensemble_command(
     from agents import SMCGains, smc_gains
     from physics import offset_copies, paper_scenario
 
-    gains = smc_gains(smc) if smc else SMCGains()  # checked before anything runs
+    gains = smc_gains(smc, field="smc") if smc else SMCGains()  # checked before anything runs
     net_p = net_params(net)
     step = _checked_run(scenarios, dt)
     if not (isinstance(copies, int) and copies >= 1):
@@ -680,7 +680,7 @@ def robustness_command(
     from physics.simulate import run
 
     given: dict[str, Any] = {} if trajectory is None else {"trajectory": trajectory}
-    gains = smc_gains(smc, **given) if smc else SMCGains(**given)
+    gains = smc_gains(smc, field="smc", **given) if smc else SMCGains(**given)
     net_p = net_params(net)
     if rates < 2:
         raise ValueError(f"rates: must be >= 2, got {rates}")
