@@ -219,6 +219,54 @@ def test_robustness_command_covers_axes_gaps_and_rates(tmp_path: Path) -> None:
     assert bad.returncode == 2 and "rates" in bad.stderr
 
 
+def test_robustness_copies_sample_each_cell_and_copy_0_is_the_single_run(tmp_path: Path) -> None:
+    """``--copies 2``: each cell is the cell and one copy with the debris' offset moved by
+    0.5 mm; a batch equals its single runs bit for bit, so copy 0 of every cell is the run of
+    ``--copies 1``. The cells aggregate their copies (1.5 s: none is enveloped yet, so every
+    copy fails with N and every cell reads 0/2 N)."""
+    from physics import offset_copies
+
+    common = ["--rates", "2", "--duration", "1.5", "--no-progress"]
+    one, two = tmp_path / "one", tmp_path / "two"
+    r = _cli("robustness", *common, "--no-plots", "--out", str(one))
+    assert r.returncode == 0, r.stderr
+    r = _cli("robustness", *common, "--copies", "2", "--out", str(two))
+    assert r.returncode == 0, r.stderr
+    single, ens = (json.loads((p / "robustness.json").read_text()) for p in (one, two))
+    assert single["copies"] == 1 and "cells" not in single and "copy" not in single["runs"][0]
+    assert ens["copies"] == 2 and len(ens["runs"]) == 2 * len(single["runs"]) == 24
+    base = paper_scenario("paper-a")
+    for k, run_ in enumerate(ens["runs"]):
+        assert run_["copy"] == k % 2
+        assert run_["offset_m"] == list(offset_copies(base, 2)[k % 2].offset)
+        if k % 2 == 0:
+            assert {**run_, "copy": None, "offset_m": None} == {
+                **single["runs"][k // 2], "copy": None, "offset_m": None
+            }  # fmt: skip
+    assert len(ens["cells"]) == 12
+    for cell in ens["cells"]:
+        assert cell["captured_copies"] == 0 and cell["failed"] == "N" and not cell["captured"]
+        assert cell["residual_spin_median_rad_s"] is None
+    md = (two / "robustness.md").read_text()
+    assert "| 4 cm | x | 0/2 N | 0/2 N | - | - |" in md and "Each cell is 2 captures" in md
+    assert (two / "robustness.png").stat().st_size > 0
+    bad = _cli("robustness", "--copies", "0", "--out", str(tmp_path / "bad"))
+    assert bad.returncode == 2 and "copies: must be an integer >= 1, got 0" in bad.stderr
+
+
+def test_a_robustness_cell_reads_its_copies() -> None:
+    from train.paper import _robustness_cell, cell_captured
+
+    assert cell_captured(np.arange(5), 4).tolist() == [False, False, False, True, True]
+    assert cell_captured(np.arange(2), 1).tolist() == [False, True]
+    assert cell_captured(np.arange(4), 3).tolist() == [False, False, True, True]
+
+    assert _robustness_cell(1, 1, 0.1234, "") == "0.12"
+    assert _robustness_cell(0, 1, float("nan"), "NE") == "NE"
+    assert _robustness_cell(3, 4, 0.0567, "E") == "3/4 0.06"  # the median of the captured
+    assert _robustness_cell(0, 4, float("nan"), "NEP") == "0/4 NEP"
+
+
 def test_captured_spins_reads_up_to_and_fastest() -> None:
     spins = np.array([0.0, 2.0, 4.0, 6.0])
     assert captured_spins(spins, np.array([True, False, True, False])) == (0.0, 4.0)

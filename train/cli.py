@@ -867,6 +867,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="the SMC's desired trajectory (agents.SMCTrajectory; default close_and_drag; not "
         "with trajectory= in --smc as well)",
     )
+    r.add_argument(
+        "--copies",
+        type=int,
+        default=1,
+        help="captures per cell, the cell and copies with the debris' offset moved by 0.5 mm "
+        "(default 1): a cell then shows how many were captured and their median residual spin, "
+        "and counts as captured when more than half are",
+    )
     _add_smc(r)
     _add_net(r)
     r.add_argument("--no-plots", action="store_true", help="only the table")
@@ -1052,6 +1060,7 @@ def _robustness(args: argparse.Namespace) -> int:
         trajectory=args.trajectory,
         smc=args.smc,
         net=args.net,
+        copies=args.copies,
     )
 
 

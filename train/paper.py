@@ -669,14 +669,19 @@ def robustness_command(
     trajectory: str | None = None,
     smc: str = "",
     net: str = "",
+    copies: int = 1,
 ) -> int:
     """The SMC over ``rates`` spin rates in [0, max_spin] about each body axis, gaps 4 and 10 cm,
-    in one batch of 6 x rates; writes robustness.md / .json and robustness.png into ``out``.
-    ``smc``: ``agents.SMCGains`` fields changed from their defaults (``KEY=VALUE,...``);
-    ``trajectory``, if given, sets its trajectory (not with ``trajectory`` in ``smc`` too); ``net``
-    as in ``paper_command``."""
+    in one batch of 6 x rates x ``copies``; writes robustness.md / .json and robustness.png into
+    ``out``. ``smc``: ``agents.SMCGains`` fields changed from their defaults
+    (``KEY=VALUE,...``); ``trajectory``, if given, sets its trajectory (not with ``trajectory``
+    in ``smc`` too); ``net`` as in ``paper_command``. ``copies`` > 1 runs each cell as an
+    ensemble, the cell and copies with the debris' offset moved by 0.5 mm
+    (``physics.offset_copies``, as ``ensemble_command``): a single run is one sample of a
+    chaotic capture, so a cell then shows how many of its copies were captured and their median
+    residual spin, and it counts as captured when more than half of them are."""
     from agents import PolicyController, SMCGains, SMCPolicy, smc_gains
-    from physics import DEFAULT_DT, build_model, initial_state, paper_scenario
+    from physics import DEFAULT_DT, build_model, initial_state, offset_copies, paper_scenario
     from physics.simulate import run
 
     given: dict[str, Any] = {} if trajectory is None else {"trajectory": trajectory}
@@ -686,53 +691,73 @@ def robustness_command(
         raise ValueError(f"rates: must be >= 2, got {rates}")
     if not (np.isfinite(max_spin) and max_spin > 0):
         raise ValueError(f"max_spin: must be a finite rate > 0 rad/s, got {max_spin!r}")
+    if not (isinstance(copies, int) and not isinstance(copies, bool) and copies >= 1):
+        raise ValueError(f"copies: must be an integer >= 1, got {copies!r}")
     out.mkdir(parents=True, exist_ok=True)
     base = paper_scenario("paper-a")
     spins = np.linspace(0.0, max_spin, rates)
     axes, gaps = "xyz", (0.04, 0.10)
-    grid: list[tuple[int, int, int]] = []
+    grid: list[tuple[int, int, int, int]] = []
     scen = []
     for gi, gap in enumerate(gaps):
         for ai in range(3):
             for ri, w in enumerate(spins):
                 spin = (float(w) * (ai == 0), float(w) * (ai == 1), float(w) * (ai == 2))
                 # The box attitude puts the principal body axes on x, y, z (5, 13, 10 cm).
-                scen.append(replace(base, name=f"{axes[ai]}{w:.2f}@{gap}", spin=spin, gap=gap))
-                grid.append((gi, ai, ri))
+                cell = replace(base, name=f"{axes[ai]}{w:.2f}@{gap}", spin=spin, gap=gap)
+                for k, member in enumerate(offset_copies(cell, copies)):
+                    scen.append(member)
+                    grid.append((gi, ai, ri, k))
     model = build_model(base.debris(), net=net_p)
     state = initial_state(model, scen, [0] * len(scen))
     ctl = PolicyController(SMCPolicy(gains), model, np.asarray(base.targets))
     if progress:
-        print(f"robustness: {len(scen)} captures of {duration:g} s in one batch", file=sys.stderr)
+        each = f" ({copies} copies of each of {len(scen) // copies} cells)" if copies > 1 else ""
+        print(
+            f"robustness: {len(scen)} captures of {duration:g} s in one batch{each}",
+            file=sys.stderr,
+        )
     rec = run(model, state, duration=duration, controller=ctl, progress=progress)
     allowable = model.net.allowable_tension
-    ok = np.zeros((2, 3, rates), bool)
-    codes = np.full((2, 3, rates), "", dtype=object)
-    env = np.zeros((2, 3, rates))
-    spin_left = np.zeros((2, 3, rates))
+    n_ok = np.zeros((2, 3, rates), int)
+    failed: dict[tuple[int, int, int], set[str]] = {}
+    spins_ok: dict[tuple[int, int, int], list[float]] = {}
     results = []
-    for (gi, ai, ri), s in zip(grid, rec.summary, strict=True):
+    for (gi, ai, ri, k), member, s in zip(grid, scen, rec.summary, strict=True):
         c = success(s, scenario="", allowable=allowable)
-        ok[gi, ai, ri] = all(c[k] for k in CAPTURE)
-        codes[gi, ai, ri] = "".join(_FAIL_CODE[k] for k in CAPTURE if not c[k])
-        env[gi, ai, ri] = s["envelopment_final"]
-        spin_left[gi, ai, ri] = float(np.linalg.norm(s["residual_spin_rad_s"]))
+        captured = all(c[key] for key in CAPTURE)
+        code = "".join(_FAIL_CODE[key] for key in CAPTURE if not c[key])
+        left = float(np.linalg.norm(s["residual_spin_rad_s"]))
+        n_ok[gi, ai, ri] += captured
+        failed.setdefault((gi, ai, ri), set()).update(code)
+        if captured:
+            spins_ok.setdefault((gi, ai, ri), []).append(left)
         results.append(
             {
                 "gap_m": gaps[gi],
                 "axis": axes[ai],
                 "spin_rad_s": float(spins[ri]),
-                "captured": bool(ok[gi, ai, ri]),
-                "failed": codes[gi, ai, ri],
-                **{k: bool(c[k]) for k in CAPTURE},
+                **({"copy": k, "offset_m": list(member.offset)} if copies > 1 else {}),
+                "captured": captured,
+                "failed": code,
+                **{key: bool(c[key]) for key in CAPTURE},
                 "envelopment_final": s["envelopment_final"],
-                "residual_spin_rad_s": spin_left[gi, ai, ri],
+                "residual_spin_rad_s": left,
                 "max_tension_N": s["max_tension_N"],
             }
         )
+    ok = cell_captured(n_ok, copies)
+    # What failed in any copy, in the table's order of letters.
+    codes = np.full((2, 3, rates), "", dtype=object)
+    spin_left = np.full((2, 3, rates), np.nan)  # the median over the captured copies
+    for (gi, ai, ri), letters in failed.items():
+        codes[gi, ai, ri] = "".join(c for c in _FAIL_CODE.values() if c in letters)
+    for (gi, ai, ri), left_spins in spins_ok.items():
+        spin_left[gi, ai, ri] = float(np.median(left_spins))
     head = ["gap", "axis", *(f"{w:.2f}" for w in spins)]
     head += ["captured up to [rad/s]", "fastest captured [rad/s]"]
     rows = []
+    cells = []
     largest: dict[str, float | None] = {}
     fastest: dict[str, float | None] = {}
     for gi, gap in enumerate(gaps):
@@ -740,25 +765,54 @@ def robustness_command(
             top, fast = captured_spins(spins, ok[gi, ai])
             largest[f"{axes[ai]}@{gap}"] = top
             fastest[f"{axes[ai]}@{gap}"] = fast
-            cells = [
-                (f"{spin_left[gi, ai, ri]:.2f}" if ok[gi, ai, ri] else codes[gi, ai, ri])
+            texts = [
+                _robustness_cell(n_ok[gi, ai, ri], copies, spin_left[gi, ai, ri], codes[gi, ai, ri])
                 for ri in range(rates)
             ]
-            rows.append([f"{gap * 100:g} cm", axes[ai], *cells, _fmt(top), _fmt(fast)])
+            rows.append([f"{gap * 100:g} cm", axes[ai], *texts, _fmt(top), _fmt(fast)])
+            cells += [
+                {
+                    "gap_m": gap,
+                    "axis": axes[ai],
+                    "spin_rad_s": float(spins[ri]),
+                    "captured": bool(ok[gi, ai, ri]),
+                    "captured_copies": int(n_ok[gi, ai, ri]),
+                    "failed": codes[gi, ai, ri],
+                    "residual_spin_median_rad_s": (
+                        None if np.isnan(spin_left[gi, ai, ri]) else spin_left[gi, ai, ri]
+                    ),
+                }
+                for ri in range(rates)
+            ]
     table = _table(head, rows)
     footer, provenance = _provenance(gains, net_p)
+    if copies > 1:
+        cell_words = (
+            f"Each cell is {copies} captures, the cell and copies with the debris' offset moved "
+            "by 0.5 mm (a single run is one sample of a chaotic capture); it shows how many were "
+            "captured and their median residual spin [rad/s], or what failed in them: N not "
+            "enveloped at the end, E escaped, C actuators collided, P pierced (a point 5 mm "
+            "inside the debris), B net broken. A capture ends enveloped (>= 0.7) with no escape, "
+            "collision or piercing and the net intact; a cell counts as captured when more than "
+            "half its copies are. "
+        )
+    else:
+        cell_words = (
+            "A cell is captured when the run ends enveloped (>= 0.7) with no escape, collision or "
+            "piercing and the net intact; it shows the residual spin [rad/s], or what failed: N "
+            "not enveloped at the end, E escaped, C actuators collided, P pierced (a point 5 mm "
+            "inside the debris), B net broken. "
+        )
     md = [
         "# netcapture robustness: SMC over spin rate, axis and gap",
         "",
         f"{len(scen)} captures of {duration:g} s (XPBD direct, dt = {DEFAULT_DT * 1e3:g} ms; "
         f"{_net_words(net)}), SMC "
         f"trajectory {gains.trajectory.value}{', gains ' + smc if smc else ''}, the paper's "
-        "debris and targets. A cell is captured "
-        "when the run ends enveloped (>= 0.7) with "
-        "no escape, collision or piercing and the net intact; it shows the residual spin "
-        "[rad/s], or what failed: N not enveloped at the end, E escaped, C actuators collided, "
-        "P pierced (a point 5 mm inside the debris), B net broken. Captured up to: the largest "
-        "rate up to which every rate is captured; fastest captured: the largest captured rate.",
+        "debris and targets. "
+        + cell_words
+        + "Captured up to: the largest rate up to which every rate is captured; fastest "
+        "captured: the largest captured rate.",
         "",
         table,
         "",
@@ -771,8 +825,10 @@ def robustness_command(
             {
                 **provenance,
                 "trajectory": gains.trajectory.value,
+                "copies": copies,
                 "largest": largest,
                 "fastest": fastest,
+                **({"cells": cells} if copies > 1 else {}),
                 "runs": results,
             },
             indent=2,
@@ -781,43 +837,69 @@ def robustness_command(
     )
     written = ["robustness.md", "robustness.json"]
     if plots:
-        written.append(_heatmap(out, spins, gaps, axes, ok, codes, spin_left))
+        written.append(_heatmap(out, spins, gaps, axes, n_ok, copies, codes, spin_left))
     print(table)
     print(f"robustness: wrote {', '.join(written)} to {out}")
     return 0
 
 
-def _heatmap(out: Path, spins, gaps, axes, ok, codes, spin_left) -> str:  # type: ignore[no-untyped-def]
+def cell_captured(n_ok: Any, copies: int) -> np.ndarray:
+    """Whether a robustness cell counts as captured, from how many of its ``copies`` were
+    (``n_ok``, any shape): when most of them were, more than half (with one copy: when it was).
+    Half is not enough: a cell whose copies split evenly is a coin's toss, not a capture."""
+    return np.asarray(2 * np.asarray(n_ok) > copies)
+
+
+def _robustness_cell(n_ok: int, copies: int, spin: float, codes: str) -> str:
+    """A robustness cell: one run's residual spin or failure letters; with copies, how many of
+    them were captured and their median spin, or the letters of what failed in them."""
+    if copies == 1:
+        return f"{spin:.2f}" if n_ok else codes
+    return f"{n_ok}/{copies} {spin:.2f}" if n_ok else f"0/{copies} {codes}"
+
+
+def _heatmap(out: Path, spins, gaps, axes, n_ok, copies, codes, spin_left) -> str:  # type: ignore[no-untyped-def]
+    """robustness.png: per gap, the cells over spin rate and axis. One copy: coloured by the
+    residual spin of the captured cells (letters: what failed); with copies: coloured by the
+    share of the copies captured, annotated with that count and their median residual spin."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    ok = cell_captured(n_ok, copies)
     fig, axs = plt.subplots(1, 2, figsize=(12, 3.6), sharey=True)
     for gi, ax in enumerate(axs):
-        im = ax.imshow(
-            np.where(ok[gi], spin_left[gi], np.nan),
-            cmap="viridis_r",
-            vmin=0.0,
-            vmax=max(0.5, float(np.nanmax(np.where(ok, spin_left, np.nan), initial=0.5))),
-            aspect="auto",
-        )
+        if copies == 1:
+            im = ax.imshow(
+                np.where(ok[gi], spin_left[gi], np.nan),
+                cmap="viridis_r",
+                vmin=0.0,
+                vmax=max(0.5, float(np.nanmax(np.where(ok, spin_left, np.nan), initial=0.5))),
+                aspect="auto",
+            )
+        else:
+            im = ax.imshow(n_ok[gi] / copies, cmap="RdYlGn", vmin=0.0, vmax=1.0, aspect="auto")
         for ai in range(3):
             for ri in range(len(spins)):
-                text = f"{spin_left[gi, ai, ri]:.2f}" if ok[gi, ai, ri] else codes[gi, ai, ri]
-                ax.text(
-                    ri,
-                    ai,
-                    text,
-                    ha="center",
-                    va="center",
-                    fontsize=7,
-                    color="k" if ok[gi, ai, ri] else "r",
-                )
+                if copies == 1:
+                    text = f"{spin_left[gi, ai, ri]:.2f}" if ok[gi, ai, ri] else codes[gi, ai, ri]
+                    color = "k" if ok[gi, ai, ri] else "r"
+                else:
+                    n = n_ok[gi, ai, ri]
+                    below = f"{spin_left[gi, ai, ri]:.2f}" if n else codes[gi, ai, ri]
+                    text, color = f"{n}/{copies}\n{below}", "k"
+                ax.text(ri, ai, text, ha="center", va="center", fontsize=7, color=color)
         ax.set_xticks(range(len(spins)), [f"{w:.1f}" for w in spins])
         ax.set_yticks(range(3), [f"about {a}" for a in axes])
         ax.set(xlabel="initial spin [rad/s]", title=f"SMC captures, gap {gaps[gi] * 100:g} cm")
-    fig.colorbar(im, ax=axs, label="residual spin [rad/s] (letters: what failed)")
+    label = (
+        "residual spin [rad/s] (letters: what failed)"
+        if copies == 1
+        else f"share of the {copies} copies captured\n(in a cell: their median residual spin "
+        "[rad/s],\nor what failed)"
+    )
+    fig.colorbar(im, ax=axs, label=label)
     fig.savefig(out / "robustness.png", dpi=110, bbox_inches="tight")
     plt.close(fig)
     return "robustness.png"
