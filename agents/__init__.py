@@ -99,21 +99,14 @@ def smc_gains(spec: str, *, field: str = "policy", **options: Any) -> SMCGains:
     in the errors: ``"policy"`` for a policy ``smc:KEY=VALUE,...`` (``policy: smc:drag: ...``),
     ``"smc"`` for a command's ``--smc KEY=VALUE,...`` (``smc: ...``, ``smc.drag_speed: ...``, as
     ``--net`` names ``net.youngs_modulus``)."""
+    from physics.params import key_values
+
     fields = {f.name: f for f in dataclasses.fields(SMCGains)}
     policy = field == "policy"
-    whole = f"policy: smc:{spec}" if policy else field  # an error of the whole spec
+    # An error of the whole spec names it; the spec is the policy's label in every table.
+    given = key_values(spec, f"policy: smc:{spec}" if policy else field, fields)
     changes: dict[str, Any] = {}
-    for item in spec.split(","):
-        key, eq, text = (part.strip() for part in item.partition("="))
-        if not eq or key not in fields:
-            from physics.params import did_you_mean_suffix
-
-            raise ValueError(
-                f"{whole}: {item.strip()!r} is not KEY=VALUE with KEY one of "
-                f"{sorted(fields)}" + (did_you_mean_suffix(key, fields) if eq else "")
-            )
-        if key in changes:  # the spec is the policy's label in every table: it must read one way
-            raise ValueError(f"{whole}: {key} is given twice")
+    for key, text in given.items():
         named = f"policy: smc:{key}" if policy else f"{field}.{key}"  # an error of one value
         if key in ("trajectory", "despin_axes"):
             changes[key] = text

@@ -26,6 +26,7 @@ __all__ = [
     "did_you_mean_each",
     "did_you_mean_suffix",
     "is_number",
+    "key_values",
 ]
 
 
@@ -47,6 +48,27 @@ def did_you_mean_suffix(name: str, names: Iterable[str]) -> str:
     (:func:`did_you_mean`), "" if nothing is near."""
     guess = did_you_mean(name, names)
     return f" ({guess})" if guess else ""
+
+
+def key_values(spec: str, field: str, keys: Iterable[str]) -> dict[str, str]:
+    """``"KEY=VALUE,KEY=VALUE"`` as ``{KEY: VALUE}`` (both stripped, in order), for a command-line
+    option named ``field`` whose KEYs are ``keys`` (``--smc``, ``--net``); a ValueError naming
+    ``field`` for an item that is not ``KEY=VALUE`` with a known KEY (with a guess,
+    :func:`did_you_mean_suffix`) or a KEY given twice (the spec names the run in its reports: it
+    must read one way). The VALUEs are the caller's to read."""
+    names = sorted(keys)
+    out: dict[str, str] = {}
+    for item in spec.split(","):
+        key, eq, text = (part.strip() for part in item.partition("="))
+        if not eq or key not in names:
+            raise ValueError(
+                f"{field}: {item.strip()!r} is not KEY=VALUE with KEY one of {names}"
+                + (did_you_mean_suffix(key, names) if eq else "")
+            )
+        if key in out:
+            raise ValueError(f"{field}: {key} is given twice")
+        out[key] = text
+    return out
 
 
 def did_you_mean_each(unknown: Iterable[str], names: Iterable[str]) -> str:

@@ -168,24 +168,18 @@ def net_params(spec: str = "") -> Any:
 
     if not spec.strip():
         return NetParams()
+    from physics.params import key_values
+
     fields = sorted(f.name for f in dataclasses.fields(NetParams) if f.name not in NET_GEOMETRY)
-    changes: dict[str, float] = {}
     for item in spec.split(","):
-        key, eq, text = (part.strip() for part in item.partition("="))
+        key = item.partition("=")[0].strip()
         if key in NET_GEOMETRY:
             raise ValueError(
                 f"net: {key} is the paper's net geometry (its scenarios are stated for it) and "
                 f"cannot be changed here; KEY is one of {fields}"
             )
-        if not eq or key not in fields:
-            from physics.params import did_you_mean_suffix
-
-            raise ValueError(
-                f"net: {item.strip()!r} is not KEY=VALUE with KEY one of {fields}"
-                + (did_you_mean_suffix(key, fields) if eq else "")
-            )
-        if key in changes:  # the spec names the net in every report: it must read one way
-            raise ValueError(f"net: {key} is given twice")
+    changes: dict[str, float] = {}
+    for key, text in key_values(spec, "net", fields).items():
         try:
             changes[key] = float(text)
         except ValueError:
